@@ -1,0 +1,134 @@
+"""Quasistatic relaxation: FIRE 2.0 on generalized coordinates, as one ``while_loop``.
+
+The minimiser knows nothing about disks or boxes. A scene supplies a
+:class:`System` of pure functions over its own coordinate pytree ``x`` and a
+neighbor pytree ``aux``; FIRE moves ``x`` by real-space steps and stops when
+the scene says the state is converged, when it reports a failure bit
+(:mod:`jaxcreep.status`), or after ``max_steps`` force evaluations.
+
+Reference: J. Guenole et al., "Assessment and optimization of the fast
+inertial relaxation engine (FIRE) for energy minimization in atomistic
+simulations and its implementation in LAMMPS", Comput. Mater. Sci. 175,
+109584 (2020): semi-implicit Euler with the half step back on P <= 0.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .status import Status
+
+# FIRE's algorithmic constants (Bitzek et al. 2006); not physical parameters.
+N_DELAY = 5
+F_INC = 1.1
+F_DEC = 0.5
+ALPHA_START = 0.1
+F_ALPHA = 0.99
+
+
+class System(NamedTuple):
+    """What FIRE needs from a scene; every field is a pure function.
+
+    Attributes:
+      forces: ``(x, aux) -> (f, info)``: generalized forces (a pytree shaped
+        like the velocity, real-space units) and a scene-defined info pytree.
+      displace: ``(x, dx) -> x``: apply a real-space step ``dx``.
+      refresh: ``(x, aux) -> aux``: rebuild the neighbor list if needed.
+      converged: ``info -> bool``.
+      failure: ``(x, x0, info, aux) -> int32`` status bits (0 = fine).
+      velocity_like: ``x -> zeros`` shaped like the forces.
+    """
+
+    forces: Callable
+    displace: Callable
+    refresh: Callable
+    converged: Callable
+    failure: Callable
+    velocity_like: Callable
+
+
+class FireParams(NamedTuple):
+    """Traced FIRE step sizes (time units of the overdamped model, mass 1)."""
+
+    dt_start: Any
+    dt_max: Any
+
+
+class Relaxed(NamedTuple):
+    """Outcome of one relaxation: final coordinates, neighbors, info, cost, status."""
+
+    x: Any
+    aux: Any
+    info: Any
+    steps: jax.Array
+    status: jax.Array
+
+
+def _dot(a, b):
+    return sum(jnp.vdot(u, w) for u, w in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True))
+
+
+def _axpy(alpha, x, y):
+    return jax.tree.map(lambda u, w: alpha * u + w, x, y)
+
+
+def fire_relax(system: System, x0, aux0, params: FireParams, max_steps: int, status0=0) -> Relaxed:
+    """Relax ``x0`` with FIRE until converged, failed, or ``max_steps`` steps.
+
+    A nonzero ``status0`` skips the relaxation (a protocol that already failed
+    keeps its state), which also makes a vmapped batch cost nothing for the
+    elements that stopped.
+
+    Args:
+      system: the scene's functions.
+      x0: initial coordinates pytree.
+      aux0: neighbor pytree.
+      params: traced step sizes.
+      max_steps: static cap on force evaluations.
+      status0: incoming status bits.
+
+    Returns:
+      :class:`Relaxed`; ``status`` has ``NOT_CONVERGED`` if the cap was hit.
+    """
+    aux = system.refresh(x0, aux0)
+    f, info = system.forces(x0, aux)
+    status = jnp.asarray(status0, jnp.int32) | system.failure(x0, x0, info, aux)
+    v = system.velocity_like(x0)
+    dt0 = jnp.asarray(params.dt_start, dtype=jnp.result_type(params.dt_start))
+    carry = (x0, v, f, info, aux, dt0, jnp.asarray(ALPHA_START, dt0.dtype), 0, 0, status)
+
+    def cond(c):
+        info, steps, status = c[3], c[8], c[9]
+        return (steps < max_steps) & (status == 0) & ~system.converged(info)
+
+    def body(c):
+        x, v, f, info, aux, dt, alpha, n_pos, steps, status = c
+        power = _dot(f, v)
+        up = power > 0
+        n_pos = jnp.where(up, n_pos + 1, 0)
+        grow = up & (n_pos > N_DELAY)
+        dt_new = jnp.where(grow, jnp.minimum(dt * F_INC, params.dt_max), jnp.where(up, dt, dt * F_DEC))
+        alpha = jnp.where(grow, alpha * F_ALPHA, jnp.where(up, alpha, ALPHA_START))
+        # On P <= 0 step half a step back and stop (FIRE 2.0).
+        back = jax.tree.map(lambda u: jnp.where(up, 0.0, -0.5 * dt) * u, v)
+        x = system.displace(x, back)
+        v = jax.tree.map(lambda u: jnp.where(up, u, 0.0), v)
+        dt = dt_new
+        v = _axpy(dt, f, v)
+        v_norm = jnp.sqrt(_dot(v, v))
+        f_norm = jnp.sqrt(_dot(f, f))
+        mix = alpha * v_norm / jnp.where(f_norm > 0, f_norm, 1.0)
+        v = jax.tree.map(lambda u, g: (1.0 - alpha) * u + mix * g, v, f)
+        x = system.displace(x, jax.tree.map(lambda u: dt * u, v))
+        aux = system.refresh(x, aux)
+        f, info = system.forces(x, aux)
+        status = status | system.failure(x, x0, info, aux)
+        return (x, v, f, info, aux, dt, alpha, n_pos, steps + 1, status)
+
+    x, v, f, info, aux, dt, alpha, n_pos, steps, status = jax.lax.while_loop(cond, body, carry)
+    hit_cap = (status == 0) & ~system.converged(info)
+    status = status | jnp.where(hit_cap, Status.NOT_CONVERGED.value, 0).astype(jnp.int32)
+    return Relaxed(x, aux, info, steps, status)

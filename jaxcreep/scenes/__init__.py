@@ -1,0 +1,1 @@
+"""Scenes: each composes only the parts of the model it needs."""
