@@ -268,16 +268,19 @@ def relax_at(state: ShearState, nb: Neighbors, packing: Packing, params: Params,
 relax_jit = jax.jit(relax_at, static_argnames=("config",))
 
 
-def _cycle(carry, _, packing: Packing, params: Params, config: HomogeneousConfig):
+def _cycle(carry, index, packing: Packing, params: Params, config: HomogeneousConfig, active):
     state, nb, status = carry
     scales = schedules.breathing_scales(params.delta, config.increments)
+    # Cycles past ``active`` are skipped (a chunk shorter than its compiled length).
+    skip = jnp.where(index < active, 0, _SKIP).astype(jnp.int32)
 
     def increment(c, k_scale):
         state, nb, status, steps, failed_at = c
         k, scale = k_scale
         state, nb, info, n_steps, new_status = relax_at(
-            state, nb, packing, params, scale, config, status
+            state, nb, packing, params, scale, config, status | skip
         )
+        new_status = new_status & ~_SKIP
         failed_at = jnp.where((failed_at < 0) & (new_status != 0) & (status == 0), k, failed_at)
         return (state, nb, new_status, steps + n_steps, failed_at), info
 
@@ -298,24 +301,44 @@ def _cycle(carry, _, packing: Packing, params: Params, config: HomogeneousConfig
     return (state, nb, status), record
 
 
+# Internal bit: "do nothing", never reported.
+_SKIP = 1 << 30
+
+
+def rebuild(state: ShearState, nb: Neighbors, packing: Packing) -> Neighbors:
+    """Rebuild the neighbor list on the square box (inside jit).
+
+    Every chunk starts from a list that depends only on the state and the
+    list's static layout, so a run resumed from a checkpoint repeats the
+    uninterrupted one bit for bit.
+    """
+    box = boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2, state.s.dtype))
+    return Neighbors(nb.nbrs.update(state.s, box=box), box)
+
+
 @functools.partial(jax.jit, static_argnames=("config", "cycles"))
 def run_cycles(state: ShearState, nb: Neighbors, packing: Packing, params: Params,
-               config: HomogeneousConfig, cycles: int, status=0):
-    """``cycles`` breathing cycles at fixed sigma, compiled as one ``lax.scan``.
+               config: HomogeneousConfig, cycles: int, active=None, status=0):
+    """Breathing cycles at fixed sigma, compiled as one ``lax.scan``.
 
     Args:
       state, nb, packing, params: start of the chunk (box square).
       config: static structure.
-      cycles: number of cycles in this chunk (static).
+      cycles: compiled number of cycles in the chunk (static).
+      active: traced number of cycles actually run (<= cycles; default all),
+        so a shorter last chunk reuses the same program.
       status: incoming status (nonzero: nothing is done).
 
     Returns:
       (state, nb, status, records) with records a :class:`CycleRecord` of
-      leading axis ``cycles``.
+      leading axis ``cycles`` (rows past ``active`` are meaningless).
     """
-    body = functools.partial(_cycle, packing=packing, params=params, config=config)
+    active = cycles if active is None else active
+    nb = rebuild(state, nb, packing)
+    body = functools.partial(_cycle, packing=packing, params=params, config=config,
+                             active=active)
     (state, nb, status), records = jax.lax.scan(
-        body, (state, nb, jnp.asarray(status, jnp.int32)), None, length=cycles
+        body, (state, nb, jnp.asarray(status, jnp.int32)), jnp.arange(cycles)
     )
     return state, nb, status, records
 
