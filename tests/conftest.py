@@ -1,0 +1,20 @@
+"""Tests run in float64; compiled functions are shared through session fixtures.
+
+Strict dtype promotion is not switched on: jax-md's neighbor-list code mixes
+Python floats with int64 arrays and fails under it (checked with jax-md 0.2.29).
+"""
+
+import jax
+import pytest
+
+jax.config.update("jax_enable_x64", True)
+
+
+@pytest.fixture(scope="session")
+def small():
+    """A relaxed stress-free packing of 100 disks (side 28), shared by the tests."""
+    from jaxcreep.scenes import homogeneous as hom
+
+    config = hom.HomogeneousConfig(n=100, increments=6)
+    packing, state, nb, config = hom.prepare(3, 100, config)
+    return packing, state, nb, config

@@ -1,0 +1,117 @@
+"""Energy, forces and stress against the plain-numpy all-pairs reference."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import reference
+
+from jaxcreep import boxes, disks
+from jaxcreep.scenes import homogeneous as hom
+
+
+def _config(n=60, seed=1, shift=7.3, stretch=(1 / 1.1, 1.1)):
+    """A random overlapping configuration in a tilted, deformed box."""
+    rng = np.random.default_rng(seed)
+    radii = rng.uniform(1.0, 2.0, n)
+    side = disks.square_box_side(n, 0.9)
+    lengths = jnp.array([side, side])
+    s = jnp.asarray(rng.uniform(0, 1, (n, 2)))
+    box = boxes.box_matrix(lengths, jnp.asarray(shift), jnp.asarray(stretch))
+    return s, box, jnp.asarray(radii), lengths
+
+
+def _jax_efs(s, box, radii, v0=1.0):
+    nb = disks.allocate_neighbors(s, box, box, 5.0)
+    u, (g_s, g_box) = jax.value_and_grad(disks.energy_on, argnums=(0, 2))(s, nb, box, radii, v0)
+    f = -g_s @ jnp.linalg.inv(box)
+    return float(u), np.asarray(f), float(boxes.shear_stress(g_box, box))
+
+
+@pytest.mark.parametrize("shift", [0.0, 7.3, -12.0])
+def test_energy_forces_stress_match_numpy(shift):
+    s, box, radii, _ = _config(shift=shift)
+    r = np.asarray(boxes.cartesian(s, box))
+    lx, ly, dx = float(box[0, 0]), float(box[1, 1]), float(box[0, 1])
+    u_ref, f_ref, sxy_ref = reference.energy_forces_stress(r, np.asarray(radii), lx, ly, dx)
+    u, f, sxy = _jax_efs(s, box, radii)
+    assert u_ref > 1.0  # the configuration really overlaps
+    # float64: sums of O(100) terms of O(1) agree to ~1e-13 relative.
+    np.testing.assert_allclose(u, u_ref, rtol=1e-12)
+    np.testing.assert_allclose(f, f_ref, atol=1e-11 * np.abs(f_ref).max())
+    np.testing.assert_allclose(sxy, sxy_ref, rtol=1e-11)
+
+
+def test_v0_scales_energy():
+    s, box, radii, _ = _config()
+    u1, f1, s1 = _jax_efs(s, box, radii, 1.0)
+    u2, f2, s2 = _jax_efs(s, box, radii, 100.0)
+    np.testing.assert_allclose([u2, s2], [100 * u1, 100 * s1], rtol=1e-13)
+
+
+def test_shear_stress_is_finite_difference_of_energy():
+    """sigma_m = (1/A) dU/dgamma for the affine shear x -> x + gamma y."""
+    s, box, radii, _ = _config(shift=3.0)
+    r = np.asarray(boxes.cartesian(s, box))
+    lx, ly, dx = float(box[0, 0]), float(box[1, 1]), float(box[0, 1])
+
+    def energy(gamma):
+        rg = r.copy()
+        rg[:, 0] += gamma * rg[:, 1]
+        return reference.energy_forces_stress(rg, np.asarray(radii), lx, ly, dx + gamma * ly)[0]
+
+    h = 1e-5
+    fd = (energy(h) - energy(-h)) / (2 * h) / (lx * ly)
+    _, _, sxy = _jax_efs(s, box, radii)
+    # Central difference error ~ h^2 U''' / A, roundoff ~ eps U / (h A): both < 1e-8.
+    np.testing.assert_allclose(sxy, fd, rtol=1e-6)
+
+
+def test_translation_invariance():
+    s, box, radii, _ = _config()
+    u0, f0, s0 = _jax_efs(s, box, radii)
+    moved = jnp.mod(s + jnp.array([0.123, 0.456]), 1.0)
+    u1, f1, s1 = _jax_efs(moved, box, radii)
+    np.testing.assert_allclose([u1, s1], [u0, s0], rtol=1e-12)
+    np.testing.assert_allclose(f1, f0, atol=1e-11 * np.abs(f0).max())
+
+
+def test_remap_by_lx_changes_nothing():
+    lengths = jnp.array([30.0, 30.0])
+    s, _, radii, _ = _config(n=60)
+    shift = jnp.asarray(20.0)  # > l_x / 2: remapped to -10
+    stretch = jnp.ones(2)
+    box = boxes.box_matrix(lengths, shift, stretch)
+    s2, shift2, wraps, k = boxes.remap(s, shift, jnp.zeros((), jnp.int32), lengths)
+    assert int(k) == 1 and int(wraps) == 1 and float(shift2) == pytest.approx(-10.0)
+    box2 = boxes.box_matrix(lengths, shift2, stretch)
+    np.testing.assert_allclose(
+        np.asarray(boxes.fractional(boxes.cartesian(s, box), box2)), np.asarray(s2), atol=1e-12
+    )
+    u0, f0, sxy0 = _jax_efs(s, box, radii)
+    u1, f1, sxy1 = _jax_efs(s2, box2, radii)
+    np.testing.assert_allclose([u1, sxy1], [u0, sxy0], rtol=1e-12)
+    np.testing.assert_allclose(f1, f0, atol=1e-11 * np.abs(f0).max())
+    assert float(boxes.strain(shift2, wraps, lengths)) == pytest.approx(20.0 / 30.0)
+
+
+def test_neighbor_list_equals_all_pairs_through_a_cycle(small):
+    """At every increment of a cycle (box changes, rebuilds, remaps) the list misses nothing."""
+    packing, state, nb, config = small
+    params = hom.make_params(sigma=0.004, delta=0.12)
+    scales = np.asarray(hom.schedules.breathing_scales(params.delta, config.increments))
+    radii = np.asarray(packing.radii)
+    for scale in [1.0, *scales]:
+        state, nb, info, steps, status = hom.relax_state(state, packing, config, params, nb, scale)
+        assert status == 0
+        box = boxes.box_matrix(packing.lengths, state.shift,
+                               boxes.deformation(jnp.asarray(scale), config.direction))
+        r = np.asarray(boxes.cartesian(state.s, box))
+        u_ref, f_ref, sxy_ref = reference.energy_forces_stress(
+            r, radii, float(box[0, 0]), float(box[1, 1]), float(box[0, 1])
+        )
+        u = float(disks.energy_on(state.s, nb.nbrs, box, packing.radii))
+        np.testing.assert_allclose(u, u_ref, rtol=1e-12)
+        # Equilibrium: the all-pairs forces vanish and the all-pairs stress is sigma.
+        assert np.abs(f_ref).max() < 10 * float(params.force_tol)
+        assert abs(sxy_ref - float(params.sigma)) < 10 * float(params.stress_tol)
