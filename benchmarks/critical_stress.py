@@ -29,8 +29,11 @@ def main():
         packing, state, nb, config = hom.prepare(seed, a.n, hom.HomogeneousConfig(n=a.n))
         res = hom.critical_stress(packing, state, config, nb, a.sigma_start, a.sigma_step)
         values.append(res.sigma_c)
-        print(f"N={a.n} l={float(packing.lengths[0]):.1f} seed={seed}: sigma_c = {res.sigma_c:.5f} "
-              f"({len(res.sigmas)} stress levels, {time.perf_counter() - t0:.1f} s)", flush=True)
+        print(
+            f"N={a.n} l={float(packing.lengths[0]):.1f} seed={seed}: sigma_c = {res.sigma_c:.5f} "
+            f"({len(res.sigmas)} stress levels, {time.perf_counter() - t0:.1f} s)",
+            flush=True,
+        )
     v = np.array(values)
     err = v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else float("nan")
     print(f"sigma_c = {v.mean():.5f} +- {err:.5f} (mean +- s.e. over {len(v)} seeds; paper ~0.009)")

@@ -17,8 +17,12 @@ def _tolerances(p: argparse.ArgumentParser):
     p.add_argument("--force-tol", type=float, default=1e-8, help="max |F_i| at equilibrium")
     p.add_argument("--stress-tol", type=float, default=1e-8, help="max |sigma_m - sigma|")
     p.add_argument("--max-steps", type=int, default=100_000, help="FIRE steps per relaxation")
-    p.add_argument("--flow-strain", type=float, default=0.5,
-                   help="strain moved in one relaxation that counts as flowing")
+    p.add_argument(
+        "--flow-strain",
+        type=float,
+        default=0.5,
+        help="strain moved in one relaxation that counts as flowing",
+    )
     p.add_argument("--dtype", choices=("float64", "float32"), default="float64")
 
 
@@ -27,21 +31,34 @@ def _cmd_homogeneous(a):
     from . import runner
     from .scenes.homogeneous import HomogeneousConfig
 
-    config = HomogeneousConfig(n=a.n, increments=a.increments, max_steps=a.max_steps,
-                               direction=a.direction)
+    config = HomogeneousConfig(
+        n=a.n, increments=a.increments, max_steps=a.max_steps, direction=a.direction
+    )
     t0 = time.perf_counter()
     res = runner.homogeneous(
-        a.out, n=a.n, sigma=a.sigma, delta=a.delta, cycles=a.cycles, seed=a.seed, chunk=a.chunk,
-        packing_fraction=a.phi, config=config, progress=not a.quiet, force_tol=a.force_tol,
-        stress_tol=a.stress_tol, flow_strain=a.flow_strain,
+        a.out,
+        n=a.n,
+        sigma=a.sigma,
+        delta=a.delta,
+        cycles=a.cycles,
+        seed=a.seed,
+        chunk=a.chunk,
+        packing_fraction=a.phi,
+        config=config,
+        progress=not a.quiet,
+        force_tol=a.force_tol,
+        stress_tol=a.stress_tol,
+        flow_strain=a.flow_strain,
     )
     deps = res["deps"]
     skip = min(a.transient, len(deps) - 1)
     tail = deps[skip:]
     print(f"wrote {res['path']} in {time.perf_counter() - t0:.1f} s")
     print(f"strain: {res['strain'][0]:.5f} -> {res['strain'][-1]:.5f} over {len(deps)} cycles")
-    print(f"deps per cycle (after {skip} transient cycles) = {tail.mean():.5g} "
-          f"+- {tail.std(ddof=1) / len(tail) ** 0.5 if len(tail) > 1 else float('nan'):.2g}")
+    print(
+        f"deps per cycle (after {skip} transient cycles) = {tail.mean():.5g} "
+        f"+- {tail.std(ddof=1) / len(tail) ** 0.5 if len(tail) > 1 else float('nan'):.2g}"
+    )
 
 
 def _cmd_critical(a):
@@ -51,12 +68,17 @@ def _cmd_critical(a):
     from .scenes import homogeneous as hom
 
     config = hom.HomogeneousConfig(n=a.n, max_steps=a.max_steps)
-    params = hom.make_params(dtype=jnp.float64 if a.dtype == "float64" else jnp.float32,
-                             force_tol=a.force_tol, stress_tol=a.stress_tol,
-                             flow_strain=a.flow_strain)
+    params = hom.make_params(
+        dtype=jnp.float64 if a.dtype == "float64" else jnp.float32,
+        force_tol=a.force_tol,
+        stress_tol=a.stress_tol,
+        flow_strain=a.flow_strain,
+    )
     t0 = time.perf_counter()
     packing, state, nb, config = hom.prepare(a.seed, a.n, config, a.phi, params=params)
-    print(f"prepared N={a.n}, l={float(packing.lengths[0]):.2f} in {time.perf_counter() - t0:.1f} s")
+    print(
+        f"prepared N={a.n}, l={float(packing.lengths[0]):.2f} in {time.perf_counter() - t0:.1f} s"
+    )
 
     def report(sigma, status, strain, steps):
         from .status import describe
@@ -64,8 +86,9 @@ def _cmd_critical(a):
         state_txt = "arrested" if status == 0 else describe(status).split(" (")[0]
         print(f"  sigma={sigma:.5f}: {state_txt}, strain={strain:.4f}, steps={steps}", flush=True)
 
-    res = hom.critical_stress(packing, state, config, nb, a.sigma_start, a.sigma_step, params,
-                              progress=report)
+    res = hom.critical_stress(
+        packing, state, config, nb, a.sigma_start, a.sigma_step, params, progress=report
+    )
     print(f"time {time.perf_counter() - t0:.1f} s")
     print(f"sigma_c = {res.sigma_c:.6g}")
 
@@ -89,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     h = sub.add_parser("homogeneous", help="breathing cycles in a Lees-Edwards box at fixed sigma")
     h.add_argument("--n", type=int, default=500, help="number of disks")
-    h.add_argument("--sigma", type=float, default=0.006, help="applied shear stress")
+    h.add_argument("--sigma", type=float, default=0.007, help="applied shear stress")
     h.add_argument("--delta", type=float, default=0.06, help="breathing amplitude Delta")
     h.add_argument("--cycles", type=int, default=12)
     h.add_argument("--seed", type=int, default=0)

@@ -87,7 +87,7 @@ def interaction_range(max_radius) -> float:
     return 2.0 * max_radius
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def pair_energy_fn(fmt: partition.NeighborListFormat = partition.OrderedSparse):
     """Total pair energy on a neighbor list, for V0 = 1.
 
@@ -126,7 +126,7 @@ def energy_on(s, neighbor, box, radii, v0=1.0):
     return v0 * fn(s, neighbor, box=box, sigma=radii, epsilon=radii)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def neighbor_fns(cutoff: float, fmt: partition.NeighborListFormat, capacity_multiplier: float):
     """jax-md neighbor-list functions in fractional coordinates, rebuilt on every call.
 
@@ -149,7 +149,12 @@ _CANONICAL_CELL_FNS: dict = {}
 
 
 def allocate_neighbors(
-    s, box, allocation_box, cutoff: float, fmt=partition.OrderedSparse, capacity_multiplier=1.5,
+    s,
+    box,
+    allocation_box,
+    cutoff: float,
+    fmt=partition.OrderedSparse,
+    capacity_multiplier=1.5,
     extra_capacity: int = 0,
 ):
     """Allocate a neighbor list (host side, not jittable).
@@ -179,8 +184,13 @@ def allocate_neighbors(
     nbrs = dataclasses.replace(nbrs, reference_position=s)
     cell_size = None if nbrs.cell_size is None else float(np.asarray(nbrs.cell_size))
     key = (
-        float(cutoff), fmt, float(capacity_multiplier), s.shape, nbrs.max_occupancy,
-        nbrs.cell_list_capacity, cell_size,
+        float(cutoff),
+        fmt,
+        float(capacity_multiplier),
+        s.shape,
+        nbrs.max_occupancy,
+        nbrs.cell_list_capacity,
+        cell_size,
     )
     canonical = _CANONICAL_CELL_FNS.setdefault(key, (nbrs.cell_list_fn, nbrs.cell_size))
     return dataclasses.replace(nbrs, cell_list_fn=canonical[0], cell_size=canonical[1])

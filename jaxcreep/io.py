@@ -55,10 +55,16 @@ def read(path) -> tuple[dict, dict]:
         raise ValueError(f"file {str(path)!r} is not an HDF5 file written by jaxcreep ({e})") from e
     with f:
         if MARKER not in f.attrs:
-            raise ValueError(f"file {str(path)!r} was not written by jaxcreep (no {MARKER!r} attribute)")
+            raise ValueError(
+                f"file {str(path)!r} was not written by jaxcreep (no {MARKER!r} attribute)"
+            )
         attrs = {k: _plain(v) for k, v in f.attrs.items()}
         data = {}
-        f.visititems(lambda name, obj: data.__setitem__(name, obj[()]) if isinstance(obj, h5py.Dataset) else None)
+        f.visititems(
+            lambda name, obj: (
+                data.__setitem__(name, obj[()]) if isinstance(obj, h5py.Dataset) else None
+            )
+        )
     return attrs, data
 
 

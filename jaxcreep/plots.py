@@ -72,7 +72,9 @@ def homogeneous_figure(attrs: dict, data: dict, cycle: int | None = None, scale:
         ax1.add_collection(lc)
         ax1.scatter(p0[:, 0], p0[:, 1], s=2, c="0.6")
         fig.colorbar(lc, ax=ax1, label="|non-affine displacement|")
-        ax1.set_title(f"non-affine displacements, cycle {c}" + (f" (x{scale:g})" if scale != 1 else ""))
+        ax1.set_title(
+            f"non-affine displacements, cycle {c}" + (f" (x{scale:g})" if scale != 1 else "")
+        )
     else:
         ax1.set_title("no completed cycle yet")
     ax1.set_xlim(0, lx)

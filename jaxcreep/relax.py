@@ -14,7 +14,8 @@ simulations and its implementation in LAMMPS", Comput. Mater. Sci. 175,
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -110,7 +111,9 @@ def fire_relax(system: System, x0, aux0, params: FireParams, max_steps: int, sta
         up = power > 0
         n_pos = jnp.where(up, n_pos + 1, 0)
         grow = up & (n_pos > N_DELAY)
-        dt_new = jnp.where(grow, jnp.minimum(dt * F_INC, params.dt_max), jnp.where(up, dt, dt * F_DEC))
+        dt_new = jnp.where(
+            grow, jnp.minimum(dt * F_INC, params.dt_max), jnp.where(up, dt, dt * F_DEC)
+        )
         alpha = jnp.where(grow, alpha * F_ALPHA, jnp.where(up, alpha, ALPHA_START))
         # On P <= 0 step half a step back and stop (FIRE 2.0).
         back = jax.tree.map(lambda u: jnp.where(up, 0.0, -0.5 * dt) * u, v)

@@ -9,14 +9,12 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from . import _checks, boxes, disks, io
-from ._version import __version__
 from .scenes import homogeneous as hom
-from .status import RECOVERABLE, SimulationError, Status, describe, first_failure
+from .status import RECOVERABLE, SimulationError, Status, first_failure
 
 SCENE = "homogeneous"
 
@@ -37,18 +35,38 @@ def _restore_layout(nb: hom.Neighbors, max_occupancy: int, cell_capacity) -> hom
     return hom.Neighbors(nbrs, nb.box_ref)
 
 
-def run_attrs(n, sigma, delta, cycles, seed, params: hom.Params, config: hom.HomogeneousConfig,
-              packing_fraction, chunk) -> dict:
+def run_attrs(
+    n,
+    sigma,
+    delta,
+    cycles,
+    seed,
+    params: hom.Params,
+    config: hom.HomogeneousConfig,
+    packing_fraction,
+    chunk,
+) -> dict:
     """Every parameter of a homogeneous run, as stored in the file's root attributes."""
     return dict(
         scene=SCENE,
         solver="fire",
-        n=int(n), sigma=float(sigma), delta=float(delta), cycles=int(cycles), seed=int(seed),
-        force_tol=float(params.force_tol), stress_tol=float(params.stress_tol),
-        dt_max=float(params.dt_max), flow_strain=float(params.flow_strain), v0=float(params.v0),
-        increments=config.increments, max_steps=config.max_steps, direction=config.direction,
-        radius_ratio=config.radius_ratio, skin=config.skin,
-        packing_fraction=float(packing_fraction), chunk=int(chunk),
+        n=int(n),
+        sigma=float(sigma),
+        delta=float(delta),
+        cycles=int(cycles),
+        seed=int(seed),
+        force_tol=float(params.force_tol),
+        stress_tol=float(params.stress_tol),
+        dt_max=float(params.dt_max),
+        flow_strain=float(params.flow_strain),
+        v0=float(params.v0),
+        increments=config.increments,
+        max_steps=config.max_steps,
+        direction=config.direction,
+        radius_ratio=config.radius_ratio,
+        skin=config.skin,
+        packing_fraction=float(packing_fraction),
+        chunk=int(chunk),
         dtype=str(params.sigma.dtype),
     )
 
@@ -63,7 +81,9 @@ class _Record:
             self.rows = {k: np.array(data[f"cycles/{k}"]) for k in self.FIELDS}
             self.positions = np.array(data["cycles/positions"])
             return
-        self.rows = {k: np.full(cycles + 1, np.nan) for k in ("strain", "stress", "energy", "shift")}
+        self.rows = {
+            k: np.full(cycles + 1, np.nan) for k in ("strain", "stress", "energy", "shift")
+        }
         for k in ("status", "steps", "failed_increment"):
             self.rows[k] = np.full(cycles + 1, -1, dtype=np.int64)
         self.positions = np.full((cycles + 1, n, 2), np.nan)
@@ -91,7 +111,9 @@ def _state_datasets(state: hom.ShearState, packing: hom.Packing, nb: hom.Neighbo
         "state/positions": np.asarray(boxes.cartesian(state.s, box)),
         "state/fractional": np.asarray(state.s),
         "state/radii": np.asarray(packing.radii),
-        "state/box": np.array([float(packing.lengths[0]), float(packing.lengths[1]), float(state.shift)]),
+        "state/box": np.array(
+            [float(packing.lengths[0]), float(packing.lengths[1]), float(state.shift)]
+        ),
         "state/wraps": np.asarray(state.wraps),
         "neighbors/max_occupancy": np.asarray(nb.nbrs.max_occupancy),
         "neighbors/cell_capacity": np.asarray(
@@ -100,9 +122,19 @@ def _state_datasets(state: hom.ShearState, packing: hom.Packing, nb: hom.Neighbo
     }
 
 
-def homogeneous(out, n=500, sigma=0.006, delta=0.06, cycles=20, seed=0, chunk=5,
-                packing_fraction=disks.PAPER_PACKING_FRACTION, config=None, progress=True,
-                **param_values) -> dict:
+def homogeneous(
+    out,
+    n=500,
+    sigma=0.007,
+    delta=0.06,
+    cycles=20,
+    seed=0,
+    chunk=5,
+    packing_fraction=disks.PAPER_PACKING_FRACTION,
+    config=None,
+    progress=True,
+    **param_values,
+) -> dict:
     """Prepare (or resume), cycle, and checkpoint a homogeneous run into ``out``.
 
     The file is rewritten atomically after the preparation and after every
@@ -144,7 +176,8 @@ def homogeneous(out, n=500, sigma=0.006, delta=0.06, cycles=20, seed=0, chunk=5,
             raise SimulationError(int(file_attrs["failure_status"]), file_attrs["failure"])
         packing = hom.Packing(jnp.asarray(data["state/radii"]), jnp.asarray(data["state/box"][:2]))
         state = hom.ShearState(
-            jnp.asarray(data["state/fractional"]), jnp.asarray(data["state/box"][2]),
+            jnp.asarray(data["state/fractional"]),
+            jnp.asarray(data["state/box"][2]),
             jnp.asarray(data["state/wraps"], jnp.int32),
         )
         nb = hom.allocate(state, packing, config, delta, float(params.flow_strain))
@@ -152,19 +185,40 @@ def homogeneous(out, n=500, sigma=0.006, delta=0.06, cycles=20, seed=0, chunk=5,
         nb = _restore_layout(nb, int(data["neighbors/max_occupancy"]), None if cell < 0 else cell)
         record = _Record(cycles, n, data)
     else:
-        packing, state, nb, _ = hom.prepare(seed, n, config, packing_fraction,
-                                            config.radius_ratio, params)
-        state, nb, info, steps, status = hom.relax_state(state, packing, config, params, nb,
-                                                         where="relaxation at sigma")
+        packing, state, nb, _ = hom.prepare(
+            seed, n, config, packing_fraction, config.radius_ratio, params
+        )
+        state, nb, info, steps, status = hom.relax_state(
+            state, packing, config, params, nb, where="relaxation at sigma"
+        )
         record = _Record(cycles, n)
         box = boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2, state.s.dtype))
-        record.set(0, hom.CycleRecord(
-            boxes.strain(state.shift, state.wraps, packing.lengths), info.sigma_m, info.energy,
-            status, steps, -1, boxes.cartesian(state.s, box), state.shift,
-        ))
+        record.set(
+            0,
+            hom.CycleRecord(
+                boxes.strain(state.shift, state.wraps, packing.lengths),
+                info.sigma_m,
+                info.energy,
+                status,
+                steps,
+                -1,
+                boxes.cartesian(state.s, box),
+                state.shift,
+            ),
+        )
         done = 0
         if status:
-            _save(out, attrs, record, state, packing, nb, done, status, "relaxation at sigma before cycling")
+            _save(
+                out,
+                attrs,
+                record,
+                state,
+                packing,
+                nb,
+                done,
+                status,
+                "relaxation at sigma before cycling",
+            )
             raise SimulationError(status, "relaxation at sigma before cycling")
         _save(out, attrs, record, state, packing, nb, done)
 
@@ -194,8 +248,10 @@ def homogeneous(out, n=500, sigma=0.006, delta=0.06, cycles=20, seed=0, chunk=5,
                 record.set(done + 1 + j, recs, j)
             state, nb = new_state, new_nb
             if bad is not None:
-                where = (f"cycle {done + bad + 1}, increment "
-                         f"{int(np.asarray(recs.failed_increment)[bad])}")
+                where = (
+                    f"cycle {done + bad + 1}, increment "
+                    f"{int(np.asarray(recs.failed_increment)[bad])}"
+                )
                 done += last
                 _save(out, attrs, record, state, packing, nb, done, int(codes[bad]), where)
                 raise SimulationError(int(codes[bad]), where)
@@ -212,9 +268,13 @@ def homogeneous(out, n=500, sigma=0.006, delta=0.06, cycles=20, seed=0, chunk=5,
 
 
 def _save(out, attrs, record, state, packing, nb, done, failure_status=0, failure=""):
-    a = dict(attrs, completed_cycles=int(done), failure=failure, failure_status=int(failure_status),
-             status_codes="; ".join(f"{int(s)}={s.name}" for s in Status if s))
+    a = dict(
+        attrs,
+        completed_cycles=int(done),
+        failure=failure,
+        failure_status=int(failure_status),
+        status_codes="; ".join(f"{int(s)}={s.name}" for s in Status if s),
+    )
     data = record.datasets()
     data.update(_state_datasets(state, packing, nb))
     io.write_atomic(out, a, data)
-

@@ -37,9 +37,7 @@ _ADVICE = {
     Status.NEIGHBOR_OVERFLOW: (
         "the neighbor list overflowed its capacity (reallocate and rerun the chunk)"
     ),
-    Status.CELL_SIZE_TOO_SMALL: (
-        "the box deformed beyond what the cell list was allocated for"
-    ),
+    Status.CELL_SIZE_TOO_SMALL: ("the box deformed beyond what the cell list was allocated for"),
 }
 
 #: Flags that the host recovers from by reallocating the neighbor list.

@@ -104,8 +104,9 @@ def test_neighbor_list_equals_all_pairs_through_a_cycle(small):
     for scale in [1.0, *scales]:
         state, nb, info, steps, status = hom.relax_state(state, packing, config, params, nb, scale)
         assert status == 0
-        box = boxes.box_matrix(packing.lengths, state.shift,
-                               boxes.deformation(jnp.asarray(scale), config.direction))
+        box = boxes.box_matrix(
+            packing.lengths, state.shift, boxes.deformation(jnp.asarray(scale), config.direction)
+        )
         r = np.asarray(boxes.cartesian(state.s, box))
         u_ref, f_ref, sxy_ref = reference.energy_forces_stress(
             r, radii, float(box[0, 0]), float(box[1, 1]), float(box[0, 1])

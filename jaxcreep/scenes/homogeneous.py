@@ -23,7 +23,7 @@ import numpy as np
 from jax_md import partition
 
 from .. import _checks, boxes, disks, relax, schedules
-from ..status import RECOVERABLE, Status, SimulationError
+from ..status import RECOVERABLE, SimulationError, Status
 
 #: Largest breathing amplitude the neighbor cell list is always allocated for.
 DELTA_ALLOCATION = 0.15
@@ -95,7 +95,13 @@ class Params(NamedTuple):
 
 
 DEFAULTS = dict(
-    sigma=0.0, delta=0.0, force_tol=1e-8, stress_tol=1e-8, dt_max=0.4, flow_strain=0.5, v0=1.0,
+    sigma=0.0,
+    delta=0.0,
+    force_tol=1e-8,
+    stress_tol=1e-8,
+    dt_max=0.4,
+    flow_strain=0.5,
+    v0=1.0,
 )
 
 
@@ -207,7 +213,11 @@ def _system(packing: Packing, params: Params, stretch, shift0, config: Homogeneo
     def refresh(x, aux):
         box = box_of(x)
         rebuild = disks.needs_rebuild(
-            x[0], aux.nbrs.reference_position, box, aux.box_ref, config.interaction_range,
+            x[0],
+            aux.nbrs.reference_position,
+            box,
+            aux.box_ref,
+            config.interaction_range,
             config.cutoff,
         )
         nbrs = jax.lax.cond(rebuild, lambda n: n.update(x[0], box=box), lambda n: n, aux.nbrs)
@@ -227,7 +237,9 @@ def _system(packing: Packing, params: Params, stretch, shift0, config: Homogeneo
         overflow |= partition.PartitionErrorCode.CELL_LIST_OVERFLOW
         bits |= jnp.where(err & overflow, Status.NEIGHBOR_OVERFLOW.value, 0)
         bits |= jnp.where(
-            err & partition.PartitionErrorCode.CELL_SIZE_TOO_SMALL, Status.CELL_SIZE_TOO_SMALL.value, 0
+            err & partition.PartitionErrorCode.CELL_SIZE_TOO_SMALL,
+            Status.CELL_SIZE_TOO_SMALL.value,
+            0,
         )
         return bits.astype(jnp.int32)
 
@@ -237,8 +249,15 @@ def _system(packing: Packing, params: Params, stretch, shift0, config: Homogeneo
     return relax.System(forces, displace, refresh, converged, failure, velocity_like)
 
 
-def relax_at(state: ShearState, nb: Neighbors, packing: Packing, params: Params, scale,
-             config: HomogeneousConfig, status0=0):
+def relax_at(
+    state: ShearState,
+    nb: Neighbors,
+    packing: Packing,
+    params: Params,
+    scale,
+    config: HomogeneousConfig,
+    status0=0,
+):
     """Relax to the equilibrium at breathing scale ``scale`` and stress ``params.sigma``.
 
     Args:
@@ -317,8 +336,16 @@ def rebuild(state: ShearState, nb: Neighbors, packing: Packing) -> Neighbors:
 
 
 @functools.partial(jax.jit, static_argnames=("config", "cycles"))
-def run_cycles(state: ShearState, nb: Neighbors, packing: Packing, params: Params,
-               config: HomogeneousConfig, cycles: int, active=None, status=0):
+def run_cycles(
+    state: ShearState,
+    nb: Neighbors,
+    packing: Packing,
+    params: Params,
+    config: HomogeneousConfig,
+    cycles: int,
+    active=None,
+    status=0,
+):
     """Breathing cycles at fixed sigma, compiled as one ``lax.scan``.
 
     Args:
@@ -335,8 +362,7 @@ def run_cycles(state: ShearState, nb: Neighbors, packing: Packing, params: Param
     """
     active = cycles if active is None else active
     nb = rebuild(state, nb, packing)
-    body = functools.partial(_cycle, packing=packing, params=params, config=config,
-                             active=active)
+    body = functools.partial(_cycle, packing=packing, params=params, config=config, active=active)
     (state, nb, status), records = jax.lax.scan(
         body, (state, nb, jnp.asarray(status, jnp.int32)), jnp.arange(cycles)
     )
@@ -346,8 +372,13 @@ def run_cycles(state: ShearState, nb: Neighbors, packing: Packing, params: Param
 # ----------------------------------------------------------------------------- host side
 
 
-def random_packing(seed: int, n: int, packing_fraction: float = disks.PAPER_PACKING_FRACTION,
-                   radius_ratio: float = 2.0, dtype=jnp.float64):
+def random_packing(
+    seed: int,
+    n: int,
+    packing_fraction: float = disks.PAPER_PACKING_FRACTION,
+    radius_ratio: float = 2.0,
+    dtype=jnp.float64,
+):
     """Seeded random placement in a square box at the paper's density.
 
     Args:
@@ -378,8 +409,14 @@ def random_packing(seed: int, n: int, packing_fraction: float = disks.PAPER_PACK
     return Packing(radii, lengths), ShearState(s, jnp.zeros((), dtype), jnp.zeros((), jnp.int32))
 
 
-def allocate(state: ShearState, packing: Packing, config: HomogeneousConfig, delta=0.0,
-             flow_strain=DEFAULTS["flow_strain"], extra_capacity: int = 0) -> Neighbors:
+def allocate(
+    state: ShearState,
+    packing: Packing,
+    config: HomogeneousConfig,
+    delta=0.0,
+    flow_strain=DEFAULTS["flow_strain"],
+    extra_capacity: int = 0,
+) -> Neighbors:
     """Allocate neighbors for the most deformed box a protocol reaches.
 
     The cell list is sized for a box compressed by ``1 + max(delta, 0.15)`` in
@@ -393,18 +430,25 @@ def allocate(state: ShearState, packing: Packing, config: HomogeneousConfig, del
     ) / (1.0 + d)
     box = boxes.box_matrix(lengths, state.shift, jnp.ones(2, lengths.dtype))
     nbrs = disks.allocate_neighbors(
-        state.s, box, worst, config.cutoff, config.neighbor_format, config.capacity_multiplier,
+        state.s,
+        box,
+        worst,
+        config.cutoff,
+        config.neighbor_format,
+        config.capacity_multiplier,
         extra_capacity,
     )
     return Neighbors(nbrs, box)
 
 
-def grow(nb: Neighbors, state: ShearState, packing: Packing, config: HomogeneousConfig,
-         params: Params) -> Neighbors:
+def grow(
+    nb: Neighbors, state: ShearState, packing: Packing, config: HomogeneousConfig, params: Params
+) -> Neighbors:
     """Reallocate a neighbor list with more capacity after an overflow."""
     extra = max(8, nb.nbrs.max_occupancy // max(config.n, 1))
-    return allocate(state, packing, config, float(params.delta), float(params.flow_strain),
-                    extra_capacity=extra)
+    return allocate(
+        state, packing, config, float(params.delta), float(params.flow_strain), extra_capacity=extra
+    )
 
 
 def relax_state(state, packing, config, params, nb=None, scale=1.0, where="relaxation"):
@@ -418,7 +462,9 @@ def relax_state(state, packing, config, params, nb=None, scale=1.0, where="relax
         nb = allocate(state, packing, config, float(params.delta), float(params.flow_strain))
     scale = jnp.asarray(scale, packing.lengths.dtype)
     for _ in range(8):
-        new_state, new_nb, info, steps, status = relax_jit(state, nb, packing, params, scale, config)
+        new_state, new_nb, info, steps, status = relax_jit(
+            state, nb, packing, params, scale, config
+        )
         status = int(status)
         if status & RECOVERABLE:
             nb = grow(nb, state, packing, config, params)
@@ -429,9 +475,14 @@ def relax_state(state, packing, config, params, nb=None, scale=1.0, where="relax
     raise SimulationError(status, f"{where}: neighbor list kept overflowing")
 
 
-def prepare(seed: int, n: int, config: HomogeneousConfig | None = None,
-            packing_fraction: float = disks.PAPER_PACKING_FRACTION, radius_ratio: float = 2.0,
-            params: Params | None = None):
+def prepare(
+    seed: int,
+    n: int,
+    config: HomogeneousConfig | None = None,
+    packing_fraction: float = disks.PAPER_PACKING_FRACTION,
+    radius_ratio: float = 2.0,
+    params: Params | None = None,
+):
     """Random placement and relaxation to a stress-free (sigma = 0) equilibrium.
 
     Returns:
@@ -444,7 +495,9 @@ def prepare(seed: int, n: int, config: HomogeneousConfig | None = None,
     packing, state = random_packing(seed, n, packing_fraction, radius_ratio)
     params = params or make_params(sigma=0.0)
     params = params._replace(sigma=jnp.zeros_like(params.sigma))
-    state, nb, info, steps, status = relax_state(state, packing, config, params, where="preparation")
+    state, nb, info, steps, status = relax_state(
+        state, packing, config, params, where="preparation"
+    )
     if status:
         raise SimulationError(status, "preparation (relaxation after random placement)")
     return packing, state, nb, config
@@ -469,8 +522,16 @@ class CriticalStress(NamedTuple):
     nb: Any
 
 
-def critical_stress(packing, state, config, nb=None, sigma_start=0.02, sigma_step=0.0005,
-                    params: Params | None = None, progress=None) -> CriticalStress:
+def critical_stress(
+    packing,
+    state,
+    config,
+    nb=None,
+    sigma_start=0.02,
+    sigma_step=0.0005,
+    params: Params | None = None,
+    progress=None,
+) -> CriticalStress:
     """sigma_c from above: flow at ``sigma_start``, lower in steps until the shift arrests.
 
     At each stress FIRE relaxes (positions and shift) for up to
@@ -489,8 +550,9 @@ def critical_stress(packing, state, config, nb=None, sigma_start=0.02, sigma_ste
     sigma = float(sigma_start)
     while sigma > 0:
         p = params._replace(sigma=jnp.asarray(sigma, params.sigma.dtype))
-        state, nb, info, steps, status = relax_state(state, packing, config, p, nb,
-                                                     where=f"critical stress at sigma={sigma}")
+        state, nb, info, steps, status = relax_state(
+            state, packing, config, p, nb, where=f"critical stress at sigma={sigma}"
+        )
         sigmas.append(sigma)
         arrested.append(status == 0)
         strains.append(float(boxes.strain(state.shift, state.wraps, packing.lengths)))
@@ -501,7 +563,8 @@ def critical_stress(packing, state, config, nb=None, sigma_start=0.02, sigma_ste
                 raise RuntimeError(
                     f"sigma_start={sigma_start} does not make the system flow; raise sigma_start"
                 )
-            return CriticalStress(sigma, np.array(sigmas), np.array(arrested), np.array(strains),
-                                  state, nb)
+            return CriticalStress(
+                sigma, np.array(sigmas), np.array(arrested), np.array(strains), state, nb
+            )
         sigma = round(sigma - sigma_step, 12)
     raise RuntimeError("the system flowed down to sigma = 0: it is not rigid (below jamming?)")

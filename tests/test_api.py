@@ -1,0 +1,36 @@
+"""Smoke test of the public API: what the README and notebooks use exists and works."""
+
+import numpy as np
+
+import jaxcreep
+
+
+def test_public_api_round_trip(small, tmp_path):
+    packing, state, nb, config = small
+    assert isinstance(config, jaxcreep.HomogeneousConfig)
+    params = jaxcreep.make_params(sigma=0.003, delta=0.05)
+    state, nb, info, steps, status = jaxcreep.relax_state(state, packing, config, params, nb)
+    assert status == jaxcreep.Status.OK and jaxcreep.describe(status) == "converged"
+    _, _, status, rec = jaxcreep.run_cycles(state, nb, packing, params, config, 1)
+    assert isinstance(rec, jaxcreep.CycleRecord) and rec.strain.shape == (1,)
+    assert np.isfinite(np.asarray(rec.strain)).all()
+    assert jaxcreep.__version__
+
+
+def test_plot_writes_a_png(tmp_path):
+    out = tmp_path / "r.h5"
+    jaxcreep.run_homogeneous(
+        out,
+        n=100,
+        sigma=0.004,
+        delta=0.08,
+        cycles=2,
+        seed=3,
+        progress=False,
+        config=jaxcreep.HomogeneousConfig(n=100, increments=6),
+    )
+    from jaxcreep.cli import main
+
+    png = tmp_path / "r.png"
+    assert main(["plot", str(out), "--out", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
