@@ -18,3 +18,20 @@ def small():
     config = hom.HomogeneousConfig(n=100, increments=6)
     packing, state, nb, config = hom.prepare(3, 100, config)
     return packing, state, nb, config
+
+
+@pytest.fixture(scope="session")
+def run_kwargs():
+    """Arguments of a tiny checkpointed homogeneous run (N = 100, 3 cycles of 12 stages)."""
+    from jaxcreep.scenes import homogeneous as hom
+
+    return dict(
+        n=100,
+        sigma=0.004,
+        delta=0.08,
+        cycles=3,
+        seed=3,
+        chunk=1,
+        progress=False,
+        config=hom.HomogeneousConfig(n=100, increments=6),
+    )

@@ -17,18 +17,9 @@ def test_public_api_round_trip(small, tmp_path):
     assert jaxcreep.__version__
 
 
-def test_plot_writes_a_png(tmp_path):
+def test_plot_writes_a_png(tmp_path, run_kwargs):
     out = tmp_path / "r.h5"
-    jaxcreep.run_homogeneous(
-        out,
-        n=100,
-        sigma=0.004,
-        delta=0.08,
-        cycles=2,
-        seed=3,
-        progress=False,
-        config=jaxcreep.HomogeneousConfig(n=100, increments=6),
-    )
+    jaxcreep.run_homogeneous(out, **dict(run_kwargs, cycles=2))
     from jaxcreep.cli import main
 
     png = tmp_path / "r.png"

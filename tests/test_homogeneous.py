@@ -82,26 +82,14 @@ def test_foreign_file_is_refused(tmp_path):
     assert h5py.File(other, "r")["x"].shape == (3,)  # untouched
 
 
-RUN = dict(
-    n=100,
-    sigma=0.004,
-    delta=0.08,
-    cycles=3,
-    seed=3,
-    chunk=1,
-    progress=False,
-    config=hom.HomogeneousConfig(n=100, increments=6),
-)
-
-
 @pytest.fixture(scope="module")
-def complete_run(tmp_path_factory):
+def complete_run(tmp_path_factory, run_kwargs):
     path = tmp_path_factory.mktemp("run") / "full.h5"
-    runner.homogeneous(path, **RUN)
+    runner.homogeneous(path, **run_kwargs)
     return io.read(path)
 
 
-def test_file_layout(complete_run):
+def test_file_layout(complete_run, run_kwargs):
     attrs, data = complete_run
     assert attrs["scene"] == "homogeneous"
     for key in (
@@ -115,11 +103,11 @@ def test_file_layout(complete_run):
         "jaxcreep_version",
     ):
         assert key in attrs
-    c = RUN["cycles"]
+    c = run_kwargs["cycles"]
     for key in ("strain", "stress", "energy", "status"):
         assert data[f"cycles/{key}"].shape == (c + 1,)
     np.testing.assert_array_equal(data["cycles/status"], 0)
-    np.testing.assert_allclose(data["cycles/stress"], RUN["sigma"], atol=attrs["stress_tol"])
+    np.testing.assert_allclose(data["cycles/stress"], run_kwargs["sigma"], atol=attrs["stress_tol"])
     assert data["state/positions"].shape == (100, 2)
     assert data["state/radii"].shape == (100,)
     lx, ly, shift = data["state/box"]
@@ -131,7 +119,7 @@ def test_file_layout(complete_run):
     )
 
 
-def test_interrupted_run_resumes_identically(tmp_path, monkeypatch, complete_run):
+def test_interrupted_run_resumes_identically(tmp_path, monkeypatch, complete_run, run_kwargs):
     path = tmp_path / "resumed.h5"
     calls = {"n": 0}
     save = runner._save
@@ -144,32 +132,32 @@ def test_interrupted_run_resumes_identically(tmp_path, monkeypatch, complete_run
 
     monkeypatch.setattr(runner, "_save", save_then_die)
     with pytest.raises(KeyboardInterrupt):
-        runner.homogeneous(path, **RUN)
+        runner.homogeneous(path, **run_kwargs)
     assert io.read(path)[0]["completed_cycles"] == 1
     monkeypatch.setattr(runner, "_save", save)
-    runner.homogeneous(path, **RUN)
+    runner.homogeneous(path, **run_kwargs)
     attrs, data = io.read(path)
-    assert attrs["completed_cycles"] == RUN["cycles"]
+    assert attrs["completed_cycles"] == run_kwargs["cycles"]
     np.testing.assert_array_equal(data["cycles/strain"], complete_run[1]["cycles/strain"])
     np.testing.assert_array_equal(data["state/fractional"], complete_run[1]["state/fractional"])
 
 
-def test_other_parameters_never_overwrite(tmp_path):
+def test_other_parameters_never_overwrite(tmp_path, run_kwargs):
     path = tmp_path / "run.h5"
-    runner.homogeneous(path, **dict(RUN, cycles=1))
+    runner.homogeneous(path, **dict(run_kwargs, cycles=1))
     before = path.read_bytes()
     with pytest.raises(ValueError, match="sigma: file has"):
-        runner.homogeneous(path, **dict(RUN, cycles=1, sigma=0.0041))
+        runner.homogeneous(path, **dict(run_kwargs, cycles=1, sigma=0.0041))
     assert path.read_bytes() == before
 
 
-def test_flowing_is_reported_not_returned(small, tmp_path):
+def test_flowing_is_reported_not_returned(small, tmp_path, run_kwargs):
     packing, state, nb, config = small
     params = hom.make_params(sigma=0.05, flow_strain=0.2)
     *_, status = hom.relax_state(state, packing, config, params, nb)
     assert status & hom.Status.FLOWING
     with pytest.raises(SimulationError, match="flowing"):
-        runner.homogeneous(tmp_path / "f.h5", **dict(RUN, sigma=0.05, flow_strain=0.2))
+        runner.homogeneous(tmp_path / "f.h5", **dict(run_kwargs, sigma=0.05, flow_strain=0.2))
     attrs, _ = io.read(tmp_path / "f.h5")
     assert attrs["failure_status"] & hom.Status.FLOWING
     assert attrs["failure"].startswith("relaxation at sigma")
