@@ -7,10 +7,11 @@ import sys
 import time
 
 
-def _x64(dtype: str):
+def _x64():
+    """float64 is the reference precision; float32 cannot reach the default tolerances."""
     import jax
 
-    jax.config.update("jax_enable_x64", dtype == "float64")
+    jax.config.update("jax_enable_x64", True)
 
 
 def _tolerances(p: argparse.ArgumentParser):
@@ -23,11 +24,10 @@ def _tolerances(p: argparse.ArgumentParser):
         default=0.5,
         help="strain moved in one relaxation that counts as flowing",
     )
-    p.add_argument("--dtype", choices=("float64", "float32"), default="float64")
 
 
 def _cmd_homogeneous(a):
-    _x64(a.dtype)
+    _x64()
     from . import runner
     from .scenes.homogeneous import HomogeneousConfig
 
@@ -62,14 +62,11 @@ def _cmd_homogeneous(a):
 
 
 def _cmd_critical(a):
-    _x64(a.dtype)
-    import jax.numpy as jnp
-
+    _x64()
     from .scenes import homogeneous as hom
 
     config = hom.HomogeneousConfig(n=a.n, max_steps=a.max_steps)
     params = hom.make_params(
-        dtype=jnp.float64 if a.dtype == "float64" else jnp.float32,
         force_tol=a.force_tol,
         stress_tol=a.stress_tol,
         flow_strain=a.flow_strain,

@@ -1,6 +1,7 @@
 """The homogeneous protocol: feedback, zero breathing, compiled once, checkpoints."""
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -34,6 +35,26 @@ def test_feedback_holds_sigma_after_every_increment(small):
         assert float(info.max_force) < float(params.force_tol)
         moved += abs(float(state.shift) - before)
     assert moved > 1e-3  # the feedback really had to move the shift
+
+
+@pytest.mark.parametrize(
+    "direction, expected", [("compress_x", (1 / 1.1, 1.1)), ("stretch_x", (1.1, 1 / 1.1))]
+)
+def test_box_schedule_directions(direction, expected):
+    stretch = np.asarray(boxes.deformation(jnp.asarray(1.1), direction))
+    np.testing.assert_allclose(stretch, expected, rtol=1e-15)
+    box = np.asarray(boxes.box_matrix(jnp.array([10.0, 20.0]), jnp.asarray(3.0), stretch))
+    np.testing.assert_allclose(np.linalg.det(box), 200.0, rtol=1e-14)  # area preserved
+    np.testing.assert_allclose(box[0, 1] / box[1, 1], 3.0 / 20.0 / stretch[1] ** 2, rtol=1e-14)
+
+
+def test_stretch_x_holds_sigma(small):
+    packing, state, nb, config = small
+    other = hom.HomogeneousConfig(n=100, increments=config.increments, direction="stretch_x")
+    params = hom.make_params(sigma=0.004, delta=0.08)
+    state, nb, info, steps, status = hom.relax_state(state, packing, other, params, nb, 1.08)
+    assert status == 0 and abs(float(info.sigma_m) - 0.004) < float(params.stress_tol)
+    assert steps > 0
 
 
 def test_second_parameter_set_compiles_nothing(small):
