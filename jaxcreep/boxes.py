@@ -116,6 +116,17 @@ def shear_stress(grad_box, box):
     return grad_box[0, 1] / box[0, 0]
 
 
+def inverse(box):
+    """Inverse of an upper-triangular 2x2 box matrix, in closed form.
+
+    Cheaper inside the solver loop than ``jnp.linalg.inv`` (a LAPACK call per
+    step on CPU) and exact for the triangular form.
+    """
+    a, b, c = box[0, 0], box[0, 1], box[1, 1]
+    zero = jnp.zeros_like(a)
+    return jnp.stack([jnp.stack([1.0 / a, -b / (a * c)]), jnp.stack([zero, 1.0 / c])])
+
+
 def cartesian(s, box):
     """Real positions r = B s, shape (N, 2)."""
     return s @ box.T
@@ -123,5 +134,5 @@ def cartesian(s, box):
 
 def fractional(r, box):
     """Fractional positions s = B^{-1} r wrapped into [0, 1), shape (N, 2)."""
-    s = r @ jnp.linalg.inv(box).T
+    s = r @ inverse(box).T
     return s - jnp.floor(s)

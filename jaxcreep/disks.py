@@ -20,6 +20,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax_md import energy, partition, smap, space
 
+from . import boxes
+
 #: Mean of R^2 for R uniform in [1, 2]: (2^3 - 1) / 3.
 MEAN_R2 = 7.0 / 3.0
 #: The paper's density: N = 2000 disks in a 125 x 125 box.
@@ -179,7 +181,11 @@ def allocate_neighbors(
       A jax-md ``NeighborList``.
     """
     fns = neighbor_fns(float(cutoff), fmt, float(capacity_multiplier))
-    probe = fns.allocate(s, box=allocation_box, extra_capacity=extra_capacity)
+    # Capacity from the pairs in the actual box (deformations preserve area, so the
+    # count only fluctuates); cells from the most deformed box.
+    sized = fns.allocate(s, box=box, extra_capacity=extra_capacity)
+    probe = fns.allocate(s, box=allocation_box)
+    probe = dataclasses.replace(probe, max_occupancy=sized.max_occupancy)
     nbrs = fns.update(s, probe, box=box)
     nbrs = dataclasses.replace(nbrs, reference_position=s)
     cell_size = None if nbrs.cell_size is None else float(np.asarray(nbrs.cell_size))
@@ -218,7 +224,7 @@ def needs_rebuild(s, s_ref, box, box_ref, r_int, cutoff) -> jax.Array:
     ds = ds - jnp.round(ds)
     u = ds @ box.T
     u_max = jnp.sqrt(jnp.max(jnp.sum(u * u, axis=-1)))
-    e = jnp.linalg.norm((box - box_ref) @ jnp.linalg.inv(box_ref))
+    e = jnp.linalg.norm((box - box_ref) @ boxes.inverse(box_ref))
     return r_int + 2.0 * u_max >= (1.0 - e) * cutoff
 
 

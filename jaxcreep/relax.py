@@ -115,9 +115,9 @@ def fire_relax(system: System, x0, aux0, params: FireParams, max_steps: int, sta
             grow, jnp.minimum(dt * F_INC, params.dt_max), jnp.where(up, dt, dt * F_DEC)
         )
         alpha = jnp.where(grow, alpha * F_ALPHA, jnp.where(up, alpha, ALPHA_START))
-        # On P <= 0 step half a step back and stop (FIRE 2.0).
+        # On P <= 0 step half a step back and stop (FIRE 2.0); the step back and
+        # the new step are applied as one displacement.
         back = jax.tree.map(lambda u: jnp.where(up, 0.0, -0.5 * dt) * u, v)
-        x = system.displace(x, back)
         v = jax.tree.map(lambda u: jnp.where(up, u, 0.0), v)
         dt = dt_new
         v = _axpy(dt, f, v)
@@ -125,7 +125,7 @@ def fire_relax(system: System, x0, aux0, params: FireParams, max_steps: int, sta
         f_norm = jnp.sqrt(_dot(f, f))
         mix = alpha * v_norm / jnp.where(f_norm > 0, f_norm, 1.0)
         v = jax.tree.map(lambda u, g: (1.0 - alpha) * u + mix * g, v, f)
-        x = system.displace(x, jax.tree.map(lambda u: dt * u, v))
+        x = system.displace(x, jax.tree.map(lambda b, u: b + dt * u, back, v))
         aux = system.refresh(x, aux)
         f, info = system.forces(x, aux)
         status = status | system.failure(x, x0, info, aux)

@@ -198,7 +198,7 @@ def _system(packing: Packing, params: Params, stretch, shift0, config: Homogeneo
         u, (g_s, g_box) = jax.value_and_grad(disks.energy_on, argnums=(0, 2))(
             s, aux.nbrs, box, radii, params.v0
         )
-        f = -g_s @ jnp.linalg.inv(box)
+        f = -g_s @ boxes.inverse(box)
         sigma_m = boxes.shear_stress(g_box, box)
         f_shift = work_factor * (params.sigma - sigma_m)
         max_force = jnp.sqrt(jnp.max(jnp.sum(f * f, axis=-1)))
@@ -207,7 +207,7 @@ def _system(packing: Packing, params: Params, stretch, shift0, config: Homogeneo
 
     def displace(x, dx):
         s, shift = x
-        s = s + dx[0] @ jnp.linalg.inv(box_of(x)).T
+        s = s + dx[0] @ boxes.inverse(box_of(x)).T
         return (s - jnp.floor(s), shift + dx[1])
 
     def refresh(x, aux):
