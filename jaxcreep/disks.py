@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -21,6 +22,7 @@ import numpy as np
 from jax_md import energy, partition, smap, space
 
 from . import boxes
+from .status import Status
 
 #: Mean of R^2 for R uniform in [1, 2]: (2^3 - 1) / 3.
 MEAN_R2 = 7.0 / 3.0
@@ -228,6 +230,25 @@ def needs_rebuild(s, s_ref, box, box_ref, r_int, cutoff) -> jax.Array:
     return r_int + 2.0 * u_max >= (1.0 - e) * cutoff
 
 
-def neighbor_error(nbrs) -> jax.Array:
-    """jax-md partition error bits of a neighbor list, as an int32 scalar."""
-    return nbrs.error.code.astype(jnp.int32)
+class Neighbors(NamedTuple):
+    """A jax-md neighbor list plus the box matrix it was built in."""
+
+    nbrs: Any
+    box_ref: jax.Array
+
+
+def refresh(s, nb: Neighbors, box, r_int, cutoff) -> Neighbors:
+    """Rebuild the list (inside jit) when :func:`needs_rebuild` says it may miss a pair."""
+    rebuild = needs_rebuild(s, nb.nbrs.reference_position, box, nb.box_ref, r_int, cutoff)
+    nbrs = jax.lax.cond(rebuild, lambda n: n.update(s, box=box), lambda n: n, nb.nbrs)
+    return Neighbors(nbrs, jnp.where(rebuild, box, nb.box_ref))
+
+
+def neighbor_status(nbrs) -> jax.Array:
+    """jax-md partition errors of a list as :class:`~jaxcreep.status.Status` bits (int32)."""
+    err = nbrs.error.code.astype(jnp.int32)
+    pec = partition.PartitionErrorCode
+    overflow = pec.NEIGHBOR_LIST_OVERFLOW | pec.CELL_LIST_OVERFLOW
+    bits = jnp.where(err & overflow, Status.NEIGHBOR_OVERFLOW.value, 0)
+    bits |= jnp.where(err & pec.CELL_SIZE_TOO_SMALL, Status.CELL_SIZE_TOO_SMALL.value, 0)
+    return bits.astype(jnp.int32)

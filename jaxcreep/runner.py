@@ -1,25 +1,27 @@
-"""Checkpointed runs: the host loop over compiled chunks, writing one HDF5 file.
+"""Checkpointed runs: the host loop over compiled chunks, writing one HDF5 file per run.
 
 The only host work between chunks is progress, the atomic checkpoint, and
-neighbor-list reallocation (then the chunk is rerun from its start).
+neighbor-list reallocation (after which the chunk is rerun from its start).
+Each scene supplies its preparation, its compiled chunk, and what it stores;
+the loop, the resume logic and the file handling are shared.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
 
-from . import _checks, boxes, disks, io
+from . import _checks, boxes, disks, io, schedules
 from .scenes import homogeneous as hom
+from .scenes import layered as lay
 from .status import RECOVERABLE, SimulationError, Status, first_failure
 
-SCENE = "homogeneous"
 
-
-def _restore_layout(nb: hom.Neighbors, max_occupancy: int, cell_capacity) -> hom.Neighbors:
+def _restore_layout(nb: disks.Neighbors, max_occupancy: int, cell_capacity) -> disks.Neighbors:
     """Give a freshly allocated list the static layout of a checkpointed run."""
     nbrs = nb.nbrs
     if nbrs.max_occupancy == max_occupancy and nbrs.cell_list_capacity == cell_capacity:
@@ -32,10 +34,157 @@ def _restore_layout(nb: hom.Neighbors, max_occupancy: int, cell_capacity) -> hom
     nbrs = dataclasses.replace(
         nbrs, idx=idx, max_occupancy=max_occupancy, cell_list_capacity=cell_capacity
     )
-    return hom.Neighbors(nbrs, nb.box_ref)
+    return disks.Neighbors(nbrs, nb.box_ref)
 
 
-def run_attrs(
+def _layout(nb: disks.Neighbors) -> dict:
+    cap = nb.nbrs.cell_list_capacity
+    return {
+        "neighbors/max_occupancy": np.asarray(nb.nbrs.max_occupancy),
+        "neighbors/cell_capacity": np.asarray(-1 if cap is None else cap),
+    }
+
+
+def _restored(nb: disks.Neighbors, data: dict) -> disks.Neighbors:
+    cell = int(data["neighbors/cell_capacity"])
+    return _restore_layout(nb, int(data["neighbors/max_occupancy"]), None if cell < 0 else cell)
+
+
+class _Rows:
+    """Host copy of a scene's per-cycle record: C + 1 rows, NaN (or -1) until filled."""
+
+    def __init__(self, names, rows: dict):
+        self.names, self.rows = tuple(names), rows
+
+    @classmethod
+    def start(cls, first_row, cycles: int) -> _Rows:
+        """Rows for ``cycles`` cycles, row 0 set to ``first_row`` (a record NamedTuple)."""
+        rows = {}
+        for k, v in zip(first_row._fields, first_row, strict=True):
+            v = np.asarray(v)
+            floating = np.issubdtype(v.dtype, np.floating)
+            rows[k] = np.full(
+                (cycles + 1, *v.shape),
+                np.nan if floating else -1,
+                dtype=v.dtype if floating else np.int64,
+            )
+        self = cls(first_row._fields, rows)
+        self.set(0, first_row)
+        return self
+
+    @classmethod
+    def load(cls, names, data: dict) -> _Rows:
+        """Rows read back from a checkpoint."""
+        return cls(names, {k: np.array(data[f"cycles/{k}"]) for k in names})
+
+    def set(self, i: int, rec, j: int | None = None):
+        for k, v in zip(self.names, rec, strict=True):
+            v = np.asarray(v)
+            self.rows[k][i] = v if j is None else v[j]
+
+    def datasets(self) -> dict:
+        return {f"cycles/{k}": v for k, v in self.rows.items()}
+
+
+def _save(out, attrs, rows: _Rows, state_data: dict, done, failure_status=0, failure=""):
+    a = dict(
+        attrs,
+        completed_cycles=int(done),
+        failure=failure,
+        failure_status=int(failure_status),
+        status_codes="; ".join(f"{int(s)}={s.name}" for s in Status if s),
+    )
+    io.write_atomic(out, a, {**rows.datasets(), **state_data})
+
+
+def _drive(
+    out,
+    attrs,
+    rows: _Rows,
+    state,
+    nb,
+    done: int,
+    cycles: int,
+    chunk: int,
+    run_chunk: Callable,
+    grow: Callable,
+    state_data: Callable,
+    progress: bool,
+    label: str,
+    postfix: Callable,
+):
+    """Run chunks until ``cycles`` are done, checkpointing after each one.
+
+    Args:
+      run_chunk: ``(state, nb, active) -> (state, nb, status, records)``.
+      grow: ``(nb, state) -> nb`` with more capacity.
+      state_data: ``(state, nb, rows, done) -> {dataset: array}`` for the checkpoint.
+      postfix: ``rows -> str`` for the progress bar.
+
+    Raises:
+      SimulationError: with the cycle and increment of the first failure,
+        after writing everything done before it.
+    """
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=cycles, initial=done, unit="cycle", desc=label)
+    try:
+        while done < cycles:
+            active = min(chunk, cycles - done)
+            for _ in range(8):
+                new_state, new_nb, status, recs = run_chunk(state, nb, active)
+                if int(status) & RECOVERABLE:
+                    nb = grow(nb, state)
+                    continue
+                break
+            else:
+                raise SimulationError(int(status), "neighbor list kept overflowing")
+            codes = np.asarray(recs.status)[:active]
+            bad = first_failure(codes)
+            last = active if bad is None else bad + 1
+            for j in range(last):
+                rows.set(done + 1 + j, recs, j)
+            state, nb = new_state, new_nb
+            done += last
+            if bad is not None:
+                where = f"cycle {done}, increment {int(np.asarray(recs.failed_increment)[bad])}"
+                _save(
+                    out,
+                    attrs,
+                    rows,
+                    state_data(state, nb, rows, done),
+                    done,
+                    int(codes[bad]),
+                    where,
+                )
+                raise SimulationError(int(codes[bad]), where)
+            _save(out, attrs, rows, state_data(state, nb, rows, done), done)
+            if bar is not None:
+                bar.update(last)
+                bar.set_postfix_str(postfix(rows, done))
+    finally:
+        if bar is not None:
+            bar.close()
+    return rows
+
+
+def _resume(out, scene, attrs):
+    """(file attrs, data, completed cycles) of a compatible existing file, or None."""
+    if not out.exists():
+        return None
+    io.check_compatible(out, scene, attrs)
+    file_attrs, data = io.read(out)
+    if file_attrs.get("failure"):
+        raise SimulationError(int(file_attrs["failure_status"]), file_attrs["failure"])
+    return file_attrs, data, int(file_attrs["completed_cycles"])
+
+
+# ----------------------------------------------------------------------------- homogeneous
+
+
+def homogeneous_attrs(
     n,
     sigma,
     delta,
@@ -48,7 +197,7 @@ def run_attrs(
 ) -> dict:
     """Every parameter of a homogeneous run, as stored in the file's root attributes."""
     return dict(
-        scene=SCENE,
+        scene="homogeneous",
         solver="fire",
         n=int(n),
         sigma=float(sigma),
@@ -71,55 +220,20 @@ def run_attrs(
     )
 
 
-class _Record:
-    """Host copy of the per-cycle arrays, C + 1 rows, NaN until filled."""
-
-    FIELDS = ("strain", "stress", "energy", "status", "steps", "failed_increment", "shift")
-
-    def __init__(self, cycles: int, n: int, data: dict | None = None):
-        if data is not None:
-            self.rows = {k: np.array(data[f"cycles/{k}"]) for k in self.FIELDS}
-            self.positions = np.array(data["cycles/positions"])
-            return
-        self.rows = {
-            k: np.full(cycles + 1, np.nan) for k in ("strain", "stress", "energy", "shift")
+def _homogeneous_state(packing: hom.Packing):
+    def data(state: hom.ShearState, nb, rows=None, done=None) -> dict:
+        box = boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2, state.s.dtype))
+        lx, ly = (float(v) for v in packing.lengths)
+        return {
+            "state/positions": np.asarray(boxes.cartesian(state.s, box)),
+            "state/fractional": np.asarray(state.s),
+            "state/radii": np.asarray(packing.radii),
+            "state/box": np.array([lx, ly, float(state.shift)]),
+            "state/wraps": np.asarray(state.wraps),
+            **_layout(nb),
         }
-        for k in ("status", "steps", "failed_increment"):
-            self.rows[k] = np.full(cycles + 1, -1, dtype=np.int64)
-        self.positions = np.full((cycles + 1, n, 2), np.nan)
 
-    def set(self, i: int, rec: hom.CycleRecord, j: int | None = None):
-        pick = (lambda a: np.asarray(a)) if j is None else (lambda a: np.asarray(a)[j])
-        self.rows["strain"][i] = pick(rec.strain)
-        self.rows["stress"][i] = pick(rec.sigma_m)
-        self.rows["energy"][i] = pick(rec.energy)
-        self.rows["status"][i] = pick(rec.status)
-        self.rows["steps"][i] = pick(rec.steps)
-        self.rows["failed_increment"][i] = pick(rec.failed_increment)
-        self.rows["shift"][i] = pick(rec.shift)
-        self.positions[i] = pick(rec.positions)
-
-    def datasets(self) -> dict:
-        out = {f"cycles/{k}": v for k, v in self.rows.items()}
-        out["cycles/positions"] = self.positions
-        return out
-
-
-def _state_datasets(state: hom.ShearState, packing: hom.Packing, nb: hom.Neighbors) -> dict:
-    box = boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2, state.s.dtype))
-    return {
-        "state/positions": np.asarray(boxes.cartesian(state.s, box)),
-        "state/fractional": np.asarray(state.s),
-        "state/radii": np.asarray(packing.radii),
-        "state/box": np.array(
-            [float(packing.lengths[0]), float(packing.lengths[1]), float(state.shift)]
-        ),
-        "state/wraps": np.asarray(state.wraps),
-        "neighbors/max_occupancy": np.asarray(nb.nbrs.max_occupancy),
-        "neighbors/cell_capacity": np.asarray(
-            -1 if nb.nbrs.cell_list_capacity is None else nb.nbrs.cell_list_capacity
-        ),
-    }
+    return data
 
 
 def homogeneous(
@@ -151,7 +265,7 @@ def homogeneous(
       **param_values: other :class:`Params` fields (tolerances, dt_max, ...).
 
     Returns:
-      Summary dict: ``strain`` (C + 1,), ``deps`` per cycle, ``status``.
+      Summary dict: ``strain`` (C + 1,), ``deps`` per cycle, ``status``, ``path``.
 
     Raises:
       ValueError: bad parameters or an incompatible existing file.
@@ -165,25 +279,23 @@ def homogeneous(
     config = config or hom.HomogeneousConfig(n=n)
     if config.n != n:
         raise ValueError(f"config.n ({config.n}) must equal n ({n})")
-    attrs = run_attrs(n, sigma, delta, cycles, seed, params, config, packing_fraction, chunk)
+    attrs = homogeneous_attrs(
+        n, sigma, delta, cycles, seed, params, config, packing_fraction, chunk
+    )
     out = Path(out)
+    flow = float(params.flow_strain)
 
-    if out.exists():
-        io.check_compatible(out, SCENE, attrs)
-        file_attrs, data = io.read(out)
-        done = int(file_attrs["completed_cycles"])
-        if file_attrs.get("failure"):
-            raise SimulationError(int(file_attrs["failure_status"]), file_attrs["failure"])
+    resumed = _resume(out, "homogeneous", attrs)
+    if resumed is not None:
+        _, data, done = resumed
         packing = hom.Packing(jnp.asarray(data["state/radii"]), jnp.asarray(data["state/box"][:2]))
         state = hom.ShearState(
             jnp.asarray(data["state/fractional"]),
             jnp.asarray(data["state/box"][2]),
             jnp.asarray(data["state/wraps"], jnp.int32),
         )
-        nb = hom.allocate(state, packing, config, delta, float(params.flow_strain))
-        cell = int(data["neighbors/cell_capacity"])
-        nb = _restore_layout(nb, int(data["neighbors/max_occupancy"]), None if cell < 0 else cell)
-        record = _Record(cycles, n, data)
+        nb = _restored(hom.allocate(state, packing, config, delta, flow), data)
+        rows = _Rows.load(hom.CycleRecord._fields, data)
     else:
         packing, state, nb, _ = hom.prepare(
             seed, n, config, packing_fraction, config.radius_ratio, params
@@ -191,90 +303,250 @@ def homogeneous(
         state, nb, info, steps, status = hom.relax_state(
             state, packing, config, params, nb, where="relaxation at sigma"
         )
-        record = _Record(cycles, n)
         box = boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2, state.s.dtype))
-        record.set(
-            0,
-            hom.CycleRecord(
-                boxes.strain(state.shift, state.wraps, packing.lengths),
-                info.sigma_m,
-                info.energy,
-                status,
-                steps,
-                -1,
-                boxes.cartesian(state.s, box),
-                state.shift,
-            ),
+        first = hom.CycleRecord(
+            boxes.strain(state.shift, state.wraps, packing.lengths),
+            info.sigma_m,
+            info.energy,
+            jnp.asarray(status),
+            jnp.asarray(steps),
+            jnp.asarray(-1),
+            boxes.cartesian(state.s, box),
+            state.shift,
         )
+        rows = _Rows.start(first, cycles)
         done = 0
+        state_data = _homogeneous_state(packing)
         if status:
             _save(
                 out,
                 attrs,
-                record,
-                state,
-                packing,
-                nb,
-                done,
+                rows,
+                state_data(state, nb),
+                0,
                 status,
                 "relaxation at sigma before cycling",
             )
             raise SimulationError(status, "relaxation at sigma before cycling")
-        _save(out, attrs, record, state, packing, nb, done)
+        _save(out, attrs, rows, state_data(state, nb), 0)
 
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=cycles, initial=done, unit="cycle", desc=f"sigma={sigma} delta={delta}")
-    try:
-        while done < cycles:
-            active = min(chunk, cycles - done)
-            for _ in range(8):
-                new_state, new_nb, status, recs = hom.run_cycles(
-                    state, nb, packing, params, config, chunk, active
-                )
-                status = int(status)
-                if status & RECOVERABLE:
-                    nb = hom.grow(nb, state, packing, config, params)
-                    continue
-                break
-            else:
-                raise SimulationError(status, "neighbor list kept overflowing")
-            codes = np.asarray(recs.status)[:active]
-            bad = first_failure(codes)
-            last = active if bad is None else bad + 1
-            for j in range(last):
-                record.set(done + 1 + j, recs, j)
-            state, nb = new_state, new_nb
-            if bad is not None:
-                where = (
-                    f"cycle {done + bad + 1}, increment "
-                    f"{int(np.asarray(recs.failed_increment)[bad])}"
-                )
-                done += last
-                _save(out, attrs, record, state, packing, nb, done, int(codes[bad]), where)
-                raise SimulationError(int(codes[bad]), where)
-            done += last
-            _save(out, attrs, record, state, packing, nb, done)
-            if bar is not None:
-                bar.update(last)
-                bar.set_postfix(strain=f"{record.rows['strain'][done]:.4f}")
-    finally:
-        if bar is not None:
-            bar.close()
-    strain = record.rows["strain"]
-    return dict(strain=strain, deps=np.diff(strain), status=record.rows["status"], path=str(out))
-
-
-def _save(out, attrs, record, state, packing, nb, done, failure_status=0, failure=""):
-    a = dict(
+    rows = _drive(
+        out,
         attrs,
-        completed_cycles=int(done),
-        failure=failure,
-        failure_status=int(failure_status),
-        status_codes="; ".join(f"{int(s)}={s.name}" for s in Status if s),
+        rows,
+        state,
+        nb,
+        done,
+        cycles,
+        chunk,
+        run_chunk=lambda st, nb, active: hom.run_cycles(
+            st, nb, packing, params, config, chunk, active
+        ),
+        grow=lambda nb, st: hom.grow(nb, st, packing, config, params),
+        state_data=_homogeneous_state(packing),
+        progress=progress,
+        label=f"sigma={sigma} delta={delta}",
+        postfix=lambda rows, done: f"strain={rows.rows['strain'][done]:.4f}",
     )
-    data = record.datasets()
-    data.update(_state_datasets(state, packing, nb))
-    io.write_atomic(out, a, data)
+    strain = rows.rows["strain"]
+    return dict(strain=strain, deps=np.diff(strain), status=rows.rows["status"], path=str(out))
+
+
+# ----------------------------------------------------------------------------- layered
+
+
+def layered_attrs(
+    n,
+    lx,
+    cycles,
+    seed,
+    params: lay.Params,
+    yb,
+    config: lay.LayeredConfig,
+    chunk,
+    transient,
+    bin_width,
+) -> dict:
+    """Every parameter of a layered run, as stored in the file's root attributes."""
+    return dict(
+        scene="layered",
+        solver="fire",
+        n=int(n),
+        lx=float(lx),
+        gx=float(params.gx),
+        gy=float(params.gy),
+        delta0=float(params.delta0),
+        y0=float(params.y0),
+        yb=float(yb),
+        cycles=int(cycles),
+        seed=int(seed),
+        force_tol=float(params.force_tol),
+        dt_max=float(params.dt_max),
+        flow_distance=float(params.flow_distance),
+        v0=float(params.v0),
+        increments=config.increments,
+        max_steps=config.max_steps,
+        radius_ratio=config.radius_ratio,
+        max_delta=config.max_delta,
+        skin=config.skin,
+        surface_bins=config.surface_bins,
+        chunk=int(chunk),
+        transient=int(transient),
+        bin_width=float(bin_width),
+        dtype=str(params.gx.dtype),
+    )
+
+
+def _layered_state(packing: lay.Packing, params: lay.Params, transient: int, bin_width: float):
+    def data(state: lay.SlopeState, nb, rows: _Rows, done: int) -> dict:
+        r = np.asarray(lay.unwrapped(state, packing))
+        lx = float(packing.lengths[0])
+        out = {
+            "state/positions": np.stack([r[:, 0] % lx, r[:, 1]], axis=1),
+            "state/unwrapped": r,
+            "state/fractional": np.asarray(state.s),
+            "state/images": np.asarray(state.images),
+            "state/radii": np.asarray(packing.radii),
+            "state/frozen": np.asarray(packing.frozen),
+            "state/box": np.asarray(packing.lengths),
+            **_layout(nb),
+        }
+        if done > transient:
+            y, du, err = lay.creep_profile(
+                rows.rows["x"][: done + 1],
+                rows.rows["y"][: done + 1],
+                np.asarray(packing.frozen),
+                transient,
+                bin_width,
+            )
+            surface = float(np.nanmean(rows.rows["surface"][1 : done + 1]))
+            out.update(
+                {
+                    "profile/y": y,
+                    "profile/du": du,
+                    "profile/du_err": err,
+                    "profile/delta": np.asarray(
+                        schedules.depth_profile(jnp.asarray(y), params.delta0, params.y0, surface)
+                    ),
+                }
+            )
+        return out
+
+    return data
+
+
+def _last_advance(rows: _Rows, done: int, packing: lay.Packing) -> float:
+    """Mean x advance of the mobile disks in the last completed cycle."""
+    x = rows.rows["x"]
+    return float(np.mean((x[done] - x[done - 1])[~np.asarray(packing.frozen)]))
+
+
+def layered(
+    out,
+    n=500,
+    lx=31.25,
+    gx=0.0008,
+    gy=0.01,
+    delta0=0.1,
+    y0=45.0,
+    yb=10.0,
+    cycles=10,
+    seed=0,
+    chunk=2,
+    transient=2,
+    bin_width=5.0,
+    config=None,
+    progress=True,
+    **param_values,
+) -> dict:
+    """Deposit (or resume), tilt, cycle and checkpoint a layered run into ``out``.
+
+    Deposition under (0, -g_y), buffer y < yb frozen, then g_x applied and the
+    slope relaxed; then ``cycles`` breathing cycles. The profile (``profile/``)
+    is recomputed from ``cycles/x`` and ``cycles/y`` at every checkpoint once
+    more than ``transient`` cycles are done.
+
+    Returns:
+      Summary dict: ``profile`` (y, du, du_err) or None, ``status``, ``path``.
+
+    Raises:
+      ValueError: bad parameters or an incompatible existing file.
+      SimulationError: a numerical failure, with the cycle and increment.
+    """
+    n = _checks.integer("n", n, lo=2)
+    cycles = _checks.integer("cycles", cycles, lo=1)
+    seed = _checks.integer("seed", seed, lo=0)
+    chunk = _checks.integer("chunk", chunk, lo=1)
+    transient = _checks.integer("transient", transient, lo=0, hi=cycles - 1)
+    bin_width = _checks.positive("bin_width", bin_width)
+    config = config or lay.LayeredConfig(n=n)
+    if config.n != n:
+        raise ValueError(f"config.n ({config.n}) must equal n ({n})")
+    params = lay.make_params(
+        max_delta=config.max_delta, gx=gx, gy=gy, delta0=delta0, y0=y0, **param_values
+    )
+    lay.check_geometry(n, lx, yb, y0, config.radius_ratio, config.max_delta, config.skin)
+    attrs = layered_attrs(n, lx, cycles, seed, params, yb, config, chunk, transient, bin_width)
+    out = Path(out)
+
+    resumed = _resume(out, "layered", attrs)
+    if resumed is not None:
+        _, data, done = resumed
+        packing = lay.Packing(
+            jnp.asarray(data["state/radii"]),
+            jnp.asarray(data["state/box"]),
+            jnp.asarray(data["state/frozen"]),
+        )
+        state = lay.SlopeState(
+            jnp.asarray(data["state/fractional"]), jnp.asarray(data["state/images"], jnp.int32)
+        )
+        nb = _restored(lay.allocate(state, packing, config), data)
+        rows = _Rows.load(lay.CycleRecord._fields, data)
+        state_data = _layered_state(packing, params, transient, bin_width)
+    else:
+        packing, state, nb, _ = lay.deposit(seed, n, lx, yb, config, params)
+        state, nb, info, steps, status = lay.relax_state(
+            state, packing, config, params, nb, where="tilting (g_x applied)"
+        )
+        r = lay.unwrapped(state, packing)
+        first = lay.CycleRecord(
+            r[:, 0],
+            r[:, 1],
+            lay.surface_height(state, packing, config.surface_bins),
+            jnp.asarray(status),
+            jnp.asarray(steps),
+            jnp.asarray(-1),
+        )
+        rows = _Rows.start(first, cycles)
+        done = 0
+        state_data = _layered_state(packing, params, transient, bin_width)
+        if status:
+            where = "tilting (g_x applied): the slope is above its rest angle"
+            _save(out, attrs, rows, state_data(state, nb, rows, 0), 0, status, where)
+            raise SimulationError(status, where)
+        _save(out, attrs, rows, state_data(state, nb, rows, 0), 0)
+
+    rows = _drive(
+        out,
+        attrs,
+        rows,
+        state,
+        nb,
+        done,
+        cycles,
+        chunk,
+        run_chunk=lambda st, nb, active: lay.run_cycles(
+            st, nb, packing, params, config, chunk, active
+        ),
+        grow=lambda nb, st: lay.grow(nb, st, packing, config),
+        state_data=state_data,
+        progress=progress,
+        label=f"gx={gx} delta0={delta0} y0={y0}",
+        postfix=lambda rows, done: f"last advance={_last_advance(rows, done, packing):.4f}",
+    )
+    profile = None
+    if cycles > transient:
+        profile = lay.creep_profile(
+            rows.rows["x"], rows.rows["y"], np.asarray(packing.frozen), transient, bin_width
+        )
+    return dict(profile=profile, status=rows.rows["status"], path=str(out))

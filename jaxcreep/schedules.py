@@ -5,18 +5,46 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 
-def breathing_scales(delta, increments: int):
-    """Scale factors 1 + Delta(t) of one cycle, linear up then back down.
+def breathing_phases(increments: int, dtype=jnp.float64):
+    """Phases lambda of one cycle, 0 -> 1 -> 0 in ``increments`` steps each way.
 
-    Stage k of the first half is ``1 + Delta k / n`` (k = 1..n), the second half
-    runs back to exactly 1, so a cycle ends on the undeformed box.
+    Stage k of the first half is ``k / n`` (k = 1..n); the second half runs back
+    to exactly 0, so a cycle ends on the undeformed state.
+
+    Args:
+      increments: n, quasistatic increments per half cycle (static).
+      dtype: float dtype.
+
+    Returns:
+      Array (2 n,); the last entry is 0.
+    """
+    k = jnp.concatenate([jnp.arange(1, increments + 1), jnp.arange(increments - 1, -1, -1)])
+    return (k / increments).astype(dtype)
+
+
+def breathing_scales(delta, increments: int):
+    """Scale factors ``1 + Delta lambda`` of one cycle (see :func:`breathing_phases`).
 
     Args:
       delta: breathing amplitude Delta (> -1), traced scalar.
-      increments: n, quasistatic increments per half cycle (static).
+      increments: n (static).
 
     Returns:
       Array (2 n,) of scales; the last entry is 1.
     """
-    k = jnp.concatenate([jnp.arange(1, increments + 1), jnp.arange(increments - 1, -1, -1)])
-    return 1.0 + delta * (k / increments).astype(jnp.result_type(delta))
+    return 1.0 + delta * breathing_phases(increments, jnp.result_type(delta))
+
+
+def depth_profile(y, delta0, y0, surface):
+    """Breathing amplitude Delta(y): Delta0 at the surface, linear to 0 at y0, 0 below.
+
+    Args:
+      y: heights, any shape.
+      delta0: amplitude at the free surface.
+      y0: height where the amplitude reaches 0 (y0 < surface).
+      surface: height of the free surface.
+
+    Returns:
+      Delta(y), the shape of ``y``.
+    """
+    return delta0 * jnp.clip((y - y0) / (surface - y0), 0.0, 1.0)

@@ -22,22 +22,26 @@ class Status(enum.IntFlag):
     NAN = 1 << 2
     NEIGHBOR_OVERFLOW = 1 << 3
     CELL_SIZE_TOO_SMALL = 1 << 4
+    ESCAPED = 1 << 5
 
 
 _ADVICE = {
     Status.NOT_CONVERGED: (
-        "the quasistatic solver hit max_steps before max|F| < force_tol and "
-        "|sigma_m - sigma| < stress_tol; raise max_steps or loosen the tolerances"
+        "the quasistatic solver hit max_steps before reaching its tolerances "
+        "(max|F| < force_tol, and |sigma_m - sigma| < stress_tol in the homogeneous scene); "
+        "raise max_steps or loosen the tolerances"
     ),
     Status.FLOWING: (
-        "the shift moved by more than flow_strain * l_y in one relaxation: the "
-        "system flows (sigma at or above sigma_c, or a packing below jamming)"
+        "the system flowed in one relaxation (homogeneous: the strain moved more than "
+        "flow_strain, sigma at or above sigma_c or a packing below jamming; layered: a particle "
+        "moved more than flow_distance, the slope above its rest angle)"
     ),
     Status.NAN: "a NaN or Inf appeared in positions, forces or shift",
     Status.NEIGHBOR_OVERFLOW: (
         "the neighbor list overflowed its capacity (reallocate and rerun the chunk)"
     ),
     Status.CELL_SIZE_TOO_SMALL: ("the box deformed beyond what the cell list was allocated for"),
+    Status.ESCAPED: "a particle left the simulation box in y (through the wall or above the top)",
 }
 
 #: Flags that the host recovers from by reallocating the neighbor list.

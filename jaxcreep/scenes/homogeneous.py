@@ -152,11 +152,7 @@ class ShearState(NamedTuple):
     wraps: jax.Array
 
 
-class Neighbors(NamedTuple):
-    """jax-md neighbor list plus the box it was built in."""
-
-    nbrs: Any
-    box_ref: jax.Array
+Neighbors = disks.Neighbors
 
 
 class Info(NamedTuple):
@@ -176,7 +172,7 @@ class CycleRecord(NamedTuple):
     """
 
     strain: jax.Array
-    sigma_m: jax.Array
+    stress: jax.Array
     energy: jax.Array
     status: jax.Array
     steps: jax.Array
@@ -211,17 +207,7 @@ def _system(packing: Packing, params: Params, stretch, shift0, config: Homogeneo
         return (s - jnp.floor(s), shift + dx[1])
 
     def refresh(x, aux):
-        box = box_of(x)
-        rebuild = disks.needs_rebuild(
-            x[0],
-            aux.nbrs.reference_position,
-            box,
-            aux.box_ref,
-            config.interaction_range,
-            config.cutoff,
-        )
-        nbrs = jax.lax.cond(rebuild, lambda n: n.update(x[0], box=box), lambda n: n, aux.nbrs)
-        return Neighbors(nbrs, jnp.where(rebuild, box, aux.box_ref))
+        return disks.refresh(x[0], aux, box_of(x), config.interaction_range, config.cutoff)
 
     def converged(info):
         return (info.max_force < params.force_tol) & (
@@ -229,19 +215,10 @@ def _system(packing: Packing, params: Params, stretch, shift0, config: Homogeneo
         )
 
     def failure(x, x_start, info, aux):
-        err = disks.neighbor_error(aux.nbrs)
         flowing = jnp.abs(x[1] - shift0) > params.flow_strain * lengths[1]
         bits = jnp.where(info.finite, 0, Status.NAN.value)
         bits |= jnp.where(flowing & info.finite, Status.FLOWING.value, 0)
-        overflow = partition.PartitionErrorCode.NEIGHBOR_LIST_OVERFLOW
-        overflow |= partition.PartitionErrorCode.CELL_LIST_OVERFLOW
-        bits |= jnp.where(err & overflow, Status.NEIGHBOR_OVERFLOW.value, 0)
-        bits |= jnp.where(
-            err & partition.PartitionErrorCode.CELL_SIZE_TOO_SMALL,
-            Status.CELL_SIZE_TOO_SMALL.value,
-            0,
-        )
-        return bits.astype(jnp.int32)
+        return bits.astype(jnp.int32) | disks.neighbor_status(aux.nbrs)
 
     def velocity_like(x):
         return (jnp.zeros_like(x[0]), jnp.zeros_like(x[1]))
@@ -309,7 +286,7 @@ def _cycle(carry, index, packing: Packing, params: Params, config: HomogeneousCo
     box = boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2, state.s.dtype))
     record = CycleRecord(
         strain=boxes.strain(state.shift, state.wraps, packing.lengths),
-        sigma_m=infos.sigma_m[-1],
+        stress=infos.sigma_m[-1],
         energy=infos.energy[-1],
         status=status,
         steps=steps,
