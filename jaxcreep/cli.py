@@ -14,16 +14,17 @@ def _x64():
     jax.config.update("jax_enable_x64", True)
 
 
-def _tolerances(p: argparse.ArgumentParser):
+def _tolerances(p: argparse.ArgumentParser, stress: bool = True):
     p.add_argument("--force-tol", type=float, default=1e-8, help="max |F_i| at equilibrium")
-    p.add_argument("--stress-tol", type=float, default=1e-8, help="max |sigma_m - sigma|")
     p.add_argument("--max-steps", type=int, default=100_000, help="FIRE steps per relaxation")
-    p.add_argument(
-        "--flow-strain",
-        type=float,
-        default=0.5,
-        help="strain moved in one relaxation that counts as flowing",
-    )
+    if stress:
+        p.add_argument("--stress-tol", type=float, default=1e-8, help="max |sigma_m - sigma|")
+        p.add_argument(
+            "--flow-strain",
+            type=float,
+            default=0.5,
+            help="strain moved in one relaxation that counts as flowing",
+        )
 
 
 def _cmd_homogeneous(a):
@@ -93,12 +94,74 @@ def _cmd_critical(a):
 def _cmd_plot(a):
     from . import io, plots
 
-    attrs, data = io.read(a.file)
-    if attrs.get("scene") != "homogeneous":
-        raise SystemExit(f"plot: scene {attrs.get('scene')!r} is not supported yet")
-    fig = plots.homogeneous_figure(attrs, data, cycle=a.cycle, scale=a.scale)
+    runs = [io.read(f) for f in a.files]
+    scenes = {attrs.get("scene") for attrs, _ in runs}
+    if scenes == {"homogeneous"} and len(runs) == 1:
+        fig = plots.homogeneous_figure(*runs[0], cycle=a.cycle, scale=a.scale or 1.0)
+    elif scenes == {"layered"}:
+        fig = plots.layered_figure(runs, cycle=a.cycle, scale=a.scale or 10.0)
+    else:
+        raise ValueError(
+            "files must be one homogeneous file, or one or more layered files; "
+            f"got scenes {sorted(map(str, scenes))} in {len(runs)} file(s)"
+        )
     fig.savefig(a.out, dpi=120)
     print(f"wrote {a.out}")
+
+
+def _cmd_layered(a):
+    _x64()
+    from . import runner
+    from .scenes.layered import LayeredConfig
+
+    config = LayeredConfig(n=a.n, increments=a.increments, max_steps=a.max_steps)
+    t0 = time.perf_counter()
+    res = runner.layered(
+        a.out,
+        n=a.n,
+        lx=a.lx,
+        gx=a.gx,
+        gy=a.gy,
+        delta0=a.delta0,
+        y0=a.y0,
+        yb=a.yb,
+        cycles=a.cycles,
+        seed=a.seed,
+        chunk=a.chunk,
+        transient=a.transient,
+        bin_width=a.bin_width,
+        config=config,
+        progress=not a.quiet,
+        force_tol=a.force_tol,
+        flow_distance=a.flow_distance,
+    )
+    print(f"wrote {res['path']} in {time.perf_counter() - t0:.1f} s")
+    if res["profile"] is not None:
+        y, du, err = res["profile"]
+        print("height   du/cycle   s.e.")
+        for yi, d, e in zip(y, du, err, strict=True):
+            print(f"{yi:6.1f} {d:10.5f} {e:8.5f}")
+
+
+def _cmd_rest_angle(a):
+    _x64()
+    from .scenes import layered as lay
+
+    config = lay.LayeredConfig(n=a.n, max_steps=a.max_steps)
+    params = lay.make_params(gy=a.gy, force_tol=a.force_tol, flow_distance=a.flow_distance)
+    t0 = time.perf_counter()
+    packing, state, nb, config = lay.deposit(a.seed, a.n, a.lx, a.yb, config, params)
+    print(f"deposited N={a.n} on lx={a.lx} in {time.perf_counter() - t0:.1f} s")
+
+    def report(ratio, status, steps):
+        from .status import describe
+
+        text = "stable" if status == 0 else describe(status).split(" (")[0]
+        print(f"  gx/gy={ratio:.4f}: {text}, steps={steps}", flush=True)
+
+    res = lay.rest_angle(packing, state, config, nb, a.gy, a.step, params=params, progress=report)
+    print(f"time {time.perf_counter() - t0:.1f} s")
+    print(f"gx_over_gy = {res.gx_over_gy:.6g}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -132,11 +195,52 @@ def build_parser() -> argparse.ArgumentParser:
     _tolerances(c)
     c.set_defaults(func=_cmd_critical)
 
-    q = sub.add_parser("plot", help="figure from a result file")
-    q.add_argument("file")
+    s = sub.add_parser("layered", help="breathing cycles of a slope on a wall under gravity")
+    s.add_argument("--n", type=int, default=500, help="number of disks")
+    s.add_argument("--lx", type=float, default=31.25, help="width of the periodic strip")
+    s.add_argument("--gx", type=float, default=0.0008, help="downslope gravity")
+    s.add_argument("--gy", type=float, default=0.01, help="vertical gravity")
+    s.add_argument("--delta0", type=float, default=0.1, help="breathing amplitude at the surface")
+    s.add_argument("--y0", type=float, default=45.0, help="height where breathing stops")
+    s.add_argument("--yb", type=float, default=10.0, help="height of the frozen buffer")
+    s.add_argument("--cycles", type=int, default=10)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", required=True, help="HDF5 file (resumed if it exists)")
+    s.add_argument("--increments", type=int, default=20, help="increments per half cycle")
+    s.add_argument("--chunk", type=int, default=2, help="cycles per checkpoint")
+    s.add_argument("--transient", type=int, default=2, help="cycles left out of the profile")
+    s.add_argument("--bin-width", type=float, default=5.0, help="height bins of the profile")
+    s.add_argument(
+        "--flow-distance",
+        type=float,
+        default=5.0,
+        help="distance moved in one relaxation that counts as flowing",
+    )
+    s.add_argument("--quiet", action="store_true")
+    _tolerances(s, stress=False)
+    s.set_defaults(func=_cmd_layered)
+
+    r = sub.add_parser("rest-angle", help="largest stable gx/gy of a deposited slope")
+    r.add_argument("--n", type=int, default=500)
+    r.add_argument("--lx", type=float, default=31.25)
+    r.add_argument("--gy", type=float, default=0.01)
+    r.add_argument("--yb", type=float, default=10.0)
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--step", type=float, default=0.005, help="increment of gx/gy")
+    r.add_argument("--flow-distance", type=float, default=5.0)
+    _tolerances(r, stress=False)
+    r.set_defaults(func=_cmd_rest_angle)
+
+    q = sub.add_parser("plot", help="figure from result files")
+    q.add_argument("files", nargs="+", help="one homogeneous file, or layered files to overlay")
     q.add_argument("--out", required=True, help="PNG path")
     q.add_argument("--cycle", type=int, default=None, help="cycle of the displacement field")
-    q.add_argument("--scale", type=float, default=1.0, help="arrow length multiplier")
+    q.add_argument(
+        "--scale",
+        type=float,
+        default=None,
+        help="displacement magnification (default: 1 homogeneous, 10 layered)",
+    )
     q.set_defaults(func=_cmd_plot)
     return p
 

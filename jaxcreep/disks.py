@@ -186,7 +186,7 @@ def allocate_neighbors(
     # Capacity from the pairs in the actual box (deformations preserve area, so the
     # count only fluctuates); cells from the most deformed box.
     sized = fns.allocate(s, box=box, extra_capacity=extra_capacity)
-    probe = fns.allocate(s, box=allocation_box)
+    probe = fns.allocate(s, box=allocation_box, extra_capacity=extra_capacity)
     probe = dataclasses.replace(probe, max_occupancy=sized.max_occupancy)
     nbrs = fns.update(s, probe, box=box)
     nbrs = dataclasses.replace(nbrs, reference_position=s)

@@ -84,3 +84,113 @@ def homogeneous_figure(attrs: dict, data: dict, cycle: int | None = None, scale:
     ax1.set_ylabel("y")
     fig.tight_layout()
     return fig
+
+
+def _disks(ax, xy, radii, frozen, lx, title):
+    from matplotlib.collections import EllipseCollection
+
+    x = np.mod(xy[:, 0], lx)
+    colors = np.where(frozen, "0.55", "tab:orange")
+    for shift in (-lx, 0.0, lx):  # periodic copies at the edges
+        ec = EllipseCollection(
+            2 * radii,
+            2 * radii,
+            0,
+            units="xy",
+            offsets=np.c_[x + shift, xy[:, 1]],
+            offset_transform=ax.transData,
+            facecolors=colors,
+            edgecolors="k",
+            linewidths=0.2,
+            alpha=0.8,
+        )
+        ax.add_collection(ec)
+    ax.set_xlim(0, lx)
+    ax.set_ylim(0, xy[:, 1].max() + 4)
+    ax.set_aspect("equal")
+    ax.set_title(title, fontsize=9)
+
+
+def layered_breathing(axes, attrs: dict, data: dict, cycle: int | None = None, scale: float = 10.0):
+    """The packing at a cycle's start, at maximum expansion and after contraction.
+
+    The one-cycle displacements are drawn as segments (magnified by ``scale``)
+    on the last panel; frozen disks are grey.
+
+    Args:
+      axes: three matplotlib Axes.
+      attrs, data: a layered file read by :func:`jaxcreep.io.read`.
+      cycle: 1-based cycle (default: the last completed).
+      scale: segment magnification.
+    """
+    from .schedules import depth_profile
+
+    done = int(attrs["completed_cycles"])
+    c = done if cycle is None else int(cycle)
+    lx = float(data["state/box"][0])
+    radii, frozen = data["state/radii"], data["state/frozen"]
+    x, y = data["cycles/x"], data["cycles/y"]
+    start = np.c_[x[c - 1], y[c - 1]]
+    expanded = np.c_[data["cycles/x_max"][c], data["cycles/y_max"][c]]
+    end = np.c_[x[c], y[c]]
+    delta_i = np.where(
+        frozen,
+        0.0,
+        np.asarray(
+            depth_profile(y[c - 1], attrs["delta0"], attrs["y0"], data["cycles/surface"][c])
+        ),
+    )
+    _disks(axes[0], start, radii, frozen, lx, f"cycle {c}: start")
+    _disks(axes[1], expanded, radii * (1 + delta_i), frozen, lx, "maximum expansion")
+    _disks(axes[2], end, radii, frozen, lx, f"after contraction (displacements x{scale:g})")
+    d = (end - start) * scale
+    p0 = np.c_[np.mod(start[:, 0], lx), start[:, 1]]
+    axes[2].add_collection(
+        LineCollection(np.stack([p0, p0 + d], axis=1), colors="navy", linewidths=1.0)
+    )
+    for ax in axes:
+        ax.axhline(attrs["y0"], color="tab:blue", lw=0.8, ls="--")
+        ax.axhline(attrs["yb"], color="0.3", lw=0.8, ls=":")
+
+
+def _label(attrs):
+    return f"gx={attrs['gx']:g}, y0={attrs['y0']:g}, D0={attrs['delta0']:g}"
+
+
+def layered_profiles(axes, runs):
+    """Creep profiles, the breathing profile, and the local-rheology plot of several runs.
+
+    Args:
+      axes: three Axes: du(y) with error bars; Delta(y); d(du)/dy against local Delta.
+      runs: list of (attrs, data) of layered files with a ``profile`` group.
+    """
+    for attrs, data in runs:
+        if "profile/y" not in data:
+            continue
+        y, du, err = data["profile/y"], data["profile/du"], data["profile/du_err"]
+        delta = data["profile/delta"]
+        (line,) = axes[0].plot(du, y, "o-", ms=3, label=_label(attrs))
+        axes[0].errorbar(du, y, xerr=err, fmt="none", ecolor=line.get_color(), alpha=0.6)
+        axes[1].plot(delta, y, "-", color=line.get_color())
+        if len(y) > 2:
+            axes[2].plot(delta, np.gradient(du, y), "o", ms=3, color=line.get_color())
+    axes[0].set_xlabel(r"$\delta u$ per cycle")
+    axes[0].set_ylabel("height y")
+    axes[0].axvline(0, color="0.5", lw=0.5)
+    axes[0].legend(fontsize=7)
+    axes[1].set_xlabel(r"$\Delta(y)$")
+    axes[2].set_xlabel(r"local $\Delta$")
+    axes[2].set_ylabel(r"$d(\delta u)/dy$")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+
+
+def layered_figure(runs, cycle: int | None = None, scale: float = 10.0):
+    """Breathing of the first run (top row) and the profiles of all runs (bottom row)."""
+    fig, axes = plt.subplots(2, 3, figsize=(13, 9))
+    attrs, data = runs[0]
+    if int(attrs["completed_cycles"]) >= 1:
+        layered_breathing(axes[0], attrs, data, cycle, scale)
+    layered_profiles(axes[1], runs)
+    fig.tight_layout()
+    return fig

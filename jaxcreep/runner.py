@@ -384,6 +384,7 @@ def layered_attrs(
         dt_max=float(params.dt_max),
         flow_distance=float(params.flow_distance),
         v0=float(params.v0),
+        wall_stiffness=float(params.wall_stiffness),
         increments=config.increments,
         max_steps=config.max_steps,
         radius_ratio=config.radius_ratio,
@@ -510,6 +511,8 @@ def layered(
         )
         r = lay.unwrapped(state, packing)
         first = lay.CycleRecord(
+            r[:, 0],
+            r[:, 1],
             r[:, 0],
             r[:, 1],
             lay.surface_height(state, packing, config.surface_bins),

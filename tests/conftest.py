@@ -35,3 +35,34 @@ def run_kwargs():
         progress=False,
         config=hom.HomogeneousConfig(n=100, increments=6),
     )
+
+
+@pytest.fixture(scope="session")
+def slope():
+    """A deposited slope of 120 disks on a strip 14 wide (about 70 high), buffer y < 10."""
+    from jaxcreep.scenes import layered as lay
+
+    config = lay.LayeredConfig(n=120, increments=6)
+    return lay.deposit(1, 120, 14.0, 10.0, config)
+
+
+@pytest.fixture(scope="session")
+def layered_kwargs():
+    """Arguments of a tiny checkpointed layered run."""
+    from jaxcreep.scenes import layered as lay
+
+    return dict(
+        n=120,
+        lx=14.0,
+        gx=0.0005,
+        delta0=0.1,
+        y0=35.0,
+        yb=10.0,
+        cycles=3,
+        seed=1,
+        chunk=1,
+        transient=1,
+        bin_width=10.0,
+        progress=False,
+        config=lay.LayeredConfig(n=120, increments=6),
+    )

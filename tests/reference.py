@@ -46,3 +46,40 @@ def energy_forces_stress(r, radii, lx, ly, shift, v0=1.0):
         f[j] -= fij
         sxy += dvdd * dv[0] * dv[1] / d
     return u, f, sxy / (lx * ly)
+
+
+def slope_forces(r, radii, frozen, lx, gx, gy, v0=1.0, mass_radii=None, wall_stiffness=10.0):
+    """Forces on the disks of a slope: pairs (periodic in x only), wall at y = 0, gravity.
+
+    ``radii`` are the current (breathing) radii of the contacts and the wall;
+    the weights use ``mass_radii`` (default: the same radii).
+
+    Returns:
+      (forces (N, 2) with frozen disks set to 0, pair forces exerted by frozen
+      disks on mobile ones summed (2,), wall force on mobile disks summed (2,)).
+    """
+    n = len(r)
+    f = np.zeros_like(r)
+    from_buffer = np.zeros(2)
+    for i in range(n):
+        for j in range(i + 1, n):
+            for kx in (-1, 0, 1):
+                d = r[i] - r[j] - np.array([kx * lx, 0.0])
+                dist = np.linalg.norm(d)
+                sig = radii[i] + radii[j]
+                if dist < sig:
+                    fij = 2 * v0 * (sig - dist) * d / dist
+                    f[i] += fij
+                    f[j] -= fij
+                    if frozen[j] and not frozen[i]:
+                        from_buffer += fij
+                    if frozen[i] and not frozen[j]:
+                        from_buffer -= fij
+    wall = np.where(r[:, 1] < radii, 2 * wall_stiffness * v0 * (radii - r[:, 1]), 0.0)
+    f[:, 1] += wall
+    mass = np.pi * (radii if mass_radii is None else mass_radii) ** 2
+    f[:, 0] += mass * gx
+    f[:, 1] -= mass * gy
+    f[frozen] = 0.0
+    wall_mobile = np.array([0.0, wall[~frozen].sum()])
+    return f, from_buffer, wall_mobile

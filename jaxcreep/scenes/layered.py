@@ -87,7 +87,13 @@ class Params(NamedTuple):
       force_tol: convergence when max |F_i| over mobile disks < force_tol.
       dt_max: largest FIRE step (at V0 = 1; scaled by V0^-1/2).
       flow_distance: a relaxation in which a mobile disk moves farther is FLOWING.
-      v0: energy scale V0 (pair and wall stiffness).
+      v0: energy scale V0 of the pairs.
+      wall_stiffness: wall energy k_w V0 (R_i - y_i)^2 for y_i < R_i. The default
+        k_w = 10 keeps every centre above the wall under the paper's column
+        weight (N = 2000 on l_x = 125 at g_y = 0.01 loads a bottom disk with
+        about 2.3 R; the pair stiffness, k_w = 1, would sink its centre to
+        y = -0.17 R). Only deposition touches the wall: afterwards every disk
+        below y_b > 2 r_max is frozen.
     """
 
     gx: Any
@@ -98,6 +104,7 @@ class Params(NamedTuple):
     dt_max: Any
     flow_distance: Any
     v0: Any
+    wall_stiffness: Any
 
 
 DEFAULTS = dict(
@@ -109,6 +116,7 @@ DEFAULTS = dict(
     dt_max=0.4,
     flow_distance=5.0,
     v0=1.0,
+    wall_stiffness=10.0,
 )
 
 
@@ -130,6 +138,7 @@ def make_params(dtype=jnp.float64, max_delta=0.15, **values) -> Params:
     _checks.in_range("dt_max", v["dt_max"], 0.0, 2.0, lo_open=True)
     _checks.positive("flow_distance", v["flow_distance"])
     _checks.positive("v0", v["v0"])
+    _checks.positive("wall_stiffness", v["wall_stiffness"])
     return Params(**{k: jnp.asarray(v[k], dtype) for k in Params._fields})
 
 
@@ -161,10 +170,18 @@ class Info(NamedTuple):
 
 
 class CycleRecord(NamedTuple):
-    """Per cycle (leading axis): unwrapped x and y at the cycle's end, status, cost."""
+    """Per cycle (leading axis).
+
+    ``x``, ``y``: unwrapped positions at the cycle's end, (N,) each;
+    ``x_max``, ``y_max``: at maximum expansion (lambda = 1); ``surface``: the
+    surface height measured at the cycle's start; status and FIRE steps;
+    ``failed_increment``: first failing increment or -1.
+    """
 
     x: jax.Array
     y: jax.Array
+    x_max: jax.Array
+    y_max: jax.Array
     surface: jax.Array
     status: jax.Array
     steps: jax.Array
@@ -185,14 +202,15 @@ def unwrapped(state: SlopeState, packing: Packing):
 def external_energy(r, radii_now, packing: Packing, params: Params):
     """Wall and gravity energy of real positions ``r`` (x unwrapped), per disk.
 
-    Wall: V0 (R_i - y_i)^2 for y_i < R_i (current radius). Gravity: potential
+    Wall: k_w V0 (R_i - y_i)^2 for y_i < R_i (current radius). Gravity: potential
     of the force pi R_i^2 (g_x, -g_y) with the base radii.
 
     Returns:
       Shape (N,).
     """
     y = r[:, 1]
-    wall = params.v0 * jnp.where(y < radii_now, (radii_now - y) ** 2, 0.0)
+    k = params.wall_stiffness * params.v0
+    wall = k * jnp.where(y < radii_now, (radii_now - y) ** 2, 0.0)
     mass = jnp.pi * packing.radii**2
     return wall + mass * (params.gy * y - params.gx * r[:, 0])
 
@@ -294,7 +312,7 @@ def _cycle(carry, index, packing, params, config, active):
     skip = jnp.where(index < active, 0, _SKIP).astype(jnp.int32)
 
     def increment(c, k_phase):
-        state, nb, status, steps, failed_at = c
+        state, nb, status, steps, failed_at, r_max = c
         k, phase = k_phase
         radii_now = packing.radii * (1.0 + delta_i * phase)
         state, nb, info, n_steps, new_status = relax_at(
@@ -302,13 +320,15 @@ def _cycle(carry, index, packing, params, config, active):
         )
         new_status = new_status & ~_SKIP
         failed_at = jnp.where((failed_at < 0) & (new_status != 0) & (status == 0), k, failed_at)
-        return (state, nb, new_status, steps + n_steps, failed_at), None
+        r_max = jnp.where(k == config.increments - 1, unwrapped(state, packing), r_max)
+        return (state, nb, new_status, steps + n_steps, failed_at, r_max), None
 
-    init = (state, nb, status, jnp.zeros((), jnp.int32), jnp.full((), -1, jnp.int32))
+    r0 = unwrapped(state, packing)
+    init = (state, nb, status, jnp.zeros((), jnp.int32), jnp.full((), -1, jnp.int32), r0)
     ks = jnp.arange(phases.shape[0], dtype=jnp.int32)
-    (state, nb, status, steps, failed_at), _ = jax.lax.scan(increment, init, (ks, phases))
+    (state, nb, status, steps, failed_at, r_max), _ = jax.lax.scan(increment, init, (ks, phases))
     r = unwrapped(state, packing)
-    record = CycleRecord(r[:, 0], r[:, 1], h, status, steps, failed_at)
+    record = CycleRecord(r[:, 0], r[:, 1], r_max[:, 0], r_max[:, 1], h, status, steps, failed_at)
     return (state, nb, status), record
 
 

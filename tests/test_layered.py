@@ -1,0 +1,206 @@
+"""The layered scene: wall, gravity, frozen buffer, breathing with depth, the creep profile."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import reference
+
+from jaxcreep import io, runner
+from jaxcreep.scenes import layered as lay
+
+
+def _cycle(slope, **values):
+    packing, state, nb, config = slope
+    params = lay.make_params(**values)
+    state, nb, info, steps, status = lay.relax_state(state, packing, config, params, nb)
+    assert status == 0
+    new_state, _, status, rec = lay.run_cycles(state, nb, packing, params, config, 1)
+    assert int(status) == 0
+    return packing, state, new_state, rec
+
+
+def test_forces_match_numpy_with_wall_and_gravity(slope):
+    packing, state, nb, config = slope
+    params = lay.make_params(gx=0.0007, gy=0.01, delta0=0.1, y0=30.0)
+    rng = np.random.default_rng(0)
+    # Off equilibrium, with some disks pushed into the wall.
+    s = state.s.at[:, 1].add(jnp.asarray(rng.normal(0, 0.02, 120)) / packing.lengths[1])
+    moved = lay.SlopeState(s, state.images)
+    radii_now = packing.radii * 1.05
+    system = lay._system(packing, params, radii_now, (moved.s, moved.images), config)
+    aux = lay.allocate(moved, packing, config)
+    f, info = system.forces((moved.s, moved.images), aux)
+    r = np.asarray(lay.unwrapped(moved, packing))
+    f_ref, _, _ = reference.slope_forces(
+        r,
+        np.asarray(radii_now),
+        np.asarray(packing.frozen),
+        float(packing.lengths[0]),
+        0.0007,
+        0.01,
+        mass_radii=np.asarray(packing.radii),
+    )
+    assert (r[:, 1] < np.asarray(radii_now)).any()  # the wall really acts
+    np.testing.assert_allclose(np.asarray(f), f_ref, atol=1e-12 * np.abs(f_ref).max())
+
+
+def test_wall_and_buffer_balance_the_weight(slope):
+    packing, state, nb, config = slope
+    params = lay.make_params(gx=0.0005, gy=0.01)
+    state, nb, info, steps, status = lay.relax_state(state, packing, config, params, nb)
+    assert status == 0
+    r = np.asarray(lay.unwrapped(state, packing))
+    frozen = np.asarray(packing.frozen)
+    radii = np.asarray(packing.radii)
+    f, buffer, wall = reference.slope_forces(
+        r, radii, frozen, float(packing.lengths[0]), 0.0005, 0.01
+    )
+    weight = np.pi * (radii[~frozen] ** 2).sum() * np.array([0.0005, -0.01])
+    # Mobile-mobile pair forces cancel: buffer + wall + weight = sum of residual forces.
+    total = buffer + wall + weight
+    assert np.abs(weight).max() > 1.0
+    np.testing.assert_allclose(total, 0.0, atol=(~frozen).sum() * float(params.force_tol))
+
+
+def test_frozen_never_move_and_nothing_below_the_wall(slope):
+    packing, start, end, rec = _cycle(slope, gx=0.0005, delta0=0.12, y0=30.0)
+    frozen = np.asarray(packing.frozen)
+    assert frozen.sum() > 5
+    r0 = np.asarray(lay.unwrapped(start, packing))
+    np.testing.assert_array_equal(np.asarray(rec.x)[0][frozen], r0[frozen, 0])
+    np.testing.assert_array_equal(np.asarray(rec.y)[0][frozen], r0[frozen, 1])
+    np.testing.assert_array_equal(np.asarray(rec.x_max)[0][frozen], r0[frozen, 0])
+    assert (np.asarray(rec.y) > 0).all() and (np.asarray(rec.y_max) > 0).all()
+    assert int(rec.steps[0]) > 0
+
+
+def test_delta0_zero_gives_exactly_no_advance(slope):
+    packing, start, end, rec = _cycle(slope, gx=0.0005, delta0=0.0)
+    np.testing.assert_array_equal(np.asarray(rec.steps), 0)
+    np.testing.assert_array_equal(
+        np.asarray(rec.x)[0], np.asarray(lay.unwrapped(start, packing))[:, 0]
+    )
+
+
+def test_no_downslope_gravity_no_mean_advance(slope):
+    """With g_x = 0 the slope has mirror symmetry x -> -x, so it cannot drift on average.
+
+    The mirrored packing must advance by exactly minus the original's advance
+    (disk by disk, to round-off): any x bias of the wall, the buffer, the
+    breathing or the solver would break this.
+    """
+    packing, state, nb, config = slope
+    mirrored = lay.SlopeState(
+        jnp.stack([jnp.mod(1.0 - state.s[:, 0], 1.0), state.s[:, 1]], axis=1), -state.images
+    )
+    nb_m = lay.allocate(mirrored, packing, config)
+    params = lay.make_params(gx=0.0, delta0=0.12, y0=30.0)
+    adv = []
+    for st, nbx in ((state, nb), (mirrored, nb_m)):
+        _, _, status, rec = lay.run_cycles(st, nbx, packing, params, config, 1)
+        assert int(status) == 0 and int(rec.steps[0]) > 0
+        adv.append(np.asarray(rec.x)[0] - np.asarray(lay.unwrapped(st, packing))[:, 0])
+    assert np.abs(adv[0]).max() > 1e-3  # breathing really moved disks
+    np.testing.assert_allclose(adv[1], -adv[0], atol=1e-7)
+    mobile = ~np.asarray(packing.frozen)
+    assert abs(adv[0][mobile].mean() + adv[1][mobile].mean()) < 1e-7
+
+
+def test_depth_profile():
+    y = jnp.array([0.0, 40.0, 45.0, 70.0, 95.0, 120.0])
+    d = np.asarray(lay.schedules.depth_profile(y, 0.1, 45.0, 95.0))
+    np.testing.assert_allclose(d, [0, 0, 0, 0.05, 0.1, 0.1], atol=1e-15)
+
+
+@pytest.fixture(scope="module")
+def layered_run(tmp_path_factory, layered_kwargs):
+    path = tmp_path_factory.mktemp("lay") / "run.h5"
+    runner.layered(path, **layered_kwargs)
+    return io.read(path)
+
+
+def test_profile_recomputed_from_the_file(layered_run, layered_kwargs):
+    attrs, data = layered_run
+    assert attrs["scene"] == "layered" and attrs["completed_cycles"] == 3
+    for key in ("n", "lx", "gx", "gy", "delta0", "y0", "yb", "cycles", "seed", "force_tol"):
+        assert key in attrs
+    x, y, frozen = data["cycles/x"], data["cycles/y"], data["state/frozen"]
+    assert x.shape == (4, 120) and y.shape == (4, 120)
+    np.testing.assert_array_equal(data["cycles/status"], 0)
+    # Independent recomputation: per cycle after the transient, bin mobile disks by height.
+    t, w = layered_kwargs["transient"], layered_kwargs["bin_width"]
+    centers = data["profile/y"]
+    for b, yc in enumerate(centers):
+        per_cycle = []
+        for c in range(t, 3):
+            sel = (~frozen) & (np.abs(y[c] - yc) < w / 2 + 1e-12)
+            sel &= ~np.isclose(y[c], yc + w / 2)  # right edges belong to the next bin
+            per_cycle.append((x[c + 1] - x[c])[sel].mean())
+        np.testing.assert_allclose(
+            data["profile/du"][b], np.mean(per_cycle), rtol=1e-12, atol=1e-15
+        )
+        np.testing.assert_allclose(
+            data["profile/du_err"][b],
+            np.std(per_cycle, ddof=1) / np.sqrt(len(per_cycle)),
+            rtol=1e-12,
+            atol=1e-15,
+        )
+    assert data["state/radii"].shape == (120,) and data["state/positions"].shape == (120, 2)
+
+
+def test_layered_resumes_identically(tmp_path, monkeypatch, layered_run, layered_kwargs):
+    path = tmp_path / "resumed.h5"
+    calls = {"n": 0}
+    save = runner._save
+
+    def save_then_die(*a, **k):
+        save(*a, **k)
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(runner, "_save", save_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        runner.layered(path, **layered_kwargs)
+    monkeypatch.setattr(runner, "_save", save)
+    runner.layered(path, **layered_kwargs)
+    _, data = io.read(path)
+    np.testing.assert_array_equal(data["cycles/x"], layered_run[1]["cycles/x"])
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(y0=5.0), "y0 must be at least yb"),
+        (dict(gy=0.0), "gy must be"),
+        (dict(gy=-0.01), "gy must be"),
+        (dict(lx=6.0), "lx must be at least"),
+        (dict(y0=500.0), "y0 must be below the free surface"),
+        (dict(yb=200.0, y0=210.0), "yb must be below"),
+        (dict(delta0=0.5), "delta0 must be"),
+        (dict(transient=3), "transient must be"),
+    ],
+)
+def test_bad_layered_parameters(tmp_path, layered_kwargs, kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        runner.layered(tmp_path / "x.h5", **dict(layered_kwargs, **kwargs))
+
+
+def test_rest_angle_cli_prints_ratio(capsys):
+    from jaxcreep.cli import main
+
+    args = ["rest-angle", "--n", "120", "--lx", "14", "--seed", "1", "--step", "0.04"]
+    assert main(args) == 0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last.startswith("gx_over_gy = ")
+    assert 0.0 < float(last.split("=")[1]) < 0.5
+
+
+def test_layered_plot(tmp_path, layered_run, layered_kwargs):
+    from jaxcreep.cli import main
+
+    path = tmp_path / "a.h5"
+    runner.layered(path, **dict(layered_kwargs, cycles=2))
+    png = tmp_path / "a.png"
+    assert main(["plot", str(path), str(path), "--out", str(png)]) == 0
+    assert png.read_bytes()[:4] == b"\x89PNG"
