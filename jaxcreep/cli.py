@@ -213,8 +213,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--flow-distance",
         type=float,
-        default=5.0,
-        help="distance moved in one relaxation that counts as flowing",
+        default=1.0,
+        help="mean distance moved in one relaxation that counts as flowing",
     )
     s.add_argument("--quiet", action="store_true")
     _tolerances(s, stress=False)
@@ -227,7 +227,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--yb", type=float, default=10.0)
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--step", type=float, default=0.005, help="increment of gx/gy")
-    r.add_argument("--flow-distance", type=float, default=5.0)
+    r.add_argument(
+        "--flow-distance",
+        type=float,
+        default=1.0,
+        help="mean distance moved in one relaxation that counts as flowing",
+    )
     _tolerances(r, stress=False)
     r.set_defaults(func=_cmd_rest_angle)
 

@@ -506,9 +506,7 @@ def layered(
         state_data = _layered_state(packing, params, transient, bin_width)
     else:
         packing, state, nb, _ = lay.deposit(seed, n, lx, yb, config, params)
-        state, nb, info, steps, status = lay.relax_state(
-            state, packing, config, params, nb, where="tilting (g_x applied)"
-        )
+        state, nb, info, steps, status = lay.tilt(state, packing, config, params, nb)
         r = lay.unwrapped(state, packing)
         first = lay.CycleRecord(
             r[:, 0],

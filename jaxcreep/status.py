@@ -33,8 +33,8 @@ _ADVICE = {
     ),
     Status.FLOWING: (
         "the system flowed in one relaxation (homogeneous: the strain moved more than "
-        "flow_strain, sigma at or above sigma_c or a packing below jamming; layered: a particle "
-        "moved more than flow_distance, the slope above its rest angle)"
+        "flow_strain, sigma at or above sigma_c or a packing below jamming; layered: the disks "
+        "moved more than flow_distance on average, the slope above its rest angle)"
     ),
     Status.NAN: "a NaN or Inf appeared in positions, forces or shift",
     Status.NEIGHBOR_OVERFLOW: (

@@ -12,7 +12,7 @@ from jaxcreep.scenes import layered as lay
 def _cycle(slope, **values):
     packing, state, nb, config = slope
     params = lay.make_params(**values)
-    state, nb, info, steps, status = lay.relax_state(state, packing, config, params, nb)
+    state, nb, info, steps, status = lay.tilt(state, packing, config, params, nb)
     assert status == 0
     new_state, _, status, rec = lay.run_cycles(state, nb, packing, params, config, 1)
     assert int(status) == 0
@@ -47,7 +47,7 @@ def test_forces_match_numpy_with_wall_and_gravity(slope):
 def test_wall_and_buffer_balance_the_weight(slope):
     packing, state, nb, config = slope
     params = lay.make_params(gx=0.0005, gy=0.01)
-    state, nb, info, steps, status = lay.relax_state(state, packing, config, params, nb)
+    state, nb, info, steps, status = lay.tilt(state, packing, config, params, nb)
     assert status == 0
     r = np.asarray(lay.unwrapped(state, packing))
     frozen = np.asarray(packing.frozen)
@@ -189,7 +189,7 @@ def test_bad_layered_parameters(tmp_path, layered_kwargs, kwargs, message):
 def test_rest_angle_cli_prints_ratio(capsys):
     from jaxcreep.cli import main
 
-    args = ["rest-angle", "--n", "120", "--lx", "14", "--seed", "1", "--step", "0.04"]
+    args = ["rest-angle", "--n", "120", "--lx", "14", "--seed", "1", "--step", "0.02"]
     assert main(args) == 0
     last = capsys.readouterr().out.strip().splitlines()[-1]
     assert last.startswith("gx_over_gy = ")

@@ -86,7 +86,8 @@ class Params(NamedTuple):
       y0: height below which the amplitude is 0.
       force_tol: convergence when max |F_i| over mobile disks < force_tol.
       dt_max: largest FIRE step (at V0 = 1; scaled by V0^-1/2).
-      flow_distance: a relaxation in which a mobile disk moves farther is FLOWING.
+      flow_distance: a relaxation in which the mobile disks move farther than
+        this on average (in x) is FLOWING.
       v0: energy scale V0 of the pairs.
       wall_stiffness: wall energy k_w V0 (R_i - y_i)^2 for y_i < R_i. The default
         k_w = 10 keeps every centre above the wall under the paper's column
@@ -114,7 +115,7 @@ DEFAULTS = dict(
     y0=45.0,
     force_tol=1e-8,
     dt_max=0.4,
-    flow_distance=5.0,
+    flow_distance=1.0,
     v0=1.0,
     wall_stiffness=10.0,
 )
@@ -256,7 +257,10 @@ def _system(packing: Packing, params: Params, radii_now, x_start, config: Layere
     def failure(x, _x0, info, aux):
         s, images = x
         moved = (s[:, 0] - x_start[0][:, 0] + (images - x_start[1])) * packing.lengths[0]
-        flowing = jnp.max(jnp.abs(jnp.where(mobile, moved, 0.0))) > params.flow_distance
+        # Macroscopic flow: the mean, not the largest, displacement of the mobile
+        # disks (a lone surface grain rolling down is not an avalanche).
+        mean_moved = jnp.sum(jnp.where(mobile, jnp.abs(moved), 0.0)) / jnp.sum(mobile)
+        flowing = mean_moved > params.flow_distance
         escaped = jnp.any((s[:, 1] < 0) | (s[:, 1] >= 1))
         bits = jnp.where(info.finite, 0, Status.NAN.value)
         bits |= jnp.where(flowing & info.finite, Status.FLOWING.value, 0)
@@ -489,6 +493,32 @@ def deposit(
     return packing, state, nb, config
 
 
+def tilt(state, packing, config, params: Params, nb=None, step=0.005):
+    """Apply g_x quasistatically: raise g_x / g_y in steps of ``step`` up to params.gx.
+
+    A sudden full g_x would be met by FIRE's inertia and overshoot; raising it
+    the way :func:`rest_angle` does keeps the tilted slope on the quasistatic
+    branch.
+
+    Returns:
+      (state, nb, info, steps, status) after the last stage; a nonzero status
+      (FLOWING: above the rest angle) stops the ramp where it happened.
+    """
+    _checks.in_range("step", step, 0.0, 1.0, lo_open=True)
+    target = float(params.gx) / float(params.gy)
+    ratios = list(np.arange(step, abs(target), step) * np.sign(target)) + [target]
+    total = 0
+    for ratio in ratios:
+        p = params._replace(gx=jnp.asarray(ratio * float(params.gy), params.gx.dtype))
+        state, nb, info, steps, status = relax_state(
+            state, packing, config, p, nb, where=f"tilting at gx/gy={ratio:.4g}"
+        )
+        total += steps
+        if status:
+            break
+    return state, nb, info, total, status
+
+
 class RestAngle(NamedTuple):
     """Result of raising g_x: last stable ratio and the ratios tried."""
 
@@ -511,8 +541,8 @@ def rest_angle(
     """Raise g_x / g_y in steps of ``step`` until no stable configuration exists.
 
     At each ratio FIRE relaxes from the previous equilibrium; the slope is
-    unstable when a mobile disk moves more than ``flow_distance`` or the
-    relaxation does not converge within ``max_steps``.
+    unstable when the mobile disks move more than ``flow_distance`` on average
+    or the relaxation does not converge within ``max_steps``.
 
     Returns:
       :class:`RestAngle`; ``gx_over_gy`` is the last stable ratio.
