@@ -64,9 +64,9 @@ def homogeneous_figure(attrs: dict, data: dict, cycle: int | None = None, scale:
     if done >= 1 and 1 <= c <= done:
         p0, p1 = data["cycles/positions"][c - 1].copy(), data["cycles/positions"][c]
         shift1 = data["cycles/shift"][c]
-        d = nonaffine_displacements(p0, p1, strain[c - 1], strain[c], shift1, (lx, ly)) * scale
+        d = nonaffine_displacements(p0, p1, strain[c - 1], strain[c], shift1, (lx, ly))
         p0[:, 0] %= lx
-        seg = np.stack([p0, p0 + d], axis=1)
+        seg = np.stack([p0, p0 + scale * d], axis=1)
         mag = np.linalg.norm(d, axis=1)
         lc = LineCollection(seg, array=mag, cmap="viridis", linewidths=1.2)
         ax1.add_collection(lc)
