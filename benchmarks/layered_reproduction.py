@@ -3,10 +3,11 @@
 Usage: python benchmarks/layered_reproduction.py [--out-dir layered_runs] [--cycles 20]
 
 1. Rest angle at the paper's size (N = 2000, l_x = 125, g_y = 0.01): paper ~0.09.
-2. Profiles at Delta0 = 0.1, y0 = 45 for g_x = 0.0008, 0.0006, 0.0004 on a
-   narrower strip that keeps the paper's depth (N = 500, l_x = 31.25), and
-   y0 = 90 at g_x = 0.0008. Paper: surface-maximal profiles decaying with
-   depth; arrest at g_x = 0.0004 and for y0 above ~90.
+2. Profiles at Delta0 = 0.1, y0 = 45 for g_x = 0.0008, 0.0006, 0.0004 (the
+   paper's) and 0.0003, 0.0002 on a narrower strip that keeps the paper's
+   depth (N = 500, l_x = 31.25), and y0 = 90 at g_x = 0.0002. A run whose
+   slope flows when g_x is applied is reported as such. Paper: surface-maximal
+   profiles decaying with depth; arrest at g_x = 0.0004 and for y0 above ~90.
 Writes one HDF5 file per run and profiles.png in --out-dir.
 """
 
@@ -22,6 +23,7 @@ import numpy as np  # noqa: E402
 
 from jaxcreep import io, plots, runner  # noqa: E402
 from jaxcreep.scenes import layered as lay  # noqa: E402
+from jaxcreep.status import SimulationError  # noqa: E402
 
 
 def main():
@@ -43,7 +45,14 @@ def main():
             f"in {time.perf_counter() - t0:.0f} s",
             flush=True,
         )
-    runs = [(0.0008, 45.0), (0.0006, 45.0), (0.0004, 45.0), (0.0008, 90.0)]
+    runs = [
+        (0.0008, 45.0),
+        (0.0006, 45.0),
+        (0.0004, 45.0),
+        (0.0003, 45.0),
+        (0.0002, 45.0),
+        (0.0002, 90.0),
+    ]
     files = []
     print(
         f"{'gx':>8} {'y0':>5} {'surface du/cycle':>18} {'s.e.':>8} {'deep du (y<y0)':>15} {'s':>6}"
@@ -51,18 +60,22 @@ def main():
     for gx, y0 in runs:
         path = out / f"layered_gx{gx:g}_y0{y0:g}.h5"
         t0 = time.perf_counter()
-        res = runner.layered(
-            path,
-            n=500,
-            lx=31.25,
-            gx=gx,
-            delta0=0.1,
-            y0=y0,
-            yb=10.0,
-            cycles=a.cycles,
-            transient=a.transient,
-            progress=False,
-        )
+        try:
+            res = runner.layered(
+                path,
+                n=500,
+                lx=31.25,
+                gx=gx,
+                delta0=0.1,
+                y0=y0,
+                yb=10.0,
+                cycles=a.cycles,
+                transient=a.transient,
+                progress=False,
+            )
+        except SimulationError as e:
+            print(f"{gx:>8g} {y0:>5g}  failed: {e} ({time.perf_counter() - t0:.0f} s)", flush=True)
+            continue
         y, du, err = res["profile"]
         top = np.argmax(y)
         deep = du[y < y0].mean()

@@ -213,7 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--flow-distance",
         type=float,
-        default=10.0,
+        default=50.0,
         help="mean distance moved in one relaxation that counts as flowing",
     )
     s.add_argument("--quiet", action="store_true")
@@ -230,7 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--flow-distance",
         type=float,
-        default=10.0,
+        default=50.0,
         help="mean distance moved in one relaxation that counts as flowing",
     )
     _tolerances(r, stress=False)

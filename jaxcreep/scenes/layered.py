@@ -87,10 +87,11 @@ class Params(NamedTuple):
       force_tol: convergence when max |F_i| over mobile disks < force_tol.
       dt_max: largest FIRE step (at V0 = 1; scaled by V0^-1/2).
       flow_distance: a relaxation in which the mobile disks move farther than
-        this on average (in x) is FLOWING. The default, 10 r_min, is far above
+        this on average (in x) is FLOWING. The default, 50 r_min, is far above
         the elastic response of one quasistatic step (a layer 100 high sheared
-        by a g_x step of 5e-5 moves its top by about 1) and far below how far
-        an avalanche runs within max_steps.
+        by a g_x step of 5e-5 moves its top by about 1) and above the finite
+        slides that still arrest (measured: up to about 10 at N = 500,
+        l_x = 31.25); a slope above its rest angle runs past it.
       v0: energy scale V0 of the pairs.
       wall_stiffness: wall energy k_w V0 (R_i - y_i)^2 for y_i < R_i. The default
         k_w = 10 keeps every centre above the wall under the paper's column
@@ -118,7 +119,7 @@ DEFAULTS = dict(
     y0=45.0,
     force_tol=1e-8,
     dt_max=0.4,
-    flow_distance=10.0,
+    flow_distance=50.0,
     v0=1.0,
     wall_stiffness=10.0,
 )
