@@ -204,3 +204,13 @@ def test_layered_plot(tmp_path, layered_run, layered_kwargs):
     png = tmp_path / "a.png"
     assert main(["plot", str(path), str(path), "--out", str(png)]) == 0
     assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_layered_second_parameter_set_compiles_nothing(slope):
+    packing, state, nb, config = slope
+    p1 = lay.make_params(gx=0.0001, delta0=0.05, y0=30.0)
+    p2 = lay.make_params(gx=0.0002, delta0=0.08, y0=25.0, force_tol=1e-9)
+    lay.run_cycles(state, nb, packing, p1, config, 1)[2].block_until_ready()
+    before = lay.run_cycles._cache_size()
+    lay.run_cycles(state, nb, packing, p2, config, 1)[2].block_until_ready()
+    assert lay.run_cycles._cache_size() == before
