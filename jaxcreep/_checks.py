@@ -56,3 +56,11 @@ def choice(name: str, value, options) -> str:
     if value not in options:
         _fail(name, value, f"one of {tuple(options)}")
     return value
+
+
+def with_defaults(defaults: dict, values: dict) -> dict:
+    """``values`` completed by ``defaults``; unknown names raise ValueError listing the allowed."""
+    unknown = set(values) - set(defaults)
+    if unknown:
+        raise ValueError(f"unknown parameter(s) {sorted(unknown)}; allowed: {sorted(defaults)}")
+    return {**defaults, **values}

@@ -184,40 +184,21 @@ def _resume(out, scene, attrs):
 # ----------------------------------------------------------------------------- homogeneous
 
 
-def homogeneous_attrs(
-    n,
-    sigma,
-    delta,
-    cycles,
-    seed,
-    params: hom.Params,
-    config: hom.HomogeneousConfig,
-    packing_fraction,
-    chunk,
-) -> dict:
-    """Every parameter of a homogeneous run, as stored in the file's root attributes."""
-    return dict(
-        scene="homogeneous",
-        solver="fire",
-        n=int(n),
-        sigma=float(sigma),
-        delta=float(delta),
-        cycles=int(cycles),
-        seed=int(seed),
-        force_tol=float(params.force_tol),
-        stress_tol=float(params.stress_tol),
-        dt_max=float(params.dt_max),
-        flow_strain=float(params.flow_strain),
-        v0=float(params.v0),
-        increments=config.increments,
-        max_steps=config.max_steps,
-        direction=config.direction,
-        radius_ratio=config.radius_ratio,
-        skin=config.skin,
-        packing_fraction=float(packing_fraction),
-        chunk=int(chunk),
-        dtype=str(params.sigma.dtype),
-    )
+def run_attrs(scene: str, params, config, **extra) -> dict:
+    """Root attributes of a run file: every traced parameter, every static setting, ``extra``.
+
+    Args:
+      scene: ``"homogeneous"`` or ``"layered"``.
+      params: the scene's Params (traced scalars).
+      config: the scene's static config dataclass.
+      **extra: run arguments that are neither (seed, cycles, chunk, ...).
+    """
+    attrs = dict(scene=scene, solver="fire", dtype=str(jnp.result_type(params[0])))
+    attrs.update({k: float(v) for k, v in params._asdict().items()})
+    for k, v in dataclasses.asdict(config).items():
+        attrs[k] = v if isinstance(v, (bool, int, float, str)) else str(v)
+    attrs.update(extra)
+    return attrs
 
 
 def _homogeneous_state(packing: hom.Packing):
@@ -279,8 +260,14 @@ def homogeneous(
     config = config or hom.HomogeneousConfig(n=n)
     if config.n != n:
         raise ValueError(f"config.n ({config.n}) must equal n ({n})")
-    attrs = homogeneous_attrs(
-        n, sigma, delta, cycles, seed, params, config, packing_fraction, chunk
+    attrs = run_attrs(
+        "homogeneous",
+        params,
+        config,
+        seed=seed,
+        cycles=cycles,
+        chunk=chunk,
+        packing_fraction=float(packing_fraction),
     )
     out = Path(out)
     flow = float(params.flow_strain)
@@ -353,49 +340,6 @@ def homogeneous(
 
 
 # ----------------------------------------------------------------------------- layered
-
-
-def layered_attrs(
-    n,
-    lx,
-    cycles,
-    seed,
-    params: lay.Params,
-    yb,
-    config: lay.LayeredConfig,
-    chunk,
-    transient,
-    bin_width,
-) -> dict:
-    """Every parameter of a layered run, as stored in the file's root attributes."""
-    return dict(
-        scene="layered",
-        solver="fire",
-        n=int(n),
-        lx=float(lx),
-        gx=float(params.gx),
-        gy=float(params.gy),
-        delta0=float(params.delta0),
-        y0=float(params.y0),
-        yb=float(yb),
-        cycles=int(cycles),
-        seed=int(seed),
-        force_tol=float(params.force_tol),
-        dt_max=float(params.dt_max),
-        flow_distance=float(params.flow_distance),
-        v0=float(params.v0),
-        wall_stiffness=float(params.wall_stiffness),
-        increments=config.increments,
-        max_steps=config.max_steps,
-        radius_ratio=config.radius_ratio,
-        max_delta=config.max_delta,
-        skin=config.skin,
-        surface_bins=config.surface_bins,
-        chunk=int(chunk),
-        transient=int(transient),
-        bin_width=float(bin_width),
-        dtype=str(params.gx.dtype),
-    )
 
 
 def _layered_state(packing: lay.Packing, params: lay.Params, transient: int, bin_width: float):
@@ -487,7 +431,18 @@ def layered(
         max_delta=config.max_delta, gx=gx, gy=gy, delta0=delta0, y0=y0, **param_values
     )
     lay.check_geometry(n, lx, yb, y0, config.radius_ratio, config.max_delta, config.skin)
-    attrs = layered_attrs(n, lx, cycles, seed, params, yb, config, chunk, transient, bin_width)
+    attrs = run_attrs(
+        "layered",
+        params,
+        config,
+        lx=float(lx),
+        yb=float(yb),
+        seed=seed,
+        cycles=cycles,
+        chunk=chunk,
+        transient=transient,
+        bin_width=float(bin_width),
+    )
     out = Path(out)
 
     resumed = _resume(out, "layered", attrs)

@@ -111,10 +111,7 @@ def make_params(dtype=jnp.float64, **values) -> Params:
     Raises:
       ValueError: naming the parameter and its allowed range.
     """
-    unknown = set(values) - set(DEFAULTS)
-    if unknown:
-        raise ValueError(f"unknown parameter(s) {sorted(unknown)}; allowed: {sorted(DEFAULTS)}")
-    v = {**DEFAULTS, **values}
+    v = _checks.with_defaults(DEFAULTS, values)
     _checks.finite("sigma", v["sigma"])
     _checks.in_range("delta", v["delta"], -1.0, 1.0, lo_open=True)
     _checks.positive("force_tol", v["force_tol"])

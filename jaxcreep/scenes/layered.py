@@ -131,10 +131,7 @@ def make_params(dtype=jnp.float64, max_delta=0.15, **values) -> Params:
     Raises:
       ValueError: naming the parameter and its allowed range.
     """
-    unknown = set(values) - set(DEFAULTS)
-    if unknown:
-        raise ValueError(f"unknown parameter(s) {sorted(unknown)}; allowed: {sorted(DEFAULTS)}")
-    v = {**DEFAULTS, **values}
+    v = _checks.with_defaults(DEFAULTS, values)
     _checks.finite("gx", v["gx"])
     _checks.positive("gy", v["gy"])
     _checks.in_range("delta0", v["delta0"], 0.0, max_delta)
