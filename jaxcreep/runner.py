@@ -461,7 +461,7 @@ def layered(
         state_data = _layered_state(packing, params, transient, bin_width)
     else:
         packing, state, nb, _ = lay.deposit(seed, n, lx, yb, config, params)
-        state, nb, info, steps, status = lay.tilt(state, packing, config, params, nb)
+        state, nb, info, steps, status, ratio = lay.tilt(state, packing, config, params, nb)
         r = lay.unwrapped(state, packing)
         first = lay.CycleRecord(
             r[:, 0],
@@ -477,7 +477,10 @@ def layered(
         done = 0
         state_data = _layered_state(packing, params, transient, bin_width)
         if status:
-            where = "tilting (g_x applied): the slope is above its rest angle"
+            where = (
+                f"tilting: the slope flowed at gx/gy = {ratio:.4g} on the way to "
+                f"{gx / gy:.4g}, above its rest angle"
+            )
             _save(out, attrs, rows, state_data(state, nb, rows, 0), 0, status, where)
             raise SimulationError(status, where)
         _save(out, attrs, rows, state_data(state, nb, rows, 0), 0)

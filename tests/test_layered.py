@@ -12,7 +12,7 @@ from jaxcreep.scenes import layered as lay
 def _cycle(slope, **values):
     packing, state, nb, config = slope
     params = lay.make_params(**values)
-    state, nb, info, steps, status = lay.tilt(state, packing, config, params, nb)
+    state, nb, info, steps, status, _ = lay.tilt(state, packing, config, params, nb)
     assert status == 0
     new_state, _, status, rec = lay.run_cycles(state, nb, packing, params, config, 1)
     assert int(status) == 0
@@ -47,7 +47,7 @@ def test_forces_match_numpy_with_wall_and_gravity(slope):
 def test_wall_and_buffer_balance_the_weight(slope):
     packing, state, nb, config = slope
     params = lay.make_params(gx=0.0005, gy=0.01)
-    state, nb, info, steps, status = lay.tilt(state, packing, config, params, nb)
+    state, nb, info, steps, status, _ = lay.tilt(state, packing, config, params, nb)
     assert status == 0
     r = np.asarray(lay.unwrapped(state, packing))
     frozen = np.asarray(packing.frozen)

@@ -502,8 +502,8 @@ def tilt(state, packing, config, params: Params, nb=None, step=0.005):
     branch.
 
     Returns:
-      (state, nb, info, steps, status) after the last stage; a nonzero status
-      (FLOWING: above the rest angle) stops the ramp where it happened.
+      (state, nb, info, steps, status, ratio) after the last stage; a nonzero
+      status (FLOWING: above the rest angle) stops the ramp at ``ratio``.
     """
     _checks.in_range("step", step, 0.0, 1.0, lo_open=True)
     target = float(params.gx) / float(params.gy)
@@ -517,7 +517,7 @@ def tilt(state, packing, config, params: Params, nb=None, step=0.005):
         total += steps
         if status:
             break
-    return state, nb, info, total, status
+    return state, nb, info, total, status, ratio
 
 
 class RestAngle(NamedTuple):
