@@ -135,3 +135,59 @@ def fire_relax(system: System, x0, aux0, params: FireParams, max_steps: int, sta
     hit_cap = (status == 0) & ~system.converged(info)
     status = status | jnp.where(hit_cap, Status.NOT_CONVERGED.value, 0).astype(jnp.int32)
     return Relaxed(x, aux, info, steps, status)
+
+
+#: Status bit meaning "do nothing" (a cycle past a chunk's active length); never reported.
+SKIP = 1 << 30
+
+
+class Stages(NamedTuple):
+    """Outcome of one cycle of quasistatic stages.
+
+    Attributes:
+      state, aux: after the last stage.
+      status: OR of the stages' status bits.
+      steps: FIRE steps summed over the stages.
+      failed_stage: first stage with a nonzero status, or -1.
+      per_stage: what ``relax_stage`` reported for each stage (leading axis).
+    """
+
+    state: Any
+    aux: Any
+    status: jax.Array
+    steps: jax.Array
+    failed_stage: jax.Array
+    per_stage: Any
+
+
+def run_stages(relax_stage: Callable, state, aux, stages, status, active) -> Stages:
+    """Relax through the stages of one cycle (a ``lax.scan``), tracking failures.
+
+    Args:
+      relax_stage: ``(state, aux, stage, status_in) -> (state, aux, report,
+        steps, status)``; a nonzero ``status_in`` must skip the work.
+      state, aux: at the start of the cycle.
+      stages: per-stage schedule values, leading axis = stages.
+      status: incoming status (nonzero: the protocol already failed).
+      active: whether this cycle runs at all (False: a padding cycle of a
+        chunk, skipped with the internal SKIP bit).
+
+    Returns:
+      :class:`Stages`.
+    """
+    skip = jnp.where(active, 0, SKIP).astype(jnp.int32)
+
+    def body(c, k_stage):
+        state, aux, status, steps, failed_at = c
+        k, stage = k_stage
+        state, aux, report, n_steps, new_status = relax_stage(state, aux, stage, status | skip)
+        new_status = new_status & ~SKIP
+        failed_at = jnp.where((failed_at < 0) & (new_status != 0) & (status == 0), k, failed_at)
+        return (state, aux, new_status, steps + n_steps, failed_at), report
+
+    n = jax.tree.leaves(stages)[0].shape[0]
+    init = (state, aux, status, jnp.zeros((), jnp.int32), jnp.full((), -1, jnp.int32))
+    (state, aux, status, steps, failed_at), per_stage = jax.lax.scan(
+        body, init, (jnp.arange(n, dtype=jnp.int32), stages)
+    )
+    return Stages(state, aux, status, steps, failed_at, per_stage)

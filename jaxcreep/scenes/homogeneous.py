@@ -264,38 +264,24 @@ relax_jit = jax.jit(relax_at, static_argnames=("config",))
 def _cycle(carry, index, packing: Packing, params: Params, config: HomogeneousConfig, active):
     state, nb, status = carry
     scales = schedules.breathing_scales(params.delta, config.increments)
-    # Cycles past ``active`` are skipped (a chunk shorter than its compiled length).
-    skip = jnp.where(index < active, 0, _SKIP).astype(jnp.int32)
 
-    def increment(c, k_scale):
-        state, nb, status, steps, failed_at = c
-        k, scale = k_scale
-        state, nb, info, n_steps, new_status = relax_at(
-            state, nb, packing, params, scale, config, status | skip
-        )
-        new_status = new_status & ~_SKIP
-        failed_at = jnp.where((failed_at < 0) & (new_status != 0) & (status == 0), k, failed_at)
-        return (state, nb, new_status, steps + n_steps, failed_at), info
+    def stage(state, nb, scale, status_in):
+        return relax_at(state, nb, packing, params, scale, config, status_in)
 
-    init = (state, nb, status, jnp.zeros((), jnp.int32), jnp.full((), -1, jnp.int32))
-    ks = jnp.arange(scales.shape[0], dtype=jnp.int32)
-    (state, nb, status, steps, failed_at), infos = jax.lax.scan(increment, init, (ks, scales))
+    out = relax.run_stages(stage, state, nb, scales, status, index < active)
+    state = out.state
     box = boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2, state.s.dtype))
     record = CycleRecord(
         strain=boxes.strain(state.shift, state.wraps, packing.lengths),
-        stress=infos.sigma_m[-1],
-        energy=infos.energy[-1],
-        status=status,
-        steps=steps,
-        failed_increment=failed_at,
+        stress=out.per_stage.sigma_m[-1],
+        energy=out.per_stage.energy[-1],
+        status=out.status,
+        steps=out.steps,
+        failed_increment=out.failed_stage,
         positions=boxes.cartesian(state.s, box),
         shift=state.shift,
     )
-    return (state, nb, status), record
-
-
-# Internal bit: "do nothing", never reported.
-_SKIP = 1 << 30
+    return (state, out.aux, out.status), record
 
 
 def rebuild(state: ShearState, nb: Neighbors, packing: Packing) -> Neighbors:

@@ -298,9 +298,6 @@ def relax_at(
 
 relax_jit = jax.jit(relax_at, static_argnames=("config",))
 
-# Internal bit: "do nothing", never reported.
-_SKIP = 1 << 30
-
 
 def amplitudes(state: SlopeState, packing: Packing, params: Params, config: LayeredConfig):
     """Per-disk breathing amplitude Delta(y_i) for the coming cycle (0 for frozen disks)."""
@@ -314,27 +311,21 @@ def _cycle(carry, index, packing, params, config, active):
     state, nb, status = carry
     delta_i, h = amplitudes(state, packing, params, config)
     phases = schedules.breathing_phases(config.increments, state.s.dtype)
-    skip = jnp.where(index < active, 0, _SKIP).astype(jnp.int32)
 
-    def increment(c, k_phase):
-        state, nb, status, steps, failed_at, r_max = c
-        k, phase = k_phase
+    def stage(state, nb, phase, status_in):
         radii_now = packing.radii * (1.0 + delta_i * phase)
-        state, nb, info, n_steps, new_status = relax_at(
-            state, nb, packing, params, radii_now, config, status | skip
+        state, nb, info, steps, status = relax_at(
+            state, nb, packing, params, radii_now, config, status_in
         )
-        new_status = new_status & ~_SKIP
-        failed_at = jnp.where((failed_at < 0) & (new_status != 0) & (status == 0), k, failed_at)
-        r_max = jnp.where(k == config.increments - 1, unwrapped(state, packing), r_max)
-        return (state, nb, new_status, steps + n_steps, failed_at, r_max), None
+        return state, nb, unwrapped(state, packing), steps, status
 
-    r0 = unwrapped(state, packing)
-    init = (state, nb, status, jnp.zeros((), jnp.int32), jnp.full((), -1, jnp.int32), r0)
-    ks = jnp.arange(phases.shape[0], dtype=jnp.int32)
-    (state, nb, status, steps, failed_at, r_max), _ = jax.lax.scan(increment, init, (ks, phases))
-    r = unwrapped(state, packing)
-    record = CycleRecord(r[:, 0], r[:, 1], r_max[:, 0], r_max[:, 1], h, status, steps, failed_at)
-    return (state, nb, status), record
+    out = relax.run_stages(stage, state, nb, phases, status, index < active)
+    r = unwrapped(out.state, packing)
+    r_max = out.per_stage[config.increments - 1]  # lambda = 1
+    record = CycleRecord(
+        r[:, 0], r[:, 1], r_max[:, 0], r_max[:, 1], h, out.status, out.steps, out.failed_stage
+    )
+    return (out.state, out.aux, out.status), record
 
 
 @functools.partial(jax.jit, static_argnames=("config", "cycles"))
