@@ -22,7 +22,7 @@ import numpy as np
 from jax_md import energy, partition, smap, space
 
 from . import boxes
-from .status import Status
+from .status import RECOVERABLE, SimulationError, Status
 
 #: Mean of R^2 for R uniform in [1, 2]: (2^3 - 1) / 3.
 MEAN_R2 = 7.0 / 3.0
@@ -242,6 +242,41 @@ def refresh(s, nb: Neighbors, box, r_int, cutoff) -> Neighbors:
     rebuild = needs_rebuild(s, nb.nbrs.reference_position, box, nb.box_ref, r_int, cutoff)
     nbrs = jax.lax.cond(rebuild, lambda n: n.update(s, box=box), lambda n: n, nb.nbrs)
     return Neighbors(nbrs, jnp.where(rebuild, box, nb.box_ref))
+
+
+def rebuild(s, nb: Neighbors, box) -> Neighbors:
+    """Rebuild the list unconditionally at (s, box) (inside jit).
+
+    Scenes call this at the start of every compiled chunk, so the list then
+    depends only on the state and the list's static layout and a run resumed
+    from a checkpoint repeats the uninterrupted one bit for bit.
+    """
+    return Neighbors(nb.nbrs.update(s, box=box), box)
+
+
+def with_reallocation(run, grow, nb, where: str, tries: int = 8):
+    """Host loop: run, and on neighbor overflow reallocate with ``grow`` and run again.
+
+    Args:
+      run: ``nb -> (status, result)``, a compiled call from the same start state.
+      grow: ``nb -> nb`` with more capacity.
+      nb: the neighbors to try first.
+      where: prefix of the error message.
+      tries: how many runs before giving up.
+
+    Returns:
+      (status, result, nb): the first run without a recoverable overflow.
+
+    Raises:
+      SimulationError: if every try overflowed.
+    """
+    for _ in range(tries):
+        status, result = run(nb)
+        status = int(status)
+        if not status & RECOVERABLE:
+            return status, result, nb
+        nb = grow(nb)
+    raise SimulationError(status, f"{where}: neighbor list kept overflowing")
 
 
 def neighbor_status(nbrs) -> jax.Array:

@@ -58,6 +58,12 @@ class FireParams(NamedTuple):
     dt_max: Any
 
 
+def fire_params(dt_max, v0) -> FireParams:
+    """FIRE steps for contact stiffness ~V0: dt_max V0^-1/2, starting at a quarter of it."""
+    dt = dt_max / jnp.sqrt(v0)
+    return FireParams(0.25 * dt, dt)
+
+
 class Relaxed(NamedTuple):
     """Outcome of one relaxation: final coordinates, neighbors, info, cost, status."""
 

@@ -18,7 +18,7 @@ import numpy as np
 from . import _checks, boxes, disks, io, schedules
 from .scenes import homogeneous as hom
 from .scenes import layered as lay
-from .status import RECOVERABLE, SimulationError, Status, first_failure
+from .status import SimulationError, Status, first_failure
 
 
 def _restore_layout(nb: disks.Neighbors, max_occupancy: int, cell_capacity) -> disks.Neighbors:
@@ -133,14 +133,17 @@ def _drive(
     try:
         while done < cycles:
             active = min(chunk, cycles - done)
-            for _ in range(8):
-                new_state, new_nb, status, recs = run_chunk(state, nb, active)
-                if int(status) & RECOVERABLE:
-                    nb = grow(nb, state)
-                    continue
-                break
-            else:
-                raise SimulationError(int(status), "neighbor list kept overflowing")
+
+            def run(nb, state=state, active=active):
+                out = run_chunk(state, nb, active)
+                return out[2], out
+
+            status, (new_state, new_nb, _, recs), nb = disks.with_reallocation(
+                run,
+                lambda nb, state=state: grow(nb, state),
+                nb,
+                f"cycles {done + 1}-{done + active}",
+            )
             codes = np.asarray(recs.status)[:active]
             bad = first_failure(codes)
             last = active if bad is None else bad + 1

@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcreep import runner
+from jaxcreep import disks, runner
 from jaxcreep.scenes import homogeneous as hom
 from jaxcreep.status import SimulationError, Status
 
@@ -62,3 +62,29 @@ def test_below_jamming_cannot_hold_stress(tmp_path):
 def test_too_few_disks_for_the_box_is_refused():
     with pytest.raises(ValueError, match="n must be large enough"):
         hom.random_packing(0, 16, radius_ratio=2.0)
+
+
+def test_neighbor_overflow_is_reallocated_and_rerun_identically(small):
+    """A list far too small overflows inside the compiled chunk; the host grows it and
+    reruns the chunk, and the result equals a run that never overflowed."""
+    from jaxcreep.runner import _restore_layout
+
+    packing, state, nb, config = small
+    params = hom.make_params(sigma=0.003, delta=0.08)
+    tiny = _restore_layout(nb, 16, nb.nbrs.cell_list_capacity)
+    calls = []
+
+    def grow(n):
+        calls.append(n.nbrs.max_occupancy)
+        return hom.grow(n, state, packing, config, params)
+
+    def run(n):
+        out = hom.run_cycles(state, n, packing, params, config, 1)
+        return out[2], out
+
+    status, out, used = disks.with_reallocation(run, grow, tiny, "test")
+    assert calls == [16] and used.nbrs.max_occupancy > 16 and status == 0
+    _, _, status_ok, rec_ok = hom.run_cycles(state, nb, packing, params, config, 1)
+    assert int(status_ok) == 0
+    np.testing.assert_array_equal(np.asarray(out[3].strain), np.asarray(rec_ok.strain))
+    np.testing.assert_array_equal(np.asarray(out[3].positions), np.asarray(rec_ok.positions))

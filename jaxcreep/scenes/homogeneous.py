@@ -23,7 +23,7 @@ import numpy as np
 from jax_md import partition
 
 from .. import _checks, boxes, disks, relax, schedules
-from ..status import RECOVERABLE, SimulationError, Status
+from ..status import SimulationError, Status
 
 #: Largest breathing amplitude the neighbor cell list is always allocated for.
 DELTA_ALLOCATION = 0.15
@@ -245,8 +245,7 @@ def relax_at(
     """
     stretch = boxes.deformation(scale, config.direction)
     system = _system(packing, params, stretch, state.shift, config)
-    dt_scale = 1.0 / jnp.sqrt(params.v0)
-    fire = relax.FireParams(0.25 * params.dt_max * dt_scale, params.dt_max * dt_scale)
+    fire = relax.fire_params(params.dt_max, params.v0)
     out = relax.fire_relax(system, (state.s, state.shift), nb, fire, config.max_steps, status0)
     s, shift, wraps, k = boxes.remap(out.x[0], out.x[1], state.wraps, packing.lengths)
     # Remapping relabels fractional coordinates but keeps every pair: the list
@@ -284,17 +283,6 @@ def _cycle(carry, index, packing: Packing, params: Params, config: HomogeneousCo
     return (state, out.aux, out.status), record
 
 
-def rebuild(state: ShearState, nb: Neighbors, packing: Packing) -> Neighbors:
-    """Rebuild the neighbor list on the square box (inside jit).
-
-    Every chunk starts from a list that depends only on the state and the
-    list's static layout, so a run resumed from a checkpoint repeats the
-    uninterrupted one bit for bit.
-    """
-    box = boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2, state.s.dtype))
-    return Neighbors(nb.nbrs.update(state.s, box=box), box)
-
-
 @functools.partial(jax.jit, static_argnames=("config", "cycles"))
 def run_cycles(
     state: ShearState,
@@ -321,7 +309,8 @@ def run_cycles(
       leading axis ``cycles`` (rows past ``active`` are meaningless).
     """
     active = cycles if active is None else active
-    nb = rebuild(state, nb, packing)
+    box = boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2, state.s.dtype))
+    nb = disks.rebuild(state.s, nb, box)
     body = functools.partial(_cycle, packing=packing, params=params, config=config, active=active)
     (state, nb, status), records = jax.lax.scan(
         body, (state, nb, jnp.asarray(status, jnp.int32)), jnp.arange(cycles)
@@ -421,18 +410,17 @@ def relax_state(state, packing, config, params, nb=None, scale=1.0, where="relax
     if nb is None:
         nb = allocate(state, packing, config, float(params.delta), float(params.flow_strain))
     scale = jnp.asarray(scale, packing.lengths.dtype)
-    for _ in range(8):
-        new_state, new_nb, info, steps, status = relax_jit(
-            state, nb, packing, params, scale, config
-        )
-        status = int(status)
-        if status & RECOVERABLE:
-            nb = grow(nb, state, packing, config, params)
-            continue
-        if status & Status.NAN:
-            raise SimulationError(status, where)
-        return new_state, new_nb, info, int(steps), status
-    raise SimulationError(status, f"{where}: neighbor list kept overflowing")
+
+    def run(nb):
+        out = relax_jit(state, nb, packing, params, scale, config)
+        return out[4], out
+
+    status, (new_state, new_nb, info, steps, _), _ = disks.with_reallocation(
+        run, lambda nb: grow(nb, state, packing, config, params), nb, where
+    )
+    if status & Status.NAN:
+        raise SimulationError(status, where)
+    return new_state, new_nb, info, int(steps), status
 
 
 def prepare(

@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import _checks, disks, relax, schedules
-from ..status import RECOVERABLE, SimulationError, Status
+from ..status import SimulationError, Status
 
 #: Nominal packing fraction of a settled layer (used only to size boxes and validate).
 SETTLED_PACKING_FRACTION = 0.84
@@ -290,8 +290,7 @@ def relax_at(
     """
     x0 = (state.s, state.images)
     system = _system(packing, params, radii_now, x0, config)
-    dt_scale = 1.0 / jnp.sqrt(params.v0)
-    fire = relax.FireParams(0.25 * params.dt_max * dt_scale, params.dt_max * dt_scale)
+    fire = relax.fire_params(params.dt_max, params.v0)
     out = relax.fire_relax(system, x0, nb, fire, config.max_steps, status0)
     return SlopeState(*out.x), out.aux, out.info, out.steps, out.status
 
@@ -353,7 +352,7 @@ def run_cycles(
     """
     active = cycles if active is None else active
     box = box_of(packing)
-    nb = disks.Neighbors(nb.nbrs.update(state.s, box=box), box)
+    nb = disks.rebuild(state.s, nb, box)
     body = functools.partial(_cycle, packing=packing, params=params, config=config, active=active)
     (state, nb, status), records = jax.lax.scan(
         body, (state, nb, jnp.asarray(status, jnp.int32)), jnp.arange(cycles)
@@ -426,18 +425,17 @@ def relax_state(state, packing, config, params, nb=None, radii_now=None, where="
     """
     nb = nb if nb is not None else allocate(state, packing, config)
     radii_now = packing.radii if radii_now is None else radii_now
-    for _ in range(8):
-        new_state, new_nb, info, steps, status = relax_jit(
-            state, nb, packing, params, radii_now, config
-        )
-        status = int(status)
-        if status & RECOVERABLE:
-            nb = grow(nb, state, packing, config)
-            continue
-        if status & (Status.NAN | Status.ESCAPED):
-            raise SimulationError(status, where)
-        return new_state, new_nb, info, int(steps), status
-    raise SimulationError(status, f"{where}: neighbor list kept overflowing")
+
+    def run(nb):
+        out = relax_jit(state, nb, packing, params, radii_now, config)
+        return out[4], out
+
+    status, (new_state, new_nb, info, steps, _), _ = disks.with_reallocation(
+        run, lambda nb: grow(nb, state, packing, config), nb, where
+    )
+    if status & (Status.NAN | Status.ESCAPED):
+        raise SimulationError(status, where)
+    return new_state, new_nb, info, int(steps), status
 
 
 def deposit(
