@@ -77,13 +77,13 @@ def _plain(v):
 
 
 def _same(a, b) -> bool:
+    """Exact equality of two attribute values; floats compare exactly, NaN equals NaN."""
     if isinstance(a, float) or isinstance(b, float):
         try:
-            return math.isclose(float(a), float(b), rel_tol=0, abs_tol=0) or (
-                math.isnan(float(a)) and math.isnan(float(b))
-            )
+            a, b = float(a), float(b)
         except (TypeError, ValueError):
             return False
+        return a == b or (math.isnan(a) and math.isnan(b))
     return a == b
 
 
