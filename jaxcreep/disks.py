@@ -237,10 +237,26 @@ class Neighbors(NamedTuple):
     box_ref: jax.Array
 
 
-def refresh(s, nb: Neighbors, box, r_int, cutoff) -> Neighbors:
-    """Rebuild the list (inside jit) when :func:`needs_rebuild` says it may miss a pair."""
+def refresh(s, nb: Neighbors, box, r_int, cutoff, batch_axis: str | None = None) -> Neighbors:
+    """Rebuild the list (inside jit) when :func:`needs_rebuild` says it may miss a pair.
+
+    Under ``jax.vmap`` a ``lax.cond`` on a per-replica predicate becomes a
+    select that rebuilds every replica at every call. With ``batch_axis`` (the
+    vmapped axis name) the branch is taken when any replica needs it (one
+    collective ``pmax``), and only the replicas that need a rebuild take the
+    new list, so each replica's trajectory is the one it has alone.
+    """
     rebuild = needs_rebuild(s, nb.nbrs.reference_position, box, nb.box_ref, r_int, cutoff)
-    nbrs = jax.lax.cond(rebuild, lambda n: n.update(s, box=box), lambda n: n, nb.nbrs)
+    if batch_axis is None:
+        nbrs = jax.lax.cond(rebuild, lambda n: n.update(s, box=box), lambda n: n, nb.nbrs)
+    else:
+        anyone = jax.lax.pmax(rebuild.astype(jnp.int32), batch_axis) > 0
+
+        def mine(n):
+            new = n.update(s, box=box)
+            return jax.tree.map(lambda a, b: jnp.where(rebuild, a, b), new, n)
+
+        nbrs = jax.lax.cond(anyone, mine, lambda n: n, nb.nbrs)
     return Neighbors(nbrs, jnp.where(rebuild, box, nb.box_ref))
 
 
@@ -252,6 +268,26 @@ def rebuild(s, nb: Neighbors, box) -> Neighbors:
     from a checkpoint repeats the uninterrupted one bit for bit.
     """
     return Neighbors(nb.nbrs.update(s, box=box), box)
+
+
+def with_layout(nb: Neighbors, max_occupancy: int, cell_capacity) -> Neighbors:
+    """The same list with another static layout (pair capacity, cell capacity).
+
+    The list must be rebuilt (:func:`rebuild`) before use: extra pair slots are
+    empty, and a smaller capacity truncates.
+    """
+    nbrs = nb.nbrs
+    if nbrs.max_occupancy == max_occupancy and nbrs.cell_list_capacity == cell_capacity:
+        return nb
+    idx = nbrs.idx
+    n = nbrs.reference_position.shape[0]
+    pad = max_occupancy - idx.shape[-1]
+    idx = jnp.pad(idx, [(0, 0)] * (idx.ndim - 1) + [(0, max(pad, 0))], constant_values=n)
+    idx = idx[..., :max_occupancy]
+    nbrs = dataclasses.replace(
+        nbrs, idx=idx, max_occupancy=max_occupancy, cell_list_capacity=cell_capacity
+    )
+    return Neighbors(nbrs, nb.box_ref)
 
 
 def with_reallocation(run, grow, nb, where: str, tries: int = 8):

@@ -21,22 +21,6 @@ from .scenes import layered as lay
 from .status import SimulationError, Status, first_failure
 
 
-def _restore_layout(nb: disks.Neighbors, max_occupancy: int, cell_capacity) -> disks.Neighbors:
-    """Give a freshly allocated list the static layout of a checkpointed run."""
-    nbrs = nb.nbrs
-    if nbrs.max_occupancy == max_occupancy and nbrs.cell_list_capacity == cell_capacity:
-        return nb
-    idx = nbrs.idx
-    n = nbrs.reference_position.shape[0]
-    pad = max_occupancy - idx.shape[-1]
-    idx = jnp.pad(idx, [(0, 0)] * (idx.ndim - 1) + [(0, max(pad, 0))], constant_values=n)
-    idx = idx[..., :max_occupancy]
-    nbrs = dataclasses.replace(
-        nbrs, idx=idx, max_occupancy=max_occupancy, cell_list_capacity=cell_capacity
-    )
-    return disks.Neighbors(nbrs, nb.box_ref)
-
-
 def _layout(nb: disks.Neighbors) -> dict:
     cap = nb.nbrs.cell_list_capacity
     return {
@@ -47,7 +31,7 @@ def _layout(nb: disks.Neighbors) -> dict:
 
 def _restored(nb: disks.Neighbors, data: dict) -> disks.Neighbors:
     cell = int(data["neighbors/cell_capacity"])
-    return _restore_layout(nb, int(data["neighbors/max_occupancy"]), None if cell < 0 else cell)
+    return disks.with_layout(nb, int(data["neighbors/max_occupancy"]), None if cell < 0 else cell)
 
 
 class _Rows:

@@ -43,6 +43,8 @@ class HomogeneousConfig:
       skin: neighbor-list skin, r_min units.
       capacity_multiplier: neighbor-list headroom at allocation.
       neighbor_format: jax-md neighbor-list format.
+      batch_axis: name of the ``vmap`` axis when the program runs a batch of
+        replicas (:mod:`jaxcreep.sweep`); None for a single run.
     """
 
     n: int
@@ -53,6 +55,7 @@ class HomogeneousConfig:
     skin: float = 1.0
     capacity_multiplier: float = 1.5
     neighbor_format: partition.NeighborListFormat = partition.OrderedSparse
+    batch_axis: str | None = None
 
     def __post_init__(self):
         _checks.integer("n", self.n, lo=2)
@@ -204,7 +207,9 @@ def _system(packing: Packing, params: Params, stretch, shift0, config: Homogeneo
         return (s - jnp.floor(s), shift + dx[1])
 
     def refresh(x, aux):
-        return disks.refresh(x[0], aux, box_of(x), config.interaction_range, config.cutoff)
+        return disks.refresh(
+            x[0], aux, box_of(x), config.interaction_range, config.cutoff, config.batch_axis
+        )
 
     def converged(info):
         return (info.max_force < params.force_tol) & (

@@ -1,0 +1,474 @@
+"""Sweeps: every (sigma, Delta, seed) point of a grid as one vmapped, sharded batch.
+
+A sweep is the homogeneous protocol run for P points at once. Parameters are
+traced, so one compiled program serves every grid of the same shape (P, N and
+the static config); the batch axis is sharded over all JAX devices with
+``jax.sharding`` (and over processes started with ``jax.distributed``), so the
+same call runs on one CPU, on a multi-GPU machine or on a cluster.
+
+Each point carries its own status: a point that flows or fails stops (its
+state is kept) and the others go on. All points share one neighbor-list
+layout; an overflow anywhere grows it and reruns the chunk for all, which
+changes nothing but the capacity (each chunk starts from a fresh build).
+
+Within a batch a neighbor rebuild is computed whenever any replica needs one
+and taken only by those that do (:func:`jaxcreep.disks.refresh`), so a point's
+trajectory does not depend on the other points beyond round-off of vectorised
+reductions.
+
+Shapes: P points, K seeds, N disks, C cycles.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import itertools
+import time
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import NamedSharding
+from jax.sharding import PartitionSpec as P
+
+from . import _checks, boxes, disks, io, runner
+from .scenes import homogeneous as hom
+from .status import RECOVERABLE, SimulationError, Status
+
+#: Name of the vmapped (and sharded) batch axis.
+AXIS = "points"
+
+
+class Grid(NamedTuple):
+    """The points of a sweep, one entry each (shape (P,)); seed-major, then Delta, then sigma."""
+
+    sigma: np.ndarray
+    delta: np.ndarray
+    seed: np.ndarray
+
+
+def make_grid(sigmas, deltas, seeds) -> Grid:
+    """Cartesian product of the stresses, amplitudes and seeds.
+
+    Raises:
+      ValueError: for an empty list, a non-finite sigma, Delta outside (-1, 1)
+        or a negative seed.
+    """
+    sigmas = [_checks.finite("sigma", s) for s in sigmas]
+    deltas = [_checks.in_range("delta", d, -1.0, 1.0, lo_open=True) for d in deltas]
+    seeds = [_checks.integer("seed", k, lo=0) for k in seeds]
+    for name, values in (("sigma", sigmas), ("delta", deltas), ("seeds", seeds)):
+        if not values:
+            raise ValueError(f"{name} must hold at least one value")
+    pts = list(itertools.product(seeds, deltas, sigmas))
+    return Grid(
+        np.array([p[2] for p in pts], np.float64),
+        np.array([p[1] for p in pts], np.float64),
+        np.array([p[0] for p in pts], np.int64),
+    )
+
+
+def parse_values(text: str, name: str) -> list[float]:
+    """Values from ``"a,b,c"`` or ``"start:stop:count"`` (inclusive, like ``np.linspace``).
+
+    Raises:
+      ValueError: naming ``name`` and the two accepted forms.
+    """
+    form = f"{name} must be comma-separated numbers or start:stop:count; got {text!r}"
+    try:
+        if ":" in text:
+            start, stop, count = text.split(":")
+            count = _checks.integer(f"{name} count", float(count), lo=1)
+            return [float(v) for v in np.linspace(float(start), float(stop), count)]
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError as e:
+        raise ValueError(f"{form} ({e})") from None
+
+
+def _stack(trees):
+    return jax.tree.map(lambda *a: jnp.stack(a), *trees)
+
+
+def _take(tree, i):
+    return jax.tree.map(lambda a: a[i], tree)
+
+
+# ----------------------------------------------------------------------------- compiled
+
+
+def batch_config(config: hom.HomogeneousConfig) -> hom.HomogeneousConfig:
+    """The static config of the batched program (rebuilds decided across the batch)."""
+    return dataclasses.replace(config, batch_axis=AXIS)
+
+
+@functools.partial(jax.jit, static_argnames=("config",))
+def relax_batch(state, nb, packing, params, config):
+    """Relax every point at its sigma in the square box (vmapped :func:`relax_at`).
+
+    Args:
+      state, nb, packing, params: batched (leading axis P); nb with any content
+        of the shared layout (rebuilt here).
+      config: :func:`batch_config` of the scene's config.
+
+    Returns:
+      (state, nb, info, steps, status), each with leading axis P.
+    """
+
+    def one(st, nb, pk, pr):
+        box = boxes.box_matrix(pk.lengths, st.shift, jnp.ones(2, st.s.dtype))
+        nb = disks.rebuild(st.s, nb, box)
+        return hom.relax_at(st, nb, pk, pr, jnp.ones((), st.s.dtype), config)
+
+    return jax.vmap(one, axis_name=AXIS)(state, nb, packing, params)
+
+
+@functools.partial(jax.jit, static_argnames=("config", "cycles"))
+def run_batch(state, nb, packing, params, status, config, cycles: int, active):
+    """``cycles`` breathing cycles of every point (vmapped :func:`run_cycles`).
+
+    Args:
+      state, nb, packing, params: batched (leading axis P).
+      status: incoming status per point, shape (P,); a nonzero entry skips it.
+      config: :func:`batch_config` of the scene's config.
+      cycles: compiled cycles per chunk (static).
+      active: traced number of cycles actually run.
+
+    Returns:
+      (state, nb, status, records) with records of shape (P, cycles, ...).
+    """
+
+    def one(st, nb, pk, pr, code):
+        return hom.run_cycles(st, nb, pk, pr, config, cycles, active, code)
+
+    return jax.vmap(one, axis_name=AXIS)(state, nb, packing, params, status)
+
+
+# ----------------------------------------------------------------------------- host side
+
+
+def _mesh():
+    # Auto axes: the partitioner propagates the batch sharding through the program.
+    return jax.make_mesh((jax.device_count(),), (AXIS,), axis_types=(jax.sharding.AxisType.Auto,))
+
+
+def _shard(tree, mesh):
+    """Place host arrays (leading axis P, divisible by the device count) on the mesh."""
+    sharding = NamedSharding(mesh, P(AXIS))
+
+    def put(a):
+        a = np.asarray(a)
+        return jax.make_array_from_callback(a.shape, sharding, lambda index: a[index])
+
+    return jax.tree.map(put, tree)
+
+
+def _host(tree):
+    """Every process's full copy of (possibly multi-process) global arrays, as numpy."""
+    if jax.process_count() == 1:
+        return jax.tree.map(np.asarray, tree)
+    from jax.experimental import multihost_utils
+
+    return multihost_utils.process_allgather(tree, tiled=True)
+
+
+def _shared_layout(nbs) -> tuple[int, int | None]:
+    """Largest pair and cell capacity over a list of :class:`Neighbors`."""
+    occ = max(nb.nbrs.max_occupancy for nb in nbs)
+    caps = [nb.nbrs.cell_list_capacity for nb in nbs]
+    return occ, None if caps[0] is None else max(caps)
+
+
+def _grow_layout(layout) -> tuple[int, int | None]:
+    occ, cap = layout
+    return int(occ * 1.25) + 8, None if cap is None else cap + max(2, cap // 4)
+
+
+class _Batch(NamedTuple):
+    """Host-side batch: states, packings, params (leading axis P_pad), shared neighbors."""
+
+    state: hom.ShearState
+    packing: hom.Packing
+    params: hom.Params
+    template: disks.Neighbors
+    layout: tuple
+
+
+def _broadcast_nb(template: disks.Neighbors, layout, count: int) -> disks.Neighbors:
+    nb = disks.with_layout(template, *layout)
+    return jax.tree.map(lambda a: jnp.broadcast_to(a, (count, *a.shape)), nb)
+
+
+def _summary(strain, status, done: int, transient: int):
+    """Mean strain increase per cycle after ``transient`` cycles, its standard error.
+
+    Points with a nonzero status, or with fewer than two cycles after the
+    transient, get NaN (a flowing point has no creep rate).
+    """
+    deps = np.diff(strain[:, : done + 1], axis=1)[:, transient:]
+    n = deps.shape[1]
+    mean = np.full(strain.shape[0], np.nan)
+    err = np.full(strain.shape[0], np.nan)
+    if n >= 1:
+        ok = status == 0
+        mean[ok] = deps[ok].mean(axis=1)
+        if n >= 2:
+            err[ok] = deps[ok].std(axis=1, ddof=1) / np.sqrt(n)
+    return mean, err
+
+
+def run(
+    out,
+    n=500,
+    sigma=(0.004, 0.006),
+    delta=(0.06,),
+    seeds=1,
+    cycles=10,
+    chunk=5,
+    transient=2,
+    packing_fraction=disks.PAPER_PACKING_FRACTION,
+    critical=False,
+    config=None,
+    progress=True,
+    **param_values,
+) -> dict:
+    """Run (or resume) a sweep of the homogeneous protocol into one HDF5 file.
+
+    Every (sigma, Delta, seed) point is prepared from its seed's stress-free
+    packing, relaxed at its sigma, and cycled; the file is rewritten
+    atomically after the preparation and after every chunk of ``chunk``
+    cycles, and the same call resumes from the last checkpoint. Only process 0
+    writes (all processes read, so the file must be on a shared filesystem).
+
+    Args:
+      out: HDF5 path.
+      n: disks per point.
+      sigma, delta: lists of stresses and amplitudes (every combination).
+      seeds: number of seeds (0 .. seeds - 1) or a list of seeds.
+      cycles, chunk: breathing cycles, and cycles per checkpoint.
+      transient: cycles left out of ``grid/deps``.
+      packing_fraction: nominal packing fraction of the random placement.
+      critical: also find sigma_c of every seed (``seeds/sigma_c``).
+      config: static :class:`HomogeneousConfig` (default: ``n`` and defaults).
+      progress: show a tqdm bar (points, cycles, time left).
+      **param_values: other :class:`Params` fields (tolerances, dt_max, ...).
+
+    Returns:
+      Summary dict: ``grid`` (:class:`Grid`), ``strain`` (P, C + 1), ``deps``
+      and ``deps_err`` (P,), ``status`` (P,), ``sigma_c`` (K,) or None, ``path``.
+
+    Raises:
+      ValueError: bad parameters or an incompatible existing file.
+      SimulationError: if the neighbor list keeps overflowing (points that
+        flow or fail are reported in ``grid/status``, never raised).
+    """
+    n = _checks.integer("n", n, lo=2)
+    cycles = _checks.integer("cycles", cycles, lo=1)
+    chunk = _checks.integer("chunk", chunk, lo=1)
+    transient = _checks.integer("transient", transient, lo=0, hi=cycles - 1)
+    seed_list = list(range(_checks.integer("seeds", seeds, lo=1))) if np.isscalar(seeds) else seeds
+    grid = make_grid(np.atleast_1d(sigma), np.atleast_1d(delta), seed_list)
+    config = config or hom.HomogeneousConfig(n=n)
+    if config.n != n:
+        raise ValueError(f"config.n ({config.n}) must equal n ({n})")
+    params = [
+        hom.make_params(sigma=s, delta=d, **param_values)
+        for s, d in zip(grid.sigma, grid.delta, strict=True)
+    ]
+    attrs = runner.run_attrs(
+        "sweep",
+        params[0],
+        config,
+        cycles=cycles,
+        chunk=chunk,
+        transient=transient,
+        packing_fraction=float(packing_fraction),
+        critical=bool(critical),
+        sigma_list=",".join(repr(float(v)) for v in np.atleast_1d(sigma)),
+        delta_list=",".join(repr(float(v)) for v in np.atleast_1d(delta)),
+        seed_list=",".join(str(int(k)) for k in dict.fromkeys(grid.seed)),
+        points=len(grid.sigma),
+    )
+    for k in ("sigma", "delta"):
+        attrs.pop(k)
+    out = Path(out)
+    points = len(grid.sigma)
+    devices = jax.device_count()
+    padded = -(-points // devices) * devices
+    pad = np.concatenate([np.arange(points), np.zeros(padded - points, np.int64)])
+    bconfig = batch_config(config)
+    delta_max = float(np.max(np.abs(grid.delta)))
+    flow = float(params[0].flow_strain)
+    writer = jax.process_index() == 0
+
+    resumed = runner._resume(out, "sweep", attrs)
+    if resumed is not None:
+        _, data, done = resumed
+        state = hom.ShearState(
+            jnp.asarray(data["state/fractional"]),
+            jnp.asarray(data["state/shift"]),
+            jnp.asarray(data["state/wraps"], jnp.int32),
+        )
+        packing = hom.Packing(jnp.asarray(data["state/radii"]), jnp.asarray(data["state/lengths"]))
+        template = hom.allocate(_take(state, 0), _take(packing, 0), config, delta_max, flow)
+        cell = int(data["neighbors/cell_capacity"])
+        layout = (int(data["neighbors/max_occupancy"]), None if cell < 0 else cell)
+        rows = {k: np.array(data[f"grid/{k}"]) for k in _ROWS}
+        sigma_c = data.get("seeds/sigma_c")
+        point_status = np.array(data["grid/status"])
+    else:
+        done = 0
+        prepared, sigma_c = {}, []
+        for k in dict.fromkeys(grid.seed):
+            packing_k, state_k, _, _ = hom.prepare(
+                int(k), n, config, packing_fraction, config.radius_ratio, params[0]
+            )
+            nb_k = hom.allocate(state_k, packing_k, config, delta_max, flow)
+            prepared[int(k)] = (packing_k, state_k, nb_k)
+            if critical:
+                sigma_c.append(
+                    hom.critical_stress(packing_k, state_k, config, nb_k, params=params[0]).sigma_c
+                )
+        sigma_c = np.array(sigma_c) if critical else None
+        template = prepared[int(grid.seed[0])][2]
+        layout = _shared_layout([p[2] for p in prepared.values()])
+        state = _stack([prepared[int(k)][1] for k in grid.seed])
+        packing = _stack([prepared[int(k)][0] for k in grid.seed])
+        rows = None
+        point_status = None
+
+    batch_params = _stack([params[i] for i in pad])
+    mesh = _mesh()
+    packing_d = _shard(_take(packing, pad), mesh)
+    params_d = _shard(batch_params, mesh)
+    state_d = _shard(_take(state, pad), mesh)
+
+    def save(state_h, layout, done):
+        if not writer:
+            return
+        strain = rows["strain"]
+        deps, deps_err = _summary(strain, point_status, done, transient)
+        datasets = {f"grid/{k}": v for k, v in rows.items()}
+        datasets.update(
+            {
+                "grid/sigma": grid.sigma,
+                "grid/delta": grid.delta,
+                "grid/seed": grid.seed,
+                "grid/status": point_status,
+                "grid/deps": deps,
+                "grid/deps_err": deps_err,
+                "state/fractional": state_h.s[:points],
+                "state/shift": state_h.shift[:points],
+                "state/wraps": state_h.wraps[:points],
+                "state/radii": np.asarray(packing.radii)[:points],
+                "state/lengths": np.asarray(packing.lengths)[:points],
+                "neighbors/max_occupancy": np.asarray(layout[0]),
+                "neighbors/cell_capacity": np.asarray(-1 if layout[1] is None else layout[1]),
+            }
+        )
+        if sigma_c is not None:
+            datasets["seeds/seed"] = np.array(list(dict.fromkeys(grid.seed)))
+            datasets["seeds/sigma_c"] = np.asarray(sigma_c)
+        a = dict(
+            attrs,
+            completed_cycles=int(done),
+            status_codes="; ".join(f"{int(s)}={s.name}" for s in Status if s),
+        )
+        io.write_atomic(out, a, datasets)
+
+    def rerun_on_overflow(fn, layout, where):
+        """Call ``fn(nb)`` with the shared layout, growing it while any point overflows."""
+        for _ in range(8):
+            result = fn(_shard(_broadcast_nb(template, layout, padded), mesh))
+            codes = _host(result[-1] if where == "relax" else result[2])
+            if not np.bitwise_or.reduce(codes) & RECOVERABLE:
+                return result, codes, layout
+            layout = _grow_layout(layout)
+        raise SimulationError(int(np.bitwise_or.reduce(codes)), f"sweep {where}: neighbor list")
+
+    if rows is None:
+        (st, _, info, steps, codes), codes, layout = rerun_on_overflow(
+            lambda nb: relax_batch(state_d, nb, packing_d, params_d, bconfig), layout, "relax"
+        )
+        state_h, info_h, steps_h = _host((st, info, steps))
+        state_d = _shard(state_h, mesh)
+        rows = {
+            "strain": np.full((points, cycles + 1), np.nan),
+            "stress": np.full((points, cycles + 1), np.nan),
+            "energy": np.full((points, cycles + 1), np.nan),
+            "steps": np.full((points, cycles + 1), -1, np.int64),
+            "cycle_status": np.full((points, cycles + 1), -1, np.int64),
+            "failed_cycle": np.full(points, -1, np.int64),
+            "failed_increment": np.full(points, -1, np.int64),
+        }
+        lengths = np.asarray(packing.lengths)[:points]
+        rows["strain"][:, 0] = boxes.strain(
+            state_h.shift[:points], state_h.wraps[:points], lengths.T
+        )
+        rows["stress"][:, 0] = info_h.sigma_m[:points]
+        rows["energy"][:, 0] = info_h.energy[:points]
+        rows["steps"][:, 0] = steps_h[:points]
+        rows["cycle_status"][:, 0] = codes[:points]
+        point_status = codes[:points].astype(np.int64)
+        rows["failed_cycle"][point_status != 0] = 0
+        save(state_h, layout, 0)
+
+    bar = None
+    if progress and writer:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=cycles, initial=done, unit="cycle", desc=f"{points} points")
+    t_start = time.perf_counter()
+    try:
+        while done < cycles:
+            active = min(chunk, cycles - done)
+            status_d = _shard(np.concatenate([point_status, point_status[pad[points:]]]), mesh)
+            (st, _, _, recs), _, layout = rerun_on_overflow(
+                lambda nb, status_d=status_d, active=active: run_batch(
+                    state_d, nb, packing_d, params_d, status_d, bconfig, chunk, active
+                ),
+                layout,
+                f"cycles {done + 1}-{done + active}",
+            )
+            state_h, recs = _host((st, recs))
+            state_d = _shard(state_h, mesh)
+            sl = slice(done + 1, done + active + 1)
+            rows["strain"][:, sl] = recs.strain[:points, :active]
+            rows["stress"][:, sl] = recs.stress[:points, :active]
+            rows["energy"][:, sl] = recs.energy[:points, :active]
+            rows["steps"][:, sl] = recs.steps[:points, :active]
+            rows["cycle_status"][:, sl] = recs.status[:points, :active]
+            for p in range(points):
+                if point_status[p]:
+                    continue
+                bad = np.flatnonzero(recs.status[p, :active])
+                if bad.size:
+                    point_status[p] = int(recs.status[p, bad[0]])
+                    rows["failed_cycle"][p] = done + 1 + int(bad[0])
+                    rows["failed_increment"][p] = int(recs.failed_increment[p, bad[0]])
+            done += active
+            save(state_h, layout, done)
+            if bar is not None:
+                bar.update(active)
+                bar.set_postfix_str(
+                    f"flowing/failed {int(np.count_nonzero(point_status))}/{points}, "
+                    f"{(time.perf_counter() - t_start) / max(done, 1):.1f} s/cycle"
+                )
+    finally:
+        if bar is not None:
+            bar.close()
+    deps, deps_err = _summary(rows["strain"], point_status, done, transient)
+    return dict(
+        grid=grid,
+        strain=rows["strain"],
+        deps=deps,
+        deps_err=deps_err,
+        status=point_status,
+        sigma_c=sigma_c,
+        path=str(out),
+    )
+
+
+_ROWS = ("strain", "stress", "energy", "steps", "cycle_status", "failed_cycle", "failed_increment")
