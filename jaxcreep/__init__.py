@@ -7,24 +7,46 @@ Units: r_min = 1, V0 = 1. The library never changes ``jax_enable_x64``;
 float64 (the reference precision) needs it switched on by the caller.
 """
 
-from . import io as io
-from . import plots as plots
+import importlib
+
 from ._version import __version__ as __version__
-from .runner import homogeneous as run_homogeneous
-from .scenes.homogeneous import CriticalStress as CriticalStress
-from .scenes.homogeneous import CycleRecord as CycleRecord
-from .scenes.homogeneous import HomogeneousConfig as HomogeneousConfig
-from .scenes.homogeneous import Packing as Packing
-from .scenes.homogeneous import Params as Params
-from .scenes.homogeneous import ShearState as ShearState
-from .scenes.homogeneous import critical_stress as critical_stress
-from .scenes.homogeneous import make_params as make_params
-from .scenes.homogeneous import prepare as prepare
-from .scenes.homogeneous import relax_state as relax_state
-from .scenes.homogeneous import run_cycles as run_cycles
-from .status import SimulationError as SimulationError
-from .status import Status as Status
-from .status import describe as describe
+
+# Names resolved on first use (PEP 562), so that ``import jaxcreep`` loads no
+# JAX backend: ``jax.distributed.initialize()`` must run before jax-md is imported.
+_LAZY = {
+    "io": ("io", None),
+    "plots": ("plots", None),
+    "sweep": ("sweep", None),
+    "run_homogeneous": ("runner", "homogeneous"),
+    "run_sweep": ("sweep", "run"),
+    "CriticalStress": ("scenes.homogeneous", "CriticalStress"),
+    "CycleRecord": ("scenes.homogeneous", "CycleRecord"),
+    "HomogeneousConfig": ("scenes.homogeneous", "HomogeneousConfig"),
+    "Packing": ("scenes.homogeneous", "Packing"),
+    "Params": ("scenes.homogeneous", "Params"),
+    "ShearState": ("scenes.homogeneous", "ShearState"),
+    "critical_stress": ("scenes.homogeneous", "critical_stress"),
+    "make_params": ("scenes.homogeneous", "make_params"),
+    "prepare": ("scenes.homogeneous", "prepare"),
+    "relax_state": ("scenes.homogeneous", "relax_state"),
+    "run_cycles": ("scenes.homogeneous", "run_cycles"),
+    "SimulationError": ("status", "SimulationError"),
+    "Status": ("status", "Status"),
+    "describe": ("status", "describe"),
+}
+
+
+def __getattr__(name):
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    module, attr = _LAZY[name]
+    value = importlib.import_module(f".{module}", __name__)
+    return value if attr is None else getattr(value, attr)
+
+
+def __dir__():
+    return sorted([*globals(), *_LAZY])
+
 
 __all__ = [
     "CriticalStress",
@@ -45,4 +67,6 @@ __all__ = [
     "relax_state",
     "run_cycles",
     "run_homogeneous",
+    "run_sweep",
+    "sweep",
 ]

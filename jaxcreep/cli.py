@@ -96,17 +96,63 @@ def _cmd_plot(a):
 
     runs = [io.read(f) for f in a.files]
     scenes = {attrs.get("scene") for attrs, _ in runs}
-    if scenes == {"homogeneous"} and len(runs) == 1:
+    if scenes == {"sweep"} and len(runs) == 1:
+        fig = plots.sweep_figure(*runs[0])
+    elif scenes == {"homogeneous"} and len(runs) == 1:
         fig = plots.homogeneous_figure(*runs[0], cycle=a.cycle, scale=a.scale or 1.0)
     elif scenes == {"layered"}:
         fig = plots.layered_figure(runs, cycle=a.cycle, scale=a.scale or 10.0)
     else:
         raise ValueError(
-            "files must be one homogeneous file, or one or more layered files; "
+            "files must be one homogeneous or sweep file, or one or more layered files; "
             f"got scenes {sorted(map(str, scenes))} in {len(runs)} file(s)"
         )
     fig.savefig(a.out, dpi=120)
     print(f"wrote {a.out}")
+
+
+def _cmd_sweep(a):
+    _x64()
+    if a.coordinator or a.distributed:  # before jax-md is imported (it starts the backend)
+        import jax
+
+        jax.distributed.initialize(a.coordinator, a.num_processes, a.process_id)
+    from . import sweep
+    from .scenes.homogeneous import HomogeneousConfig
+    from .status import describe
+
+    config = HomogeneousConfig(
+        n=a.n, increments=a.increments, max_steps=a.max_steps, direction=a.direction
+    )
+    t0 = time.perf_counter()
+    res = sweep.run(
+        a.out,
+        n=a.n,
+        sigma=sweep.parse_values(a.sigma, "sigma"),
+        delta=sweep.parse_values(a.delta, "delta"),
+        seeds=a.seeds,
+        cycles=a.cycles,
+        chunk=a.chunk,
+        transient=a.transient,
+        packing_fraction=a.phi,
+        critical=a.critical,
+        config=config,
+        progress=not a.quiet,
+        force_tol=a.force_tol,
+        stress_tol=a.stress_tol,
+        flow_strain=a.flow_strain,
+    )
+    print(f"wrote {res['path']} in {time.perf_counter() - t0:.1f} s")
+    g = res["grid"]
+    print("  seed   delta     sigma    deps/cycle      s.e.  status")
+    for i in range(len(g.sigma)):
+        text = "ok" if res["status"][i] == 0 else describe(res["status"][i]).split(" (")[0]
+        print(
+            f"{g.seed[i]:6d} {g.delta[i]:7.4f} {g.sigma[i]:9.5f} {res['deps'][i]:13.5g} "
+            f"{res['deps_err'][i]:9.2g}  {text}"
+        )
+    if res["sigma_c"] is not None:
+        print(f"sigma_c per seed: {', '.join(f'{v:.5g}' for v in res['sigma_c'])}")
 
 
 def _cmd_layered(a):
@@ -165,7 +211,7 @@ def _cmd_rest_angle(a):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .disks import PAPER_PACKING_FRACTION
+    from .paper import PAPER_PACKING_FRACTION
 
     p = argparse.ArgumentParser(prog="jaxcreep", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -194,6 +240,31 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--phi", type=float, default=PAPER_PACKING_FRACTION)
     _tolerances(c)
     c.set_defaults(func=_cmd_critical)
+
+    w = sub.add_parser("sweep", help="a (sigma, Delta, seed) grid as one vmapped, sharded batch")
+    w.add_argument("--n", type=int, default=200, help="disks per point")
+    w.add_argument("--sigma", default="0.002:0.008:4", help="stresses: a,b,c or start:stop:count")
+    w.add_argument("--delta", default="0.03,0.06", help="amplitudes: a,b,c or start:stop:count")
+    w.add_argument("--seeds", type=int, default=1, help="seeds 0 .. K-1 per (sigma, Delta)")
+    w.add_argument("--cycles", type=int, default=6)
+    w.add_argument("--out", required=True, help="HDF5 file (resumed if it exists)")
+    w.add_argument("--increments", type=int, default=20, help="increments per half cycle")
+    w.add_argument("--direction", choices=("compress_x", "stretch_x"), default="compress_x")
+    w.add_argument("--chunk", type=int, default=2, help="cycles per checkpoint")
+    w.add_argument("--transient", type=int, default=2, help="cycles left out of the mean")
+    w.add_argument("--phi", type=float, default=PAPER_PACKING_FRACTION, help="packing fraction")
+    w.add_argument("--critical", action="store_true", help="also measure sigma_c of every seed")
+    w.add_argument(
+        "--distributed",
+        action="store_true",
+        help="multi-host: jax.distributed.initialize() detects the cluster (SLURM, ...)",
+    )
+    w.add_argument("--coordinator", help="multi-host by hand: host:port of process 0")
+    w.add_argument("--num-processes", type=int, help="multi-host by hand: number of processes")
+    w.add_argument("--process-id", type=int, help="multi-host by hand: this process's rank")
+    w.add_argument("--quiet", action="store_true")
+    _tolerances(w)
+    w.set_defaults(func=_cmd_sweep)
 
     s = sub.add_parser("layered", help="breathing cycles of a slope on a wall under gravity")
     s.add_argument("--n", type=int, default=500, help="number of disks")

@@ -22,12 +22,9 @@ import numpy as np
 from jax_md import energy, partition, smap, space
 
 from . import boxes
+from .paper import MEAN_R2 as MEAN_R2
+from .paper import PAPER_PACKING_FRACTION as PAPER_PACKING_FRACTION
 from .status import RECOVERABLE, SimulationError, Status
-
-#: Mean of R^2 for R uniform in [1, 2]: (2^3 - 1) / 3.
-MEAN_R2 = 7.0 / 3.0
-#: The paper's density: N = 2000 disks in a 125 x 125 box.
-PAPER_PACKING_FRACTION = 2000 * math.pi * MEAN_R2 / 125.0**2
 
 
 def sample_radii(key: jax.Array, n: int, ratio: float = 2.0, dtype=jnp.float64) -> jax.Array:
@@ -191,15 +188,9 @@ def allocate_neighbors(
     nbrs = fns.update(s, probe, box=box)
     nbrs = dataclasses.replace(nbrs, reference_position=s)
     cell_size = None if nbrs.cell_size is None else float(np.asarray(nbrs.cell_size))
-    key = (
-        float(cutoff),
-        fmt,
-        float(capacity_multiplier),
-        s.shape,
-        nbrs.max_occupancy,
-        nbrs.cell_list_capacity,
-        cell_size,
-    )
+    # The closure depends on the cell size and multiplier only (the capacities are
+    # static fields of the list, passed to it at every update).
+    key = (float(cutoff), fmt, float(capacity_multiplier), s.shape, cell_size)
     canonical = _CANONICAL_CELL_FNS.setdefault(key, (nbrs.cell_list_fn, nbrs.cell_size))
     return dataclasses.replace(nbrs, cell_list_fn=canonical[0], cell_size=canonical[1])
 

@@ -194,3 +194,85 @@ def layered_figure(runs, cycle: int | None = None, scale: float = 10.0):
     layered_profiles(axes[1], runs)
     fig.tight_layout()
     return fig
+
+
+def sweep_points(attrs: dict, data: dict):
+    """Creep rate per (Delta, sigma) of a sweep file, averaged over seeds.
+
+    The error bar is the standard error over seeds when there are several,
+    otherwise the point's standard error over cycles. A (Delta, sigma) with
+    any seed flowing or failed is reported as not arrested.
+
+    Returns:
+      ``{delta: (sigma, mean, err, arrested)}``, arrays sorted by sigma.
+    """
+    sig, dl = data["grid/sigma"], data["grid/delta"]
+    deps, err, status = data["grid/deps"], data["grid/deps_err"], data["grid/status"]
+    out = {}
+    for d in np.unique(dl):
+        rows = []
+        for s in np.unique(sig[dl == d]):
+            m = (dl == d) & (sig == s)
+            ok = bool(np.all(status[m] == 0))
+            vals = deps[m]
+            if not ok:
+                rows.append((s, np.nan, np.nan, False))
+            elif vals.size > 1:
+                rows.append((s, vals.mean(), vals.std(ddof=1) / np.sqrt(vals.size), True))
+            else:
+                rows.append((s, vals[0], err[m][0], True))
+        out[float(d)] = tuple(np.array(c) for c in zip(*rows, strict=True))
+    return out
+
+
+def sweep_figure(attrs: dict, data: dict):
+    """The creep-rate figure: mean strain increase per cycle against sigma, one curve per Delta.
+
+    Error bars as in :func:`sweep_points`; points that flowed (or failed) are
+    drawn as open triangles at the top; the dashed line is the mean sigma_c
+    of the seeds when the sweep measured it. Left: linear axes; right: log y.
+
+    Returns:
+      A matplotlib Figure.
+    """
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
+    table = sweep_points(attrs, data)
+    top = max([np.nanmax(m) for _, m, _, _ in table.values() if np.any(np.isfinite(m))] + [1e-3])
+    floor = 1e-4 * top  # below this on the log panel: no creep (a periodic state)
+    for d, (s, m, e, ok) in table.items():
+        (line,) = axes[0].plot(s[ok], m[ok], "o-", ms=4, label=rf"$\Delta$={d:g}")
+        color = line.get_color()
+        axes[0].errorbar(s[ok], m[ok], yerr=e[ok], fmt="none", ecolor=color)
+        pos = ok & (m > floor)
+        axes[1].plot(s[pos], m[pos], "o-", ms=4, color=color)
+        axes[1].errorbar(
+            s[pos], m[pos], yerr=np.minimum(e[pos], 0.999 * m[pos]), fmt="none", ecolor=color
+        )
+        for ax, y in ((axes[0], 1.1 * top), (axes[1], 1.5 * top)):
+            if np.any(~ok):
+                ax.plot(s[~ok], np.full((~ok).sum(), y), "^", mfc="none", color=color)
+    if "seeds/sigma_c" in data:
+        sc = np.asarray(data["seeds/sigma_c"])
+        for ax in axes:
+            ax.axvline(
+                sc.mean(),
+                color="k",
+                ls="--",
+                lw=1,
+                label=rf"$\sigma_c$={sc.mean():.4g}" + (f" (K={sc.size})" if sc.size > 1 else ""),
+            )
+    axes[1].set_yscale("log")
+    axes[1].set_ylim(floor, 3 * top)
+    axes[1].set_title(rf"log scale; $\delta\varepsilon$ < {floor:.1g} not shown", fontsize=9)
+    for ax in axes:
+        ax.set_xlabel(r"$\sigma$")
+        ax.set_ylabel(r"$\delta\varepsilon$ per cycle")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[0].set_title(
+        f"N={attrs['n']}, {attrs['cycles']} cycles (first {attrs['transient']} left out), "
+        f"{len(np.unique(data['grid/seed']))} seed(s); triangles: flowing",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    return fig

@@ -174,16 +174,29 @@ def _host(tree):
     return multihost_utils.process_allgather(tree, tiled=True)
 
 
-def _shared_layout(nbs) -> tuple[int, int | None]:
-    """Largest pair and cell capacity over a list of :class:`Neighbors`."""
-    occ = max(nb.nbrs.max_occupancy for nb in nbs)
-    caps = [nb.nbrs.cell_list_capacity for nb in nbs]
-    return occ, None if caps[0] is None else max(caps)
+def _shared_layout(template: disks.Neighbors, lengths, config) -> tuple[int, int | None]:
+    """Pair and cell capacity from the geometry alone (N, box, cutoff), not from a packing.
+
+    So that every grid of the same N and box compiles to the same program: the
+    pair capacity is ``capacity_multiplier`` x 0.9 x the number of pairs within
+    the cutoff of N uniformly placed disks (allocated lists hold 0.85 of it);
+    the cell capacity is the mean count per cell plus 3 standard deviations
+    plus 2. An overflow grows both and reruns (:func:`_grow_layout`).
+    """
+    n, (lx, ly) = config.n, (float(v) for v in lengths)
+    pairs = 0.5 * n * (n - 1) * np.pi * config.cutoff**2 / (lx * ly)
+    occupancy = int(np.ceil(config.capacity_multiplier * 0.9 * pairs / 64.0)) * 64
+    occupancy = min(occupancy, n * (n - 1) // 2)
+    size = template.nbrs.cell_size
+    if template.nbrs.cell_list_capacity is None:
+        return occupancy, None
+    mean = n * float(np.prod(np.broadcast_to(np.asarray(size), (2,))))
+    return occupancy, int(np.ceil(mean + 3.0 * np.sqrt(mean) + 2.0))
 
 
 def _grow_layout(layout) -> tuple[int, int | None]:
     occ, cap = layout
-    return int(occ * 1.25) + 8, None if cap is None else cap + max(2, cap // 4)
+    return 2 * occ, None if cap is None else cap + max(2, cap // 2)
 
 
 class _Batch(NamedTuple):
@@ -333,7 +346,7 @@ def run(
                 )
         sigma_c = np.array(sigma_c) if critical else None
         template = prepared[int(grid.seed[0])][2]
-        layout = _shared_layout([p[2] for p in prepared.values()])
+        layout = _shared_layout(template, packing_k.lengths, config)
         state = _stack([prepared[int(k)][1] for k in grid.seed])
         packing = _stack([prepared[int(k)][0] for k in grid.seed])
         rows = None
@@ -426,7 +439,7 @@ def run(
             active = min(chunk, cycles - done)
             status_d = _shard(np.concatenate([point_status, point_status[pad[points:]]]), mesh)
             (st, _, _, recs), _, layout = rerun_on_overflow(
-                lambda nb, status_d=status_d, active=active: run_batch(
+                lambda nb, state_d=state_d, status_d=status_d, active=active: run_batch(
                     state_d, nb, packing_d, params_d, status_d, bconfig, chunk, active
                 ),
                 layout,
