@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -113,6 +114,10 @@ def _cmd_plot(a):
 
 def _cmd_sweep(a):
     _x64()
+    cores = a.cpu_devices or os.cpu_count() or 1
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" not in flags:  # before the backend starts
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={cores}"
     if a.coordinator or a.distributed:  # before jax-md is imported (it starts the backend)
         import jax
 
@@ -262,6 +267,12 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--coordinator", help="multi-host by hand: host:port of process 0")
     w.add_argument("--num-processes", type=int, help="multi-host by hand: number of processes")
     w.add_argument("--process-id", type=int, help="multi-host by hand: this process's rank")
+    w.add_argument(
+        "--cpu-devices",
+        type=int,
+        default=0,
+        help="CPU devices to shard the points over (default: one per core; ignored on GPU)",
+    )
     w.add_argument("--quiet", action="store_true")
     _tolerances(w)
     w.set_defaults(func=_cmd_sweep)

@@ -127,6 +127,106 @@ def energy_on(s, neighbor, box, radii, v0=1.0):
     return v0 * fn(s, neighbor, box=box, sigma=radii, epsilon=radii)
 
 
+#: Slots per block of the pair sums in :func:`energy_and_gradients`.
+_BLOCK = 512
+
+
+def energy_and_gradients(s, neighbor, box, radii, v0=1.0):
+    """U with its gradients dU/ds and dU/dB, in closed form on an ``OrderedSparse`` list.
+
+    The same quantity as ``jax.value_and_grad(energy_on, argnums=(0, 2))``
+    (tested to round-off), written out pair by pair with the coordinates as
+    separate arrays: 6 scalar gathers and 2 scatter-adds per pair where
+    autodiff of jax-md's ``smap`` moves (pairs, 2) blocks through matrix
+    products and their transposes. For
+    ``V = V0 (d - s_ij)^2`` with ``r = B wrap(s_i - s_j)``:
+    ``dV/dr = 2 V0 (d - s_ij) r / d``, ``dU/ds_i = B^T sum_j dV/dr``,
+    ``dU/dB = sum_pairs dV/dr (x) wrap(s_i - s_j)``. Other list formats fall
+    back to autodiff of :func:`energy_on`.
+
+    Args:
+      s: fractional positions, shape (N, 2).
+      neighbor: jax-md neighbor list over ``s``.
+      box: upper-triangular box matrix, shape (2, 2).
+      radii: shape (N,).
+      v0: energy scale V0.
+
+    Returns:
+      (U, dU/ds of shape (N, 2), dU/dB of shape (2, 2)).
+    """
+    if neighbor.format != partition.OrderedSparse:
+        u, (g_s, g_box) = jax.value_and_grad(energy_on, argnums=(0, 2))(s, neighbor, box, radii, v0)
+        return u, g_s, g_box
+    n = s.shape[0]
+    i, j = neighbor.idx[0], neighbor.idx[1]  # empty slots hold n
+    zero = jnp.zeros((1,), s.dtype)
+    x, y, r = (jnp.concatenate([a, zero]) for a in (s[:, 0], s[:, 1], radii))
+    dsx = x[i] - x[j]
+    dsx = dsx - jnp.round(dsx)
+    dsy = y[i] - y[j]
+    dsy = dsy - jnp.round(dsy)
+    drx = box[0, 0] * dsx + box[0, 1] * dsy
+    dry = box[1, 1] * dsy
+    d2 = drx * drx + dry * dry
+    contact = r[i] + r[j]
+    # Written as "not apart" so that a NaN (a bad radius, a blown-up position)
+    # counts as a contact and reaches the energy, where the solver detects it.
+    touching = (i < n) & ~(d2 >= contact * contact)
+    d = jnp.sqrt(jnp.where(touching, d2, 1.0))
+    overlap = jnp.where(touching, d - contact, 0.0)
+    coef = 2.0 * v0 * overlap / d
+    gx, gy = coef * drx, coef * dry
+    g = jnp.stack([gx, gy], 1)
+    g_r = (jax.ops.segment_sum(g, i, n + 1) - jax.ops.segment_sum(g, j, n + 1))[:n]
+    g_s = jnp.stack([box[0, 0] * g_r[:, 0], box[0, 1] * g_r[:, 0] + box[1, 1] * g_r[:, 1]], 1)
+
+    # Sums over pairs in fixed blocks of _BLOCK slots: XLA splits one long
+    # reduction into pieces that depend on its length, and a regrown list (more
+    # empty slots at the end) must give bit-identical trajectories; with fixed
+    # blocks the empty slots only add blocks of exact zeros.
+    def total(a):
+        a = jnp.pad(a, (0, -a.shape[0] % _BLOCK))
+        return jnp.sum(jnp.sum(a.reshape(-1, _BLOCK), axis=1))
+
+    g_box = jnp.stack(
+        [
+            jnp.stack([total(gx * dsx), total(gx * dsy)]),
+            jnp.stack([total(gy * dsx), total(gy * dsy)]),
+        ]
+    )
+    u = v0 * total(overlap * overlap)
+    return u, g_s, g_box
+    n = s.shape[0]
+    i, j = neighbor.idx[0], neighbor.idx[1]  # empty slots hold n
+    zero = jnp.zeros((1,), s.dtype)
+    x, y, r = (jnp.concatenate([a, zero]) for a in (s[:, 0], s[:, 1], radii))
+    dsx = x[i] - x[j]
+    dsx = dsx - jnp.round(dsx)
+    dsy = y[i] - y[j]
+    dsy = dsy - jnp.round(dsy)
+    drx = box[0, 0] * dsx + box[0, 1] * dsy
+    dry = box[1, 1] * dsy
+    d2 = drx * drx + dry * dry
+    contact = r[i] + r[j]
+    # Written as "not apart" so that a NaN (a bad radius, a blown-up position)
+    # counts as a contact and reaches the energy, where the solver detects it.
+    touching = (i < n) & ~(d2 >= contact * contact)
+    d = jnp.sqrt(jnp.where(touching, d2, 1.0))
+    overlap = jnp.where(touching, d - contact, 0.0)
+    coef = 2.0 * v0 * overlap / d
+    gx, gy = coef * drx, coef * dry
+    g = jnp.stack([gx, gy], 1)
+    g_r = (jax.ops.segment_sum(g, i, n + 1) - jax.ops.segment_sum(g, j, n + 1))[:n]
+    g_s = jnp.stack([box[0, 0] * g_r[:, 0], box[0, 1] * g_r[:, 0] + box[1, 1] * g_r[:, 1]], 1)
+    # Sums over pairs as contractions (dot_general), not reductions: XLA splits
+    # long reductions into blocks that depend on the slot count, a contraction
+    # only adds the empty slots' exact zeros, so a regrown list gives
+    # bit-identical trajectories.
+    g_box = g.T @ jnp.stack([dsx, dsy], 1)
+    u = v0 * (overlap @ overlap)
+    return u, g_s, g_box
+
+
 @functools.cache
 def neighbor_fns(cutoff: float, fmt: partition.NeighborListFormat, capacity_multiplier: float):
     """jax-md neighbor-list functions in fractional coordinates, rebuilt on every call.
@@ -228,26 +328,45 @@ class Neighbors(NamedTuple):
     box_ref: jax.Array
 
 
-def refresh(s, nb: Neighbors, box, r_int, cutoff, batch_axis: str | None = None) -> Neighbors:
+@jax.custom_batching.custom_vmap
+def _rebuild_if(need, s, nbrs, box):
+    return jax.lax.cond(need, lambda n: n.update(s, box=box), lambda n: n, nbrs)
+
+
+@_rebuild_if.def_vmap
+def _rebuild_if_batched(axis_size, in_batched, need, s, nbrs, box):
+    # Under vmap a cond on a per-replica predicate would become a select that
+    # rebuilds every replica at every step; instead loop over the replicas and
+    # rebuild only those that need it (cost: their number times one rebuild).
+    need, s, nbrs, box = (
+        jax.tree.map(
+            lambda a, b: a if b else jnp.broadcast_to(a, (axis_size, *jnp.shape(a))), arg, flags
+        )
+        for arg, flags in zip((need, s, nbrs, box), in_batched, strict=True)
+    )
+
+    def one(k, nbrs):
+        def rebuild_k(nbrs):
+            new = jax.tree.map(lambda a: a[k], nbrs).update(s[k], box=box[k])
+            return jax.tree.map(lambda a, v: a.at[k].set(v), nbrs, new)
+
+        return jax.lax.cond(need[k], rebuild_k, lambda n: n, nbrs)
+
+    out = jax.lax.fori_loop(0, axis_size, one, nbrs)
+    return out, jax.tree.map(lambda _: True, out)
+
+
+def refresh(s, nb: Neighbors, box, r_int, cutoff) -> Neighbors:
     """Rebuild the list (inside jit) when :func:`needs_rebuild` says it may miss a pair.
 
-    Under ``jax.vmap`` a ``lax.cond`` on a per-replica predicate becomes a
-    select that rebuilds every replica at every call. With ``batch_axis`` (the
-    vmapped axis name) the branch is taken when any replica needs it (one
-    collective ``pmax``), and only the replicas that need a rebuild take the
-    new list, so each replica's trajectory is the one it has alone.
+    Under ``jax.vmap`` (a batch of replicas) only the replicas that need a
+    rebuild pay for one, so each replica's cost and trajectory are those it
+    has alone. The list carries no derivative (positions enter it only
+    through the rebuild test), so it is built from ``stop_gradient`` inputs.
     """
+    s, box = jax.lax.stop_gradient(s), jax.lax.stop_gradient(box)
     rebuild = needs_rebuild(s, nb.nbrs.reference_position, box, nb.box_ref, r_int, cutoff)
-    if batch_axis is None:
-        nbrs = jax.lax.cond(rebuild, lambda n: n.update(s, box=box), lambda n: n, nb.nbrs)
-    else:
-        anyone = jax.lax.pmax(rebuild.astype(jnp.int32), batch_axis) > 0
-
-        def mine(n):
-            new = n.update(s, box=box)
-            return jax.tree.map(lambda a, b: jnp.where(rebuild, a, b), new, n)
-
-        nbrs = jax.lax.cond(anyone, mine, lambda n: n, nb.nbrs)
+    nbrs = _rebuild_if(rebuild, s, nb.nbrs, box)
     return Neighbors(nbrs, jnp.where(rebuild, box, nb.box_ref))
 
 

@@ -21,7 +21,6 @@ Shapes: P points, K seeds, N disks, C cycles.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import itertools
 import time
@@ -99,19 +98,25 @@ def _take(tree, i):
 # ----------------------------------------------------------------------------- compiled
 
 
-def batch_config(config: hom.HomogeneousConfig) -> hom.HomogeneousConfig:
-    """The static config of the batched program (rebuilds decided across the batch)."""
-    return dataclasses.replace(config, batch_axis=AXIS)
+def _per_device(fn, mesh):
+    """``fn`` vmapped over each device's share of the batch (``shard_map``).
+
+    Every device runs its own loops on its own points; nothing is exchanged
+    while they run, so a point's result does not depend on the device count.
+    """
+    spec = P(AXIS)
+    return jax.shard_map(jax.vmap(fn), mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)
 
 
-@functools.partial(jax.jit, static_argnames=("config",))
-def relax_batch(state, nb, packing, params, config):
+@functools.partial(jax.jit, static_argnames=("config", "mesh"))
+def relax_batch(state, nb, packing, params, config, mesh):
     """Relax every point at its sigma in the square box (vmapped :func:`relax_at`).
 
     Args:
-      state, nb, packing, params: batched (leading axis P); nb with any content
-        of the shared layout (rebuilt here).
-      config: :func:`batch_config` of the scene's config.
+      state, nb, packing, params: batched (leading axis P, sharded on ``mesh``);
+        nb with any content of the shared layout (rebuilt here).
+      config: the scene's static config.
+      mesh: one-axis device mesh (axis ``"points"``).
 
     Returns:
       (state, nb, info, steps, status), each with leading axis P.
@@ -122,28 +127,29 @@ def relax_batch(state, nb, packing, params, config):
         nb = disks.rebuild(st.s, nb, box)
         return hom.relax_at(st, nb, pk, pr, jnp.ones((), st.s.dtype), config)
 
-    return jax.vmap(one, axis_name=AXIS)(state, nb, packing, params)
+    return _per_device(one, mesh)(state, nb, packing, params)
 
 
-@functools.partial(jax.jit, static_argnames=("config", "cycles"))
-def run_batch(state, nb, packing, params, status, config, cycles: int, active):
+@functools.partial(jax.jit, static_argnames=("config", "cycles", "mesh"))
+def run_batch(state, nb, packing, params, status, active, config, cycles: int, mesh):
     """``cycles`` breathing cycles of every point (vmapped :func:`run_cycles`).
 
     Args:
-      state, nb, packing, params: batched (leading axis P).
+      state, nb, packing, params: batched (leading axis P, sharded on ``mesh``).
       status: incoming status per point, shape (P,); a nonzero entry skips it.
-      config: :func:`batch_config` of the scene's config.
+      active: traced number of cycles actually run, shape (P,) (all equal).
+      config: the scene's static config.
       cycles: compiled cycles per chunk (static).
-      active: traced number of cycles actually run.
+      mesh: one-axis device mesh.
 
     Returns:
       (state, nb, status, records) with records of shape (P, cycles, ...).
     """
 
-    def one(st, nb, pk, pr, code):
-        return hom.run_cycles(st, nb, pk, pr, config, cycles, active, code)
+    def one(st, nb, pk, pr, code, act):
+        return hom.run_cycles(st, nb, pk, pr, config, cycles, act, code)
 
-    return jax.vmap(one, axis_name=AXIS)(state, nb, packing, params, status)
+    return _per_device(one, mesh)(state, nb, packing, params, status, active)
 
 
 # ----------------------------------------------------------------------------- host side
@@ -311,7 +317,6 @@ def run(
     devices = jax.device_count()
     padded = -(-points // devices) * devices
     pad = np.concatenate([np.arange(points), np.zeros(padded - points, np.int64)])
-    bconfig = batch_config(config)
     delta_max = float(np.max(np.abs(grid.delta)))
     flow = float(params[0].flow_strain)
     writer = jax.process_index() == 0
@@ -403,7 +408,7 @@ def run(
 
     if rows is None:
         (st, _, info, steps, codes), codes, layout = rerun_on_overflow(
-            lambda nb: relax_batch(state_d, nb, packing_d, params_d, bconfig), layout, "relax"
+            lambda nb: relax_batch(state_d, nb, packing_d, params_d, config, mesh), layout, "relax"
         )
         state_h, info_h, steps_h = _host((st, info, steps))
         state_d = _shard(state_h, mesh)
@@ -440,7 +445,15 @@ def run(
             status_d = _shard(np.concatenate([point_status, point_status[pad[points:]]]), mesh)
             (st, _, _, recs), _, layout = rerun_on_overflow(
                 lambda nb, state_d=state_d, status_d=status_d, active=active: run_batch(
-                    state_d, nb, packing_d, params_d, status_d, bconfig, chunk, active
+                    state_d,
+                    nb,
+                    packing_d,
+                    params_d,
+                    status_d,
+                    _shard(np.full(padded, active, np.int32), mesh),
+                    config,
+                    chunk,
+                    mesh,
                 ),
                 layout,
                 f"cycles {done + 1}-{done + active}",

@@ -67,11 +67,11 @@ def test_too_few_disks_for_the_box_is_refused():
 def test_neighbor_overflow_is_reallocated_and_rerun_identically(small):
     """A list far too small overflows inside the compiled chunk; the host grows it and
     reruns the chunk, and the result equals a run that never overflowed."""
-    from jaxcreep.runner import _restore_layout
+    from jaxcreep.disks import with_layout
 
     packing, state, nb, config = small
     params = hom.make_params(sigma=0.003, delta=0.08)
-    tiny = _restore_layout(nb, 16, nb.nbrs.cell_list_capacity)
+    tiny = with_layout(nb, 16, nb.nbrs.cell_list_capacity)
     calls = []
 
     def grow(n):

@@ -116,3 +116,19 @@ def test_neighbor_list_equals_all_pairs_through_a_cycle(small):
         # Equilibrium: the all-pairs forces vanish and the all-pairs stress is sigma.
         assert np.abs(f_ref).max() < 10 * float(params.force_tol)
         assert abs(sxy_ref - float(params.sigma)) < 10 * float(params.stress_tol)
+
+
+@pytest.mark.parametrize("shift", [0.0, 7.3, -12.0])
+def test_closed_form_gradients_equal_autodiff(shift):
+    """disks.energy_and_gradients (what the solvers use) against jax.grad of jax-md's energy."""
+    s, box, radii, _ = _config(shift=shift)
+    nb = disks.allocate_neighbors(s, box, box, 5.0)
+    u_ad, (g_s_ad, g_box_ad) = jax.value_and_grad(disks.energy_on, argnums=(0, 2))(
+        s, nb, box, radii, 2.5
+    )
+    u, g_s, g_box = disks.energy_and_gradients(s, nb, box, radii, 2.5)
+    assert float(u_ad) > 1.0
+    # Same sums in another order: float64 round-off of O(100) terms.
+    np.testing.assert_allclose(float(u), float(u_ad), rtol=1e-13)
+    np.testing.assert_allclose(g_s, g_s_ad, rtol=0, atol=1e-12 * float(jnp.abs(g_s_ad).max()))
+    np.testing.assert_allclose(g_box, g_box_ad, rtol=0, atol=1e-12 * float(jnp.abs(g_box_ad).max()))

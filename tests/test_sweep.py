@@ -23,6 +23,7 @@ RUN = dict(n=100, cycles=3, chunk=2, transient=1, config=CONFIG, progress=False)
 CLI = [
     "sweep", "--n", "100", "--sigma", "0.004,0.006", "--delta", "0.08", "--seeds", "1",
     "--cycles", "3", "--chunk", "1", "--transient", "1", "--increments", "6", "--quiet",
+    "--cpu-devices", "1",
 ]  # fmt: skip
 
 
@@ -161,9 +162,7 @@ def _free_port():
 
 def test_two_devices_and_two_processes_agree(cli_reference, tmp_path):
     two = tmp_path / "two_devices.h5"
-    cmd, env = _cli(
-        [*CLI, "--out", str(two)], {"XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
-    )
+    cmd, env = _cli([*CLI, "--out", str(two), "--cpu-devices", "2"])
     subprocess.run(cmd, env=env, check=True, capture_output=True)
     procs = tmp_path / "two_processes.h5"
     port = _free_port()

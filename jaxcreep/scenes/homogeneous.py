@@ -43,8 +43,6 @@ class HomogeneousConfig:
       skin: neighbor-list skin, r_min units.
       capacity_multiplier: neighbor-list headroom at allocation.
       neighbor_format: jax-md neighbor-list format.
-      batch_axis: name of the ``vmap`` axis when the program runs a batch of
-        replicas (:mod:`jaxcreep.sweep`); None for a single run.
     """
 
     n: int
@@ -55,7 +53,6 @@ class HomogeneousConfig:
     skin: float = 1.0
     capacity_multiplier: float = 1.5
     neighbor_format: partition.NeighborListFormat = partition.OrderedSparse
-    batch_axis: str | None = None
 
     def __post_init__(self):
         _checks.integer("n", self.n, lo=2)
@@ -191,9 +188,7 @@ def _system(packing: Packing, params: Params, stretch, shift0, config: Homogeneo
     def forces(x, aux):
         s, shift = x
         box = box_of(x)
-        u, (g_s, g_box) = jax.value_and_grad(disks.energy_on, argnums=(0, 2))(
-            s, aux.nbrs, box, radii, params.v0
-        )
+        u, g_s, g_box = disks.energy_and_gradients(s, aux.nbrs, box, radii, params.v0)
         f = -g_s @ boxes.inverse(box)
         sigma_m = boxes.shear_stress(g_box, box)
         f_shift = work_factor * (params.sigma - sigma_m)
@@ -207,9 +202,7 @@ def _system(packing: Packing, params: Params, stretch, shift0, config: Homogeneo
         return (s - jnp.floor(s), shift + dx[1])
 
     def refresh(x, aux):
-        return disks.refresh(
-            x[0], aux, box_of(x), config.interaction_range, config.cutoff, config.batch_axis
-        )
+        return disks.refresh(x[0], aux, box_of(x), config.interaction_range, config.cutoff)
 
     def converged(info):
         return (info.max_force < params.force_tol) & (

@@ -229,14 +229,15 @@ def _system(packing: Packing, params: Params, radii_now, x_start, config: Layere
     box = box_of(packing)
     mobile = ~packing.frozen
 
-    def total_energy(s, images, nbrs):
+    def external(s, images):
         r = unwrapped(SlopeState(s, images), packing)
-        pair = disks.energy_on(s, nbrs, box, radii_now, params.v0)
-        return pair + jnp.sum(external_energy(r, radii_now, packing, params))
+        return jnp.sum(external_energy(r, radii_now, packing, params))
 
     def forces(x, aux):
         s, images = x
-        u, g_s = jax.value_and_grad(total_energy)(s, images, aux.nbrs)
+        pair, g_pair, _ = disks.energy_and_gradients(s, aux.nbrs, box, radii_now, params.v0)
+        u_ext, g_ext = jax.value_and_grad(external)(s, images)
+        u, g_s = pair + u_ext, g_pair + g_ext
         f = jnp.where(mobile[:, None], -g_s / packing.lengths, 0.0)
         max_force = jnp.sqrt(jnp.max(jnp.sum(f * f, axis=-1)))
         finite = jnp.isfinite(u) & jnp.all(jnp.isfinite(f))

@@ -1,0 +1,217 @@
+"""Solver throughput: FIRE steps per second by N, and vmapped batches against sequential runs.
+
+Usage:
+  python benchmarks/throughput.py steps [--sizes 500 2000 8000 32000] [--steps 1000]
+  python benchmarks/throughput.py batch [--n 500] [--batches 1 4 16 64] [--increments 5]
+  python benchmarks/throughput.py            # both, with the defaults
+
+steps: each N runs in its own process (so that the peak resident memory is
+that N's): a packing (relaxed for N <= 2000; for larger N a random placement
+relaxed for 3000 steps only, which moves more and so rebuilds more often), then
+one relaxation forced to take exactly ``--steps`` FIRE steps (tolerance 0) at
+sigma = 0.004 on a breathing stage 1.03. Compile time is reported apart; the
+step time is the best of three runs. float32 rows show speed only (float32
+cannot reach the default tolerances).
+
+batch: one seed's relaxed packing of N disks, B replicas at B stresses in
+[0.002, 0.006], Delta = 0.06, one quasistatic cycle. Sequential: the B
+replicas one after another through one compiled single-replica program.
+Batched: the sweep's program (vmap inside shard_map) on 1 device, then on as
+many CPU devices as cores (``--xla_force_host_platform_device_count``, in a
+child process). Throughput is replica-cycles per second; the batch waits at
+every stage for its slowest replica, which the "sum of steps / max" column
+measures.
+"""
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from jaxcreep import disks, sweep  # noqa: E402
+from jaxcreep.scenes import homogeneous as hom  # noqa: E402
+
+
+def _cast(tree, dtype):
+    return jax.tree.map(
+        lambda a: a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating) else a, tree
+    )
+
+
+def _peak_mib():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _packing(n):
+    config = hom.HomogeneousConfig(n=n)
+    if n <= 2000:
+        packing, state, nb, _ = hom.prepare(0, n, config)
+        return packing, state, nb
+    packing, state = hom.random_packing(0, n)
+    params = hom.make_params()
+    quick = hom.HomogeneousConfig(n=n, max_steps=3000)
+    state, nb, *_ = hom.relax_state(state, packing, quick, params)
+    return packing, state, nb
+
+
+def one_size(n, steps):
+    """Step cost at one N, both dtypes; returns rows of dicts."""
+    packing, state, nb = _packing(n)
+    rows = []
+    for dtype in (jnp.float64, jnp.float32):
+        config = hom.HomogeneousConfig(n=n, max_steps=steps)
+        pk, st = _cast(packing, dtype), _cast(state, dtype)
+        nbd = hom.Neighbors(_cast(nb.nbrs, dtype), nb.box_ref.astype(dtype))
+        params = hom.make_params(dtype, sigma=0.004, force_tol=1e-30, stress_tol=1e-30)
+        scale = jnp.asarray(1.03, dtype)
+        t0 = time.perf_counter()
+        fn = hom.relax_jit.lower(st, nbd, pk, params, scale, config).compile()
+        t_compile = time.perf_counter() - t0
+        jax.block_until_ready(fn(st, nbd, pk, params, scale))
+        best = np.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            out = jax.block_until_ready(fn(st, nbd, pk, params, scale))
+            best = min(best, time.perf_counter() - t0)
+        us = best / int(out[3]) * 1e6
+        rows.append(
+            dict(
+                n=n,
+                dtype=jnp.dtype(dtype).name,
+                slots=int(nb.nbrs.idx.shape[-1]),
+                compile_s=round(t_compile, 2),
+                us_per_step=round(us, 1),
+                steps_per_s=round(1e6 / us),
+                particle_steps_per_s=round(n * 1e6 / us),
+                peak_mib=round(_peak_mib()),
+            )
+        )
+    return rows
+
+
+def steps_table(sizes, steps):
+    print(f"backend: {jax.default_backend()}, devices: {jax.devices()}")
+    cols = ["n", "dtype", "slots", "compile_s", "us_per_step", "steps_per_s"]
+    cols += ["particle_steps_per_s", "peak_mib"]
+    print(" ".join(f"{c:>20}" for c in cols))
+    for n in sizes:
+        cmd = [sys.executable, __file__, "_one", str(n), str(steps)]
+        res = subprocess.run(cmd, capture_output=True, text=True)
+        if res.returncode:
+            print(f"N={n} failed: {res.stderr[-1500:]}")
+            continue
+        for row in json.loads(res.stdout.strip().splitlines()[-1]):
+            print(" ".join(f"{row[c]!s:>20}" for c in cols), flush=True)
+
+
+def _replicas(n, b, increments):
+    config = hom.HomogeneousConfig(n=n, increments=increments)
+    packing, state, nb, _ = hom.prepare(0, n, config)
+    sigmas = np.linspace(0.002, 0.006, b)
+    params = [hom.make_params(sigma=s, delta=0.06) for s in sigmas]
+    states, nbs = [], []
+    for p in params:
+        st, nb_p, *_ = hom.relax_state(state, packing, config, p, nb)
+        states.append(st)
+        nbs.append(disks.with_layout(nb_p, nb.nbrs.max_occupancy, nb.nbrs.cell_list_capacity))
+    return config, packing, states, nbs, params
+
+
+def batch_run(n, b, increments):
+    """Batched cycle of b replicas on all local devices; returns a dict."""
+    config, packing, states, nbs, params = _replicas(n, b, increments)
+    devices = jax.device_count()
+    mesh = sweep._mesh()
+    stack = sweep._stack
+    args = [stack(states), stack(nbs), stack([packing] * b), stack(params)]
+    args = [sweep._shard(a, mesh) for a in args]
+    status = sweep._shard(np.zeros(b, np.int32), mesh)
+    active = sweep._shard(np.ones(b, np.int32), mesh)
+    t0 = time.perf_counter()
+    fn = sweep.run_batch.lower(*args, status, active, config, 1, mesh).compile()
+    t_compile = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn(*args, status, active))
+    wall = time.perf_counter() - t0
+    steps = np.asarray(out[3].steps)[:, 0]
+    return dict(
+        devices=devices,
+        b=b,
+        compile_s=round(t_compile, 2),
+        wall_s=round(wall, 2),
+        replica_cycles_per_s=round(b / wall, 3),
+        steps_sum=int(steps.sum()),
+        statuses=int(np.bitwise_or.reduce(np.asarray(out[2]))),
+        peak_mib=round(_peak_mib()),
+    )
+
+
+def sequential_run(n, b, increments):
+    config, packing, states, nbs, params = _replicas(n, b, increments)
+    fn = hom.run_cycles.lower(states[0], nbs[0], packing, params[0], config, 1).compile()
+    t0 = time.perf_counter()
+    steps = []
+    for st, nb, p in zip(states, nbs, params, strict=True):
+        out = jax.block_until_ready(fn(st, nb, packing, p))
+        steps.append(int(out[3].steps[0]))
+    wall = time.perf_counter() - t0
+    return dict(
+        wall_s=round(wall, 2), replica_cycles_per_s=round(b / wall, 3), steps_sum=sum(steps)
+    )
+
+
+def batch_table(n, batches, increments):
+    cores = os.cpu_count() or 1
+    print(f"N = {n}, one cycle of 2 x {increments} increments, Delta = 0.06, {cores} cores")
+    head = f"{'B':>4} {'sequential s':>13} {'1-device s':>11} {'x':>6}"
+    head += f" {f'{cores}-device s':>11} {'x':>6} {'compile s':>10} {'peak MiB':>9}"
+    print(head)
+    for b in batches:
+        seq = sequential_run(n, b, increments)
+        one = batch_run(n, b, increments)
+        env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={cores}")
+        cmd = [sys.executable, __file__, "_batch", str(n), str(b), str(increments)]
+        res = subprocess.run(cmd, capture_output=True, text=True, env=env)
+        many = json.loads(res.stdout.strip().splitlines()[-1]) if res.returncode == 0 else None
+        assert one["steps_sum"] == seq["steps_sum"], "batched replicas took other paths"
+        line = f"{b:>4} {seq['wall_s']:>13.2f} {one['wall_s']:>11.2f}"
+        line += f" {seq['wall_s'] / one['wall_s']:>6.2f}"
+        if many:
+            line += f" {many['wall_s']:>11.2f} {seq['wall_s'] / many['wall_s']:>6.2f}"
+        line += f" {one['compile_s']:>10.2f} {one['peak_mib']:>9}"
+        print(line, flush=True)
+
+
+def main():
+    if len(sys.argv) > 1 and sys.argv[1] == "_one":
+        print(json.dumps(one_size(int(sys.argv[2]), int(sys.argv[3]))))
+        return
+    if len(sys.argv) > 1 and sys.argv[1] == "_batch":
+        print(json.dumps(batch_run(*(int(v) for v in sys.argv[2:5]))))
+        return
+    p = argparse.ArgumentParser()
+    p.add_argument("what", nargs="?", choices=("steps", "batch", "both"), default="both")
+    p.add_argument("--sizes", type=int, nargs="+", default=[500, 2000, 8000, 32000])
+    p.add_argument("--steps", type=int, default=1000)
+    p.add_argument("--n", type=int, default=500)
+    p.add_argument("--batches", type=int, nargs="+", default=[1, 4, 16, 64])
+    p.add_argument("--increments", type=int, default=5)
+    a = p.parse_args()
+    if a.what in ("steps", "both"):
+        steps_table(a.sizes, a.steps)
+    if a.what in ("batch", "both"):
+        batch_table(a.n, a.batches, a.increments)
+
+
+if __name__ == "__main__":
+    main()
