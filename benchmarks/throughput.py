@@ -11,7 +11,8 @@ relaxed for 3000 steps only, which moves more and so rebuilds more often), then
 one relaxation forced to take exactly ``--steps`` FIRE steps (tolerance 0) at
 sigma = 0.004 on a breathing stage 1.03. Compile time is reported apart; the
 step time is the best of three runs. float32 rows show speed only (float32
-cannot reach the default tolerances).
+cannot reach the default tolerances). For N <= 2000 also the wall time of one
+quasistatic cycle at the defaults.
 
 batch: one seed's relaxed packing of N disks, B replicas at B stresses in
 [0.002, 0.006], Delta = 0.06, one quasistatic cycle. Sequential: the B
@@ -96,6 +97,16 @@ def one_size(n, steps):
                 peak_mib=round(_peak_mib()),
             )
         )
+    if n <= 2000:  # one quasistatic cycle at the defaults (20 increments per half cycle)
+        config = hom.HomogeneousConfig(n=n)
+        params = hom.make_params(sigma=0.005, delta=0.06)
+        st, nb_s, *_ = hom.relax_state(state, packing, config, params, nb)
+        fn = hom.run_cycles.lower(st, nb_s, packing, params, config, 1).compile()
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(fn(st, nb_s, packing, params))
+        wall = time.perf_counter() - t0
+        rows[0]["cycle_s"] = round(wall, 2)
+        rows[0]["cycle_steps"] = int(out[3].steps[0])
     return rows
 
 
@@ -104,6 +115,7 @@ def steps_table(sizes, steps):
     cols = ["n", "dtype", "slots", "compile_s", "us_per_step", "steps_per_s"]
     cols += ["particle_steps_per_s", "peak_mib"]
     print(" ".join(f"{c:>20}" for c in cols))
+    cycles = []
     for n in sizes:
         cmd = [sys.executable, __file__, "_one", str(n), str(steps)]
         res = subprocess.run(cmd, capture_output=True, text=True)
@@ -112,6 +124,13 @@ def steps_table(sizes, steps):
             continue
         for row in json.loads(res.stdout.strip().splitlines()[-1]):
             print(" ".join(f"{row[c]!s:>20}" for c in cols), flush=True)
+            if "cycle_s" in row:
+                cycles.append(row)
+    for row in cycles:
+        print(
+            f"one quasistatic cycle, N={row['n']} (sigma 0.005, Delta 0.06, 2 x 20 increments): "
+            f"{row['cycle_s']} s, {row['cycle_steps']} FIRE steps"
+        )
 
 
 def _replicas(n, b, increments):

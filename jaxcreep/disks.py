@@ -196,35 +196,6 @@ def energy_and_gradients(s, neighbor, box, radii, v0=1.0):
     )
     u = v0 * total(overlap * overlap)
     return u, g_s, g_box
-    n = s.shape[0]
-    i, j = neighbor.idx[0], neighbor.idx[1]  # empty slots hold n
-    zero = jnp.zeros((1,), s.dtype)
-    x, y, r = (jnp.concatenate([a, zero]) for a in (s[:, 0], s[:, 1], radii))
-    dsx = x[i] - x[j]
-    dsx = dsx - jnp.round(dsx)
-    dsy = y[i] - y[j]
-    dsy = dsy - jnp.round(dsy)
-    drx = box[0, 0] * dsx + box[0, 1] * dsy
-    dry = box[1, 1] * dsy
-    d2 = drx * drx + dry * dry
-    contact = r[i] + r[j]
-    # Written as "not apart" so that a NaN (a bad radius, a blown-up position)
-    # counts as a contact and reaches the energy, where the solver detects it.
-    touching = (i < n) & ~(d2 >= contact * contact)
-    d = jnp.sqrt(jnp.where(touching, d2, 1.0))
-    overlap = jnp.where(touching, d - contact, 0.0)
-    coef = 2.0 * v0 * overlap / d
-    gx, gy = coef * drx, coef * dry
-    g = jnp.stack([gx, gy], 1)
-    g_r = (jax.ops.segment_sum(g, i, n + 1) - jax.ops.segment_sum(g, j, n + 1))[:n]
-    g_s = jnp.stack([box[0, 0] * g_r[:, 0], box[0, 1] * g_r[:, 0] + box[1, 1] * g_r[:, 1]], 1)
-    # Sums over pairs as contractions (dot_general), not reductions: XLA splits
-    # long reductions into blocks that depend on the slot count, a contraction
-    # only adds the empty slots' exact zeros, so a regrown list gives
-    # bit-identical trajectories.
-    g_box = g.T @ jnp.stack([dsx, dsy], 1)
-    u = v0 * (overlap @ overlap)
-    return u, g_s, g_box
 
 
 @functools.cache

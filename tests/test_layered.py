@@ -94,7 +94,7 @@ def test_no_downslope_gravity_no_mean_advance(slope):
         jnp.stack([jnp.mod(1.0 - state.s[:, 0], 1.0), state.s[:, 1]], axis=1), -state.images
     )
     nb_m = lay.allocate(mirrored, packing, config)
-    params = lay.make_params(gx=0.0, delta0=0.12, y0=30.0)
+    params = lay.make_params(gx=0.0, delta0=0.12, y0=50.0)
     adv = []
     for st, nbx in ((state, nb), (mirrored, nb_m)):
         _, _, status, rec = lay.run_cycles(st, nbx, packing, params, config, 1)
