@@ -6,8 +6,8 @@ Usage:
   python benchmarks/throughput.py            # both, with the defaults
 
 steps: each N runs in its own process (so that the peak resident memory is
-that N's): a packing (relaxed for N <= 2000; for larger N a random placement
-relaxed for 3000 steps only, which moves more and so rebuilds more often), then
+that N's): a relaxed packing (for N > 2000, k x k copies of the relaxed
+N = 2000 packing, itself an equilibrium of the larger periodic box), then
 one relaxation forced to take exactly ``--steps`` FIRE steps (tolerance 0) at
 sigma = 0.004 on a breathing stage 1.03. Compile time is reported apart; the
 step time is the best of three runs. float32 rows show speed only (float32
@@ -54,14 +54,21 @@ def _peak_mib():
 
 
 def _packing(n):
-    config = hom.HomogeneousConfig(n=n)
+    """A relaxed packing of n disks; above 2000, k x k copies of a relaxed 2000 (n = 2000 k^2)."""
     if n <= 2000:
-        packing, state, nb, _ = hom.prepare(0, n, config)
+        packing, state, nb, _ = hom.prepare(0, n, hom.HomogeneousConfig(n=n))
         return packing, state, nb
-    packing, state = hom.random_packing(0, n)
-    params = hom.make_params()
-    quick = hom.HomogeneousConfig(n=n, max_steps=3000)
-    state, nb, *_ = hom.relax_state(state, packing, quick, params)
+    k = int(round((n / 2000) ** 0.5))
+    if 2000 * k * k != n:
+        raise SystemExit(f"N > 2000 must be 2000 k^2 (8000, 18000, 32000, ...); got {n}")
+    packing, state, _, _ = hom.prepare(0, 2000, hom.HomogeneousConfig(n=2000))
+    # Tiles of a periodic Lees-Edwards equilibrium are an equilibrium of the k x k box
+    # with k times the shift: in fractional coordinates s -> (s + (a, b)) / k.
+    offsets = jnp.array([(a, b) for b in range(k) for a in range(k)], state.s.dtype)
+    s = ((state.s[None] + offsets[:, None, :]) / k).reshape(n, 2)
+    packing = hom.Packing(jnp.tile(packing.radii, k * k), packing.lengths * k)
+    state = hom.ShearState(s, state.shift * k, state.wraps)
+    nb = hom.allocate(state, packing, hom.HomogeneousConfig(n=n))
     return packing, state, nb
 
 
