@@ -82,12 +82,35 @@ def _axpy(alpha, x, y):
     return jax.tree.map(lambda u, w: alpha * u + w, x, y)
 
 
+def _fire_update(f, v, dt, alpha, n_pos, params: FireParams):
+    """One FIRE 2.0 velocity update; returns the displacement and the new (v, dt, alpha, n_pos).
+
+    On P <= 0 it steps half a step back and stops (FIRE 2.0); the step back and
+    the new step are returned as one displacement.
+    """
+    power = _dot(f, v)
+    up = power > 0
+    n_pos = jnp.where(up, n_pos + 1, 0)
+    grow = up & (n_pos > N_DELAY)
+    dt_new = jnp.where(grow, jnp.minimum(dt * F_INC, params.dt_max), jnp.where(up, dt, dt * F_DEC))
+    alpha = jnp.where(grow, alpha * F_ALPHA, jnp.where(up, alpha, ALPHA_START))
+    back = jax.tree.map(lambda u: jnp.where(up, 0.0, -0.5 * dt) * u, v)
+    v = jax.tree.map(lambda u: jnp.where(up, u, 0.0), v)
+    dt = dt_new
+    v = _axpy(dt, f, v)
+    v_norm = jnp.sqrt(_dot(v, v))
+    f_norm = jnp.sqrt(_dot(f, f))
+    mix = alpha * v_norm / jnp.where(f_norm > 0, f_norm, 1.0)
+    v = jax.tree.map(lambda u, g: (1.0 - alpha) * u + mix * g, v, f)
+    dx = jax.tree.map(lambda b, u: b + dt * u, back, v)
+    return dx, v, dt, alpha, n_pos
+
+
 def fire_relax(system: System, x0, aux0, params: FireParams, max_steps: int, status0=0) -> Relaxed:
     """Relax ``x0`` with FIRE until converged, failed, or ``max_steps`` steps.
 
     A nonzero ``status0`` skips the relaxation (a protocol that already failed
-    keeps its state), which also makes a vmapped batch cost nothing for the
-    elements that stopped.
+    keeps its state).
 
     Args:
       system: the scene's functions.
@@ -113,25 +136,8 @@ def fire_relax(system: System, x0, aux0, params: FireParams, max_steps: int, sta
 
     def body(c):
         x, v, f, info, aux, dt, alpha, n_pos, steps, status = c
-        power = _dot(f, v)
-        up = power > 0
-        n_pos = jnp.where(up, n_pos + 1, 0)
-        grow = up & (n_pos > N_DELAY)
-        dt_new = jnp.where(
-            grow, jnp.minimum(dt * F_INC, params.dt_max), jnp.where(up, dt, dt * F_DEC)
-        )
-        alpha = jnp.where(grow, alpha * F_ALPHA, jnp.where(up, alpha, ALPHA_START))
-        # On P <= 0 step half a step back and stop (FIRE 2.0); the step back and
-        # the new step are applied as one displacement.
-        back = jax.tree.map(lambda u: jnp.where(up, 0.0, -0.5 * dt) * u, v)
-        v = jax.tree.map(lambda u: jnp.where(up, u, 0.0), v)
-        dt = dt_new
-        v = _axpy(dt, f, v)
-        v_norm = jnp.sqrt(_dot(v, v))
-        f_norm = jnp.sqrt(_dot(f, f))
-        mix = alpha * v_norm / jnp.where(f_norm > 0, f_norm, 1.0)
-        v = jax.tree.map(lambda u, g: (1.0 - alpha) * u + mix * g, v, f)
-        x = system.displace(x, jax.tree.map(lambda b, u: b + dt * u, back, v))
+        dx, v, dt, alpha, n_pos = _fire_update(f, v, dt, alpha, n_pos, params)
+        x = system.displace(x, dx)
         aux = system.refresh(x, aux)
         f, info = system.forces(x, aux)
         status = status | system.failure(x, x0, info, aux)
@@ -141,6 +147,130 @@ def fire_relax(system: System, x0, aux0, params: FireParams, max_steps: int, sta
     hit_cap = (status == 0) & ~system.converged(info)
     status = status | jnp.where(hit_cap, Status.NOT_CONVERGED.value, 0).astype(jnp.int32)
     return Relaxed(x, aux, info, steps, status)
+
+
+class Staged(NamedTuple):
+    """Outcome of :func:`fire_stages`: the state after the last stage and what it cost.
+
+    Attributes:
+      x, aux, extra: coordinates, neighbors and the scene's extra state at the end.
+      info: the scene's info at the final equilibrium (last stage).
+      steps: FIRE steps summed over the stages.
+      status: status bits (0: every stage converged).
+      failed_stage: the stage that failed, or -1.
+    """
+
+    x: Any
+    aux: Any
+    extra: Any
+    info: Any
+    steps: jax.Array
+    status: jax.Array
+    failed_stage: jax.Array
+
+
+def fire_stages(
+    system_at: Callable,
+    finish: Callable,
+    x0,
+    aux0,
+    extra0,
+    stages,
+    params: FireParams,
+    max_steps: int,
+    status0=0,
+) -> Staged:
+    """Relax through every stage of a schedule in one ``while_loop`` of FIRE steps.
+
+    The same trajectory as one :func:`fire_relax` per stage, written as a
+    single loop in which a stage that converges hands over to the next one
+    (its first iteration only evaluates the forces in the new stage, as
+    :func:`fire_relax` does before its loop). Under ``vmap`` the replicas
+    then advance through their stages independently, and a batch waits once
+    for its slowest replica instead of once per stage.
+
+    Args:
+      system_at: ``(stage, x_start) -> System`` for one entry of ``stages``
+        (``x_start``: coordinates at the start of that stage).
+      finish: ``(x, aux, extra) -> (x, aux, extra)`` applied after each stage
+        (e.g. a remap), also after a failed one.
+      x0, aux0, extra0: start of the first stage.
+      stages: per-stage schedule values, shape (S,).
+      params: traced FIRE step sizes.
+      max_steps: static cap on FIRE steps per stage.
+      status0: incoming status; nonzero skips everything.
+
+    Returns:
+      :class:`Staged`.
+    """
+    n_stages = stages.shape[0]
+    system = system_at(stages[0], x0)
+    aux = system.refresh(x0, aux0)
+    f, info = system.forces(x0, aux)
+    status = jnp.asarray(status0, jnp.int32) | system.failure(x0, x0, info, aux)
+    dt0 = jnp.asarray(params.dt_start, dtype=jnp.result_type(params.dt_start))
+    alpha0 = jnp.asarray(ALPHA_START, dt0.dtype)
+    zero = jnp.zeros((), jnp.int32)
+    v0 = system.velocity_like(x0)
+    carry = dict(
+        k=zero, x=x0, v=v0, f=f, info=info, aux=aux, extra=extra0, dt=dt0, alpha=alpha0,
+        n_pos=zero, stage_steps=zero, steps=zero, status=status, x_start=x0,
+        fresh=jnp.ones((), bool), done=jnp.zeros((), bool),
+    )  # fmt: skip
+    # The first iteration, like every stage's first, evaluates without moving (the
+    # forces above only give the carry its structure and catch a bad start).
+
+    def cond(c):
+        return (c["status"] == 0) & ~c["done"]
+
+    def body(c):
+        system = system_at(stages[c["k"]], c["x_start"])
+        fresh = c["fresh"]
+        dx, v, dt, alpha, n_pos = _fire_update(
+            c["f"], c["v"], c["dt"], c["alpha"], c["n_pos"], params
+        )
+        keep = lambda old, new: jax.tree.map(lambda a, b: jnp.where(fresh, a, b), old, new)  # noqa: E731
+        dx = keep(jax.tree.map(jnp.zeros_like, dx), dx)
+        v, dt, alpha, n_pos = keep((c["v"], c["dt"], c["alpha"], c["n_pos"]), (v, dt, alpha, n_pos))
+        x = system.displace(c["x"], dx)
+        x = keep(c["x"], x)
+        aux = system.refresh(x, c["aux"])
+        f, info = system.forces(x, aux)
+        status = c["status"] | system.failure(x, c["x_start"], info, aux)
+        moved = jnp.where(fresh, 0, 1).astype(jnp.int32)
+        stage_steps = c["stage_steps"] + moved
+        converged = system.converged(info) & (status == 0)
+        capped = (status == 0) & ~converged & (stage_steps >= max_steps)
+        status = status | jnp.where(capped, Status.NOT_CONVERGED.value, 0).astype(jnp.int32)
+        last = c["k"] == n_stages - 1
+        # A converged stage hands over: finish it, start the next from rest.
+        fx, faux, fextra = finish(x, aux, c["extra"])
+        advance = converged & ~last
+        pick = lambda old, new: jax.tree.map(lambda a, b: jnp.where(advance, b, a), old, new)  # noqa: E731
+        x, aux, extra = pick((x, aux, c["extra"]), (fx, faux, fextra))
+        return dict(
+            k=c["k"] + advance.astype(jnp.int32),
+            x=x,
+            v=pick(v, system.velocity_like(x)),
+            f=f,
+            info=info,
+            aux=aux,
+            extra=extra,
+            dt=pick(dt, dt0),
+            alpha=pick(alpha, alpha0),
+            n_pos=pick(n_pos, zero),
+            stage_steps=pick(stage_steps, zero),
+            steps=c["steps"] + moved,
+            status=status,
+            x_start=pick(c["x_start"], x),
+            fresh=advance,
+            done=converged & last,
+        )
+
+    c = jax.lax.while_loop(cond, body, carry)
+    failed = jnp.where(c["status"] != 0, c["k"], -1).astype(jnp.int32)
+    x, aux, extra = finish(c["x"], c["aux"], c["extra"])
+    return Staged(x, aux, extra, c["info"], c["steps"], c["status"], failed)
 
 
 #: Status bit meaning "do nothing" (a cycle past a chunk's active length); never reported.

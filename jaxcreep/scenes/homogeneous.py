@@ -245,40 +245,63 @@ def relax_at(
     system = _system(packing, params, stretch, state.shift, config)
     fire = relax.fire_params(params.dt_max, params.v0)
     out = relax.fire_relax(system, (state.s, state.shift), nb, fire, config.max_steps, status0)
-    s, shift, wraps, k = boxes.remap(out.x[0], out.x[1], state.wraps, packing.lengths)
-    # Remapping relabels fractional coordinates but keeps every pair: the list
-    # stays valid once its reference positions and box are relabelled alike.
-    nbrs = dataclasses.replace(
-        out.aux.nbrs, reference_position=boxes.relabel(out.aux.nbrs.reference_position, k)
-    )
-    box_ref = out.aux.box_ref.at[0, 1].add(-k * out.aux.box_ref[0, 0])
-    return ShearState(s, shift, wraps), Neighbors(nbrs, box_ref), out.info, out.steps, out.status
+    (s, shift), nb, wraps = _finish(packing)(out.x, out.aux, state.wraps)
+    return ShearState(s, shift, wraps), nb, out.info, out.steps, out.status
 
 
 relax_jit = jax.jit(relax_at, static_argnames=("config",))
+
+
+def _finish(packing: Packing):
+    """After a stage: remap the shift by multiples of l_x and relabel the list alike."""
+
+    def finish(x, nb: Neighbors, wraps):
+        s, shift, wraps, k = boxes.remap(x[0], x[1], wraps, packing.lengths)
+        # Remapping relabels fractional coordinates but keeps every pair: the list
+        # stays valid once its reference positions and box are relabelled alike.
+        nbrs = dataclasses.replace(
+            nb.nbrs, reference_position=boxes.relabel(nb.nbrs.reference_position, k)
+        )
+        box_ref = nb.box_ref.at[0, 1].add(-k * nb.box_ref[0, 0])
+        return (s, shift), Neighbors(nbrs, box_ref), wraps
+
+    return finish
 
 
 def _cycle(carry, index, packing: Packing, params: Params, config: HomogeneousConfig, active):
     state, nb, status = carry
     scales = schedules.breathing_scales(params.delta, config.increments)
 
-    def stage(state, nb, scale, status_in):
-        return relax_at(state, nb, packing, params, scale, config, status_in)
+    def system_at(scale, x_start):
+        stretch = boxes.deformation(scale, config.direction)
+        return _system(packing, params, stretch, x_start[1], config)
 
-    out = relax.run_stages(stage, state, nb, scales, status, index < active)
-    state = out.state
+    skip = jnp.where(index < active, 0, relax.SKIP).astype(jnp.int32)
+    out = relax.fire_stages(
+        system_at,
+        _finish(packing),
+        (state.s, state.shift),
+        nb,
+        state.wraps,
+        scales,
+        relax.fire_params(params.dt_max, params.v0),
+        config.max_steps,
+        status | skip,
+    )
+    new_status = out.status & ~relax.SKIP
+    state = ShearState(out.x[0], out.x[1], out.extra)
     box = boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2, state.s.dtype))
     record = CycleRecord(
         strain=boxes.strain(state.shift, state.wraps, packing.lengths),
-        stress=out.per_stage.sigma_m[-1],
-        energy=out.per_stage.energy[-1],
-        status=out.status,
+        stress=out.info.sigma_m,
+        energy=out.info.energy,
+        status=new_status,
         steps=out.steps,
-        failed_increment=out.failed_stage,
+        failed_increment=jnp.where((new_status != 0) & (status == 0), out.failed_stage, -1),
         positions=boxes.cartesian(state.s, box),
         shift=state.shift,
     )
-    return (state, out.aux, out.status), record
+    return (state, out.aux, new_status), record
 
 
 @functools.partial(jax.jit, static_argnames=("config", "cycles"))
