@@ -20,8 +20,8 @@ replicas one after another through one compiled single-replica program.
 Batched: the sweep's program (vmap inside shard_map) on 1 device, then on as
 many CPU devices as cores (``--xla_force_host_platform_device_count``, in a
 child process). Throughput is replica-cycles per second; the batch waits at
-every stage for its slowest replica, which the "sum of steps / max" column
-measures.
+the end of the cycle for its slowest replica. The replicas are checked to
+follow the same trajectories both ways (equal step counts).
 """
 
 import argparse
@@ -205,15 +205,21 @@ def batch_table(n, batches, increments):
     for b in batches:
         seq = sequential_run(n, b, increments)
         one = batch_run(n, b, increments)
-        env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={cores}")
-        cmd = [sys.executable, __file__, "_batch", str(n), str(b), str(increments)]
-        res = subprocess.run(cmd, capture_output=True, text=True, env=env)
-        many = json.loads(res.stdout.strip().splitlines()[-1]) if res.returncode == 0 else None
+        many = None
+        if b % cores == 0:  # the batch must split evenly over the devices
+            env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={cores}")
+            cmd = [sys.executable, __file__, "_batch", str(n), str(b), str(increments)]
+            res = subprocess.run(cmd, capture_output=True, text=True, env=env)
+            if res.returncode:
+                raise RuntimeError(res.stderr[-2000:])
+            many = json.loads(res.stdout.strip().splitlines()[-1])
         assert one["steps_sum"] == seq["steps_sum"], "batched replicas took other paths"
         line = f"{b:>4} {seq['wall_s']:>13.2f} {one['wall_s']:>11.2f}"
         line += f" {seq['wall_s'] / one['wall_s']:>6.2f}"
         if many:
             line += f" {many['wall_s']:>11.2f} {seq['wall_s'] / many['wall_s']:>6.2f}"
+        else:
+            line += f" {'-':>11} {'-':>6}"
         line += f" {one['compile_s']:>10.2f} {one['peak_mib']:>9}"
         print(line, flush=True)
 
