@@ -205,16 +205,6 @@ def _grow_layout(layout) -> tuple[int, int | None]:
     return 2 * occ, None if cap is None else cap + max(2, cap // 2)
 
 
-class _Batch(NamedTuple):
-    """Host-side batch: states, packings, params (leading axis P_pad), shared neighbors."""
-
-    state: hom.ShearState
-    packing: hom.Packing
-    params: hom.Params
-    template: disks.Neighbors
-    layout: tuple
-
-
 def _broadcast_nb(template: disks.Neighbors, layout, count: int) -> disks.Neighbors:
     nb = disks.with_layout(template, *layout)
     return jax.tree.map(lambda a: jnp.broadcast_to(a, (count, *a.shape)), nb)
