@@ -132,3 +132,25 @@ def test_closed_form_gradients_equal_autodiff(shift):
     np.testing.assert_allclose(float(u), float(u_ad), rtol=1e-13)
     np.testing.assert_allclose(g_s, g_s_ad, rtol=0, atol=1e-12 * float(jnp.abs(g_s_ad).max()))
     np.testing.assert_allclose(g_box, g_box_ad, rtol=0, atol=1e-12 * float(jnp.abs(g_box_ad).max()))
+
+
+def test_largest_hessian_eigenvalue_matches_dense():
+    """Power iteration on Hessian-vector products against numpy's eigvalsh of the full Hessian."""
+    from jaxcreep import hessian
+
+    s, box, radii, _ = _config(n=40, shift=3.0)
+    nb = disks.allocate_neighbors(s, box, box, 5.0)
+    inv = boxes.inverse(box)
+    dense = jax.hessian(lambda r: disks.energy_on(r @ inv.T, nb, box, radii))(
+        boxes.cartesian(s, box)
+    )
+    eigs = np.linalg.eigvalsh(np.asarray(dense).reshape(80, 80))
+    # A random overlapping configuration is no equilibrium: its Hessian has
+    # negative eigenvalues, and power iteration finds the largest in magnitude.
+    lam_ref = eigs[np.argmax(np.abs(eigs))]
+    hvp = hessian.pair_hvp(s, nb, box, radii)
+    est = hessian.max_eigenvalue(hvp, s.shape, jax.random.PRNGKey(0), tol=1e-12, max_iter=5000)
+    assert bool(est.converged) and abs(lam_ref) > 1.0
+    # The Rayleigh quotient converges quadratically in the vector error.
+    np.testing.assert_allclose(float(est.value), lam_ref, rtol=1e-8)
+    assert abs(float(est.value)) <= abs(lam_ref) * (1 + 1e-12)
