@@ -114,7 +114,9 @@ def _cmd_plot(a):
 
 def _cmd_sweep(a):
     _x64()
-    cores = a.cpu_devices or os.cpu_count() or 1
+    from ._checks import integer
+
+    cores = integer("cpu_devices", a.cpu_devices, lo=0) or os.cpu_count() or 1
     flags = os.environ.get("XLA_FLAGS", "")
     if "xla_force_host_platform_device_count" not in flags:  # before the backend starts
         os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={cores}"

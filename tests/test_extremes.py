@@ -1,5 +1,8 @@
 """Stiff and extreme cases: a correct result or a clear error, never a hang or a silent NaN."""
 
+import dataclasses
+
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -88,3 +91,28 @@ def test_neighbor_overflow_is_reallocated_and_rerun_identically(small):
     assert int(status_ok) == 0
     np.testing.assert_array_equal(np.asarray(out[3].strain), np.asarray(rec_ok.strain))
     np.testing.assert_array_equal(np.asarray(out[3].positions), np.asarray(rec_ok.positions))
+
+
+def test_float32_tolerance_below_its_floor_is_refused(small):
+    """float32 resolves forces only to about 4 V0 l eps: asking for less is refused up front,
+    and (bypassing the check) FIRE really stalls there instead of converging."""
+    packing, state, nb, config = small
+
+    def cast(tree):
+        return jax.tree.map(
+            lambda a: a.astype(jnp.float32) if jnp.issubdtype(a.dtype, jnp.floating) else a, tree
+        )
+
+    pk, st = cast(packing), cast(state)
+    nb32 = hom.Neighbors(cast(nb.nbrs), nb.box_ref.astype(jnp.float32))
+    floor = hom.force_floor(pk, hom.make_params(jnp.float32))
+    assert 1e-5 < floor < 2e-5  # l = 28, eps = 2^-23
+    with pytest.raises(ValueError, match="force_tol must be >= .* in float32"):
+        hom.relax_state(st, pk, config, hom.make_params(jnp.float32, sigma=0.003), nb32)
+    ok = hom.make_params(jnp.float32, sigma=0.003, force_tol=3 * floor, stress_tol=1e-6)
+    assert hom.relax_state(st, pk, config, ok, nb32)[4] == 0
+    below = ok._replace(force_tol=jnp.float32(floor / 3))
+    capped = dataclasses.replace(config, max_steps=5000)
+    out = hom.relax_jit(st, nb32, pk, below, jnp.float32(1.0), capped)
+    assert int(out[4]) & Status.NOT_CONVERGED
+    assert float(out[2].max_force) > floor / 3

@@ -421,13 +421,46 @@ def grow(
     )
 
 
+def force_floor(packing: Packing, params: Params) -> float:
+    """Smallest force tolerance the dtype can resolve in this box: 4 V0 l eps.
+
+    Fractional positions in [0, 1) resolve real positions to l eps (eps the
+    dtype's machine epsilon, l the larger box side); a contact of stiffness
+    2 V0 turns that into a force error of 2 V0 l eps, and a disk with several
+    contacts about twice that. float64 at l = 125: 1.1e-13; float32: 6e-5.
+    """
+    eps = float(jnp.finfo(packing.lengths.dtype).eps)
+    return 4.0 * float(params.v0) * float(jnp.max(packing.lengths)) * eps
+
+
+def check_precision(packing: Packing, params: Params) -> None:
+    """Refuse a force tolerance below :func:`force_floor` (float32 cannot reach 1e-8).
+
+    Raises:
+      ValueError: naming force_tol, the floor, and what to change.
+    """
+    floor = force_floor(packing, params)
+    if float(params.force_tol) < floor:
+        name = jnp.dtype(packing.lengths.dtype).name
+        raise ValueError(
+            f"force_tol must be >= {floor:.2g} in {name} for this box (positions resolve to "
+            f"l eps = {floor / (4 * float(params.v0)):.2g}); got {float(params.force_tol):.2g}: "
+            "raise force_tol or use float64"
+        )
+
+
 def relax_state(state, packing, config, params, nb=None, scale=1.0, where="relaxation"):
     """Relax at one stage on the host side, reallocating on neighbor overflow.
 
     Returns:
       (state, nb, info, steps, status): status may carry FLOWING or
       NOT_CONVERGED, which the caller interprets; NaN raises.
+
+    Raises:
+      ValueError: if ``params.force_tol`` is below what the dtype resolves
+        (:func:`check_precision`).
     """
+    check_precision(packing, params)
     if nb is None:
         nb = allocate(state, packing, config, float(params.delta), float(params.flow_strain))
     scale = jnp.asarray(scale, packing.lengths.dtype)
