@@ -63,3 +63,20 @@ def test_other_parameter_values_compile_nothing(held):
     _, _, status, rec = overdamped.run_cycles(*args, p, dyn, config, 1)
     assert int(status) == 0 and int(rec.steps[0]) == 1000
     assert overdamped.run_cycles._cache_size() == before
+
+
+def test_small_breathing_stays_in_its_basin(held):
+    """Delta = 0.002 (elastic): the overdamped cycle ends off the minimum (it lags the box
+    along slow modes), but a relaxation brings it back to the very start; no event."""
+    packing, state, nb, config, params = held
+    p = hom.make_params(sigma=0.003, delta=0.002)
+    dyn = overdamped.make_dynamics(dt=0.1, period=2000.0)
+    st, _, status, rec = overdamped.run_cycles(state, nb, packing, p, dyn, config, 1)
+    assert int(status) == 0
+    strain0 = float(boxes.strain(state.shift, state.wraps, packing.lengths))
+    assert abs(float(rec.strain[0]) - strain0) > 1e-4  # the lag is real and visible
+    back, _, _, steps, code = hom.relax_state(st, packing, config, params, nb)
+    assert code == 0 and steps > 0
+    strain = float(boxes.strain(back.shift, back.wraps, packing.lengths))
+    assert abs(strain - strain0) < 1e-8
+    np.testing.assert_allclose(back.s, state.s, rtol=0, atol=1e-6)
