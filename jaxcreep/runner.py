@@ -18,7 +18,7 @@ import numpy as np
 from . import _checks, boxes, disks, io, schedules
 from .scenes import homogeneous as hom
 from .scenes import layered as lay
-from .status import SimulationError, Status, first_failure
+from .status import STATUS_CODES, SimulationError, first_failure
 
 
 def _layout(nb: disks.Neighbors) -> dict:
@@ -76,7 +76,7 @@ def _save(out, attrs, rows: _Rows, state_data: dict, done, failure_status=0, fai
         completed_cycles=int(done),
         failure=failure,
         failure_status=int(failure_status),
-        status_codes="; ".join(f"{int(s)}={s.name}" for s in Status if s),
+        status_codes=STATUS_CODES,
     )
     io.write_atomic(out, a, {**rows.datasets(), **state_data})
 

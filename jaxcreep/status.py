@@ -44,6 +44,9 @@ _ADVICE = {
     Status.ESCAPED: "a particle left the simulation box in y (through the wall or above the top)",
 }
 
+#: The ``status_codes`` attribute of every result file: "1=NOT_CONVERGED; 2=FLOWING; ...".
+STATUS_CODES = "; ".join(f"{int(s)}={s.name}" for s in Status if s)
+
 #: Flags that the host recovers from by reallocating the neighbor list.
 RECOVERABLE = Status.NEIGHBOR_OVERFLOW | Status.CELL_SIZE_TOO_SMALL
 
