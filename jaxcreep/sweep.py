@@ -35,7 +35,7 @@ from jax.sharding import PartitionSpec as P
 
 from . import _checks, boxes, disks, io, runner
 from .scenes import homogeneous as hom
-from .status import RECOVERABLE, SimulationError, Status
+from .status import STATUS_CODES
 
 #: Name of the vmapped (and sharded) batch axis.
 AXIS = "points"
@@ -382,26 +382,32 @@ def run(
         a = dict(
             attrs,
             completed_cycles=int(done),
-            status_codes="; ".join(f"{int(s)}={s.name}" for s in Status if s),
+            status_codes=STATUS_CODES,
         )
         io.write_atomic(out, a, datasets)
 
-    def rerun_on_overflow(fn, layout, where):
-        """Call ``fn(nb)`` with the shared layout, growing it while any point overflows."""
-        for _ in range(8):
+    def rerun_on_overflow(fn, status_of, layout, where):
+        """``fn(nb)`` on the shared layout, doubled and rerun while any point overflows."""
+
+        def run(layout):
             result = fn(_shard(_broadcast_nb(template, layout, padded), mesh))
-            codes = _host(result[-1] if where == "relax" else result[2])
-            if not np.bitwise_or.reduce(codes) & RECOVERABLE:
-                return result, codes, layout
-            layout = _grow_layout(layout)
-        raise SimulationError(int(np.bitwise_or.reduce(codes)), f"sweep {where}: neighbor list")
+            codes = _host(status_of(result))
+            return np.bitwise_or.reduce(codes), (result, codes)
+
+        _, (result, codes), layout = disks.with_reallocation(
+            run, _grow_layout, layout, f"sweep {where}"
+        )
+        return result, codes, layout
 
     if rows is None:
-        (st, _, info, steps, codes), codes, layout = rerun_on_overflow(
-            lambda nb: relax_batch(state_d, nb, packing_d, params_d, config, mesh), layout, "relax"
+        (st, _, info, steps, _), codes, layout = rerun_on_overflow(
+            lambda nb: relax_batch(state_d, nb, packing_d, params_d, config, mesh),
+            lambda result: result[4],
+            layout,
+            "relaxation",
         )
         state_h, info_h, steps_h = _host((st, info, steps))
-        state_d = _shard(state_h, mesh)
+        state_d = st  # already sharded on the mesh; state_h is the host copy to save
         rows = {
             "strain": np.full((points, cycles + 1), np.nan),
             "stress": np.full((points, cycles + 1), np.nan),
@@ -445,17 +451,15 @@ def run(
                     chunk,
                     mesh,
                 ),
+                lambda result: result[2],
                 layout,
                 f"cycles {done + 1}-{done + active}",
             )
             state_h, recs = _host((st, recs))
-            state_d = _shard(state_h, mesh)
+            state_d = st  # already sharded on the mesh; state_h is the host copy to save
             sl = slice(done + 1, done + active + 1)
-            rows["strain"][:, sl] = recs.strain[:points, :active]
-            rows["stress"][:, sl] = recs.stress[:points, :active]
-            rows["energy"][:, sl] = recs.energy[:points, :active]
-            rows["steps"][:, sl] = recs.steps[:points, :active]
-            rows["cycle_status"][:, sl] = recs.status[:points, :active]
+            for row, field in _RECORDED:
+                rows[row][:, sl] = getattr(recs, field)[:points, :active]
             for p in range(points):
                 if point_status[p]:
                     continue
@@ -488,3 +492,11 @@ def run(
 
 
 _ROWS = ("strain", "stress", "energy", "steps", "cycle_status", "failed_cycle", "failed_increment")
+#: (file row, CycleRecord field) copied after every chunk.
+_RECORDED = (
+    ("strain", "strain"),
+    ("stress", "stress"),
+    ("energy", "energy"),
+    ("steps", "steps"),
+    ("cycle_status", "status"),
+)
