@@ -243,11 +243,13 @@ def fire_stages(
         capped = (status == 0) & ~converged & (stage_steps >= max_steps)
         status = status | jnp.where(capped, Status.NOT_CONVERGED.value, 0).astype(jnp.int32)
         last = c["k"] == n_stages - 1
-        # A converged stage hands over: finish it, start the next from rest.
-        fx, faux, fextra = finish(x, aux, c["extra"])
+        # A converged stage hands over: finish it, start the next from rest. (The
+        # cond spares a single run the remap at every step; under vmap it is a select.)
         advance = converged & ~last
+        x, aux, extra = jax.lax.cond(
+            advance, lambda t: finish(*t), lambda t: t, (x, aux, c["extra"])
+        )
         pick = lambda old, new: jax.tree.map(lambda a, b: jnp.where(advance, b, a), old, new)  # noqa: E731
-        x, aux, extra = pick((x, aux, c["extra"]), (fx, faux, fextra))
         return dict(
             k=c["k"] + advance.astype(jnp.int32),
             x=x,
