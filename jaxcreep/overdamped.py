@@ -55,6 +55,13 @@ def make_dynamics(eta=0.03, dt=0.1, period=1e4, dtype=jnp.float64) -> Dynamics:
     return Dynamics(*(jnp.asarray(v, dtype) for v in (eta, dt, period)))
 
 
+@jax.jit
+def _largest_eigenvalue(s, nbrs, box, radii, v0, key):
+    # One compiled program for every call (a lambda jitted per call would recompile).
+    hvp = hessian.pair_hvp(s, nbrs, box, radii, v0)
+    return hessian.max_eigenvalue(hvp, s.shape, key, 1e-6, 5000)
+
+
 def stability_bound(state, nb, packing, params, key=None) -> float:
     """2 / lambda_max of the Hessian at ``state`` in the square box (power iteration).
 
@@ -62,9 +69,8 @@ def stability_bound(state, nb, packing, params, key=None) -> float:
       RuntimeError: if the power iteration does not converge.
     """
     box = boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2, state.s.dtype))
-    hvp = hessian.pair_hvp(state.s, nb.nbrs, box, packing.radii, params.v0)
     key = jax.random.PRNGKey(0) if key is None else key
-    est = jax.jit(lambda k: hessian.max_eigenvalue(hvp, state.s.shape, k, 1e-6, 5000))(key)
+    est = _largest_eigenvalue(state.s, nb.nbrs, box, packing.radii, params.v0, key)
     if not bool(est.converged):
         raise RuntimeError("lambda_max: power iteration did not converge in 5000 products")
     return 2.0 / abs(float(est.value))
@@ -102,9 +108,7 @@ def _cycle(carry, index, packing, params, dynamics, config, active):
         k, x, nb, status, info = c
         t = (k + 1).astype(x[0].dtype) * dynamics.dt
         scale = 1.0 + params.delta * _phase(t, dynamics.period)
-        system = hom._system(
-            packing, params, boxes.deformation(scale, config.direction), shift0, config
-        )
+        system = hom._system(packing, params, scale, shift0, config)
         nb = system.refresh(x, nb)
         (f, _), info = system.forces(x, nb)
         dx = (dynamics.dt * f, dynamics.dt * dynamics.eta * (params.sigma - info.sigma_m))

@@ -178,7 +178,12 @@ class CycleRecord(NamedTuple):
     shift: jax.Array
 
 
-def _system(packing: Packing, params: Params, stretch, shift0, config: HomogeneousConfig):
+def _system(packing: Packing, params: Params, scale, shift0, config: HomogeneousConfig):
+    """The scene's :class:`relax.System` at breathing scale ``scale`` (1 + Delta(t)).
+
+    ``shift0`` is the shift at the start of the relaxation (flow detection).
+    """
+    stretch = boxes.deformation(scale, config.direction)
     lengths, radii = packing.lengths, packing.radii
     work_factor = lengths[0] * stretch[0] / stretch[1]  # dH/dshift = -work_factor (sigma - sigma_m)
 
@@ -241,8 +246,7 @@ def relax_at(
     Returns:
       (state, nb, info, steps, status) with the shift remapped.
     """
-    stretch = boxes.deformation(scale, config.direction)
-    system = _system(packing, params, stretch, state.shift, config)
+    system = _system(packing, params, scale, state.shift, config)
     fire = relax.fire_params(params.dt_max, params.v0)
     out = relax.fire_relax(system, (state.s, state.shift), nb, fire, config.max_steps, status0)
     (s, shift), nb, wraps = _finish(packing)(out.x, out.aux, state.wraps)
@@ -273,8 +277,7 @@ def _cycle(carry, index, packing: Packing, params: Params, config: HomogeneousCo
     scales = schedules.breathing_scales(params.delta, config.increments)
 
     def system_at(scale, x_start):
-        stretch = boxes.deformation(scale, config.direction)
-        return _system(packing, params, stretch, x_start[1], config)
+        return _system(packing, params, scale, x_start[1], config)
 
     skip = jnp.where(index < active, 0, relax.SKIP).astype(jnp.int32)
     out = relax.fire_stages(
