@@ -28,6 +28,19 @@ def _tolerances(p: argparse.ArgumentParser, stress: bool = True):
         )
 
 
+def _solver(p: argparse.ArgumentParser, eta: bool = True):
+    p.add_argument(
+        "--solver",
+        choices=("fire", "overdamped"),
+        default="fire",
+        help="fire: quasistatic increments (default); overdamped: the paper's dynamics",
+    )
+    if eta:
+        p.add_argument("--eta", type=float, default=0.03, help="overdamped: shift feedback rate")
+    p.add_argument("--dt", type=float, default=0.1, help="overdamped: Euler time step")
+    p.add_argument("--period", type=float, default=1e4, help="overdamped: cycle duration")
+
+
 def _cmd_homogeneous(a):
     _x64()
     from . import runner
@@ -51,6 +64,10 @@ def _cmd_homogeneous(a):
         force_tol=a.force_tol,
         stress_tol=a.stress_tol,
         flow_strain=a.flow_strain,
+        solver=a.solver,
+        eta=a.eta,
+        dt=a.dt,
+        period=a.period,
     )
     deps = res["deps"]
     skip = min(a.transient, len(deps) - 1)
@@ -187,6 +204,9 @@ def _cmd_layered(a):
         progress=not a.quiet,
         force_tol=a.force_tol,
         flow_distance=a.flow_distance,
+        solver=a.solver,
+        dt=a.dt,
+        period=a.period,
     )
     print(f"wrote {res['path']} in {time.perf_counter() - t0:.1f} s")
     if res["profile"] is not None:
@@ -236,6 +256,7 @@ def build_parser() -> argparse.ArgumentParser:
     h.add_argument("--transient", type=int, default=2, help="cycles left out of the mean")
     h.add_argument("--phi", type=float, default=PAPER_PACKING_FRACTION, help="packing fraction")
     h.add_argument("--quiet", action="store_true")
+    _solver(h)
     _tolerances(h)
     h.set_defaults(func=_cmd_homogeneous)
 
@@ -301,6 +322,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="mean distance moved in one relaxation that counts as flowing",
     )
     s.add_argument("--quiet", action="store_true")
+    _solver(s, eta=False)
     _tolerances(s, stress=False)
     s.set_defaults(func=_cmd_layered)
 

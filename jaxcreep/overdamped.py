@@ -1,41 +1,48 @@
-"""The paper's dynamics for the homogeneous scene: overdamped motion under a constant-rate box.
+"""The paper's dynamics: explicit-Euler overdamped motion while the particles breathe at a
+constant rate.
 
-Explicit Euler for ``dr_i/dt = F_i`` and the Lees-Edwards feedback
-``d(shift)/dt = eta (sigma - sigma_m)`` (the shift in the reference frame of
-:mod:`jaxcreep.boxes`), while the box breathes at a constant rate: the phase
-of the deformation goes 0 -> 1 -> 0 linearly over one ``period``. This is the
-alternative to the quasistatic FIRE solver of
-:mod:`jaxcreep.scenes.homogeneous`, on the same scene functions; whether the
-two reach the same creep rate is a question of the period, not an assumption.
+``dx/dt = rate(x)``: for disks ``dr_i/dt = F_i`` (unit mobility); the
+homogeneous scene adds the Lees-Edwards feedback ``d(shift)/dt = eta (sigma -
+sigma_m)``. The breathing phase goes 0 -> 1 -> 0 linearly over one
+``period`` (a triangle wave). The integrator knows nothing about scenes: a
+scene hands it its :class:`jaxcreep.relax.System` at a phase and the map from
+forces to rates, as it hands FIRE its System for the quasistatic solver.
+Whether the two solvers reach the same creep rate is a question of the
+period, measured in ``benchmarks/error_vs_runtime.py``, not an assumption.
 
-Euler is stable only for ``dt < 2 / lambda_max`` (Hessian of U in real
-positions); :func:`check_time_step` estimates lambda_max by power iteration
-and refuses a larger step.
+Euler is stable only for ``dt < 2 / lambda_max`` (Hessian of the pair energy
+in real positions); :func:`stability_bound` estimates lambda_max by power
+iteration and :func:`check_time_step` refuses a larger step.
 """
 
 from __future__ import annotations
 
-import functools
+from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from . import _checks, boxes, disks, hessian
-from .scenes import homogeneous as hom
+from . import _checks, hessian
+from .status import Status
 
 #: Fraction of the explicit-Euler bound 2 / lambda_max a time step may use
-#: (lambda_max grows with compression during a cycle; the estimate is from below).
+#: (lambda_max grows with compression during a cycle; the estimate is at its start).
 STABILITY_MARGIN = 0.8
+
+#: Consecutive growing overshoots (see :func:`_overshoots`) after which a cycle
+#: stops as UNSTABLE. A growing period-2 mode overshoots at every step; a
+#: stable flow only at isolated steps (reversal of the breathing, plastic events).
+UNSTABLE_RUN = 20
 
 
 class Dynamics(NamedTuple):
     """Traced parameters of the overdamped solver.
 
     Attributes:
-      eta: feedback rate of the shift (the paper: 0.03).
-      dt: Euler time step (time units at V0 = 1).
-      period: duration of one breathing cycle.
+      eta: feedback rate of the shift (the paper: 0.03; unused in the layered scene).
+      dt: Euler time step (time units at V0 = 1 and unit mobility).
+      period: duration of one breathing cycle; the cycle takes round(period / dt) steps.
     """
 
     eta: Any
@@ -43,124 +50,148 @@ class Dynamics(NamedTuple):
     period: Any
 
 
-def make_dynamics(eta=0.03, dt=0.1, period=1e4, dtype=jnp.float64) -> Dynamics:
-    """Validated :class:`Dynamics`.
+DEFAULTS = dict(eta=0.03, dt=0.1, period=1e4)
+
+
+def make_dynamics(dtype=jnp.float64, **values) -> Dynamics:
+    """Validated :class:`Dynamics`; unspecified fields take DEFAULTS.
 
     Raises:
       ValueError: naming the parameter and its allowed range.
     """
-    _checks.positive("eta", eta)
-    _checks.positive("dt", dt)
-    _checks.in_range("period", period, 2.0 * float(dt), lo_open=True)
-    return Dynamics(*(jnp.asarray(v, dtype) for v in (eta, dt, period)))
+    v = _checks.with_defaults(DEFAULTS, values)
+    _checks.positive("eta", v["eta"])
+    _checks.positive("dt", v["dt"])
+    _checks.in_range("period", v["period"], 2.0 * float(v["dt"]), lo_open=True)
+    return Dynamics(**{k: jnp.asarray(v[k], dtype) for k in Dynamics._fields})
 
 
 @jax.jit
 def _largest_eigenvalue(s, nbrs, box, radii, v0, key):
-    # One compiled program for every call (a lambda jitted per call would recompile).
     hvp = hessian.pair_hvp(s, nbrs, box, radii, v0)
     return hessian.max_eigenvalue(hvp, s.shape, key, 1e-6, 5000)
 
 
-def stability_bound(state, nb, packing, params, key=None) -> float:
-    """2 / lambda_max of the Hessian at ``state`` in the square box (power iteration).
+def stability_bound(s, nbrs, box, radii, v0, key=None) -> float:
+    """The explicit-Euler bound 2 / lambda_max of the pair Hessian (power iteration).
+
+    The bound covers every disk; frozen disks and the linear gravity add
+    nothing above it (a principal submatrix has no larger eigenvalue).
+
+    Args:
+      s: (N, 2) fractional positions; nbrs: their jax-md neighbor list.
+      box: (2, 2) box matrix; radii: (N,) current radii; v0: energy scale.
+      key: PRNG key of the starting vector (default PRNGKey(0)).
 
     Raises:
       RuntimeError: if the power iteration does not converge.
     """
-    box = boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2, state.s.dtype))
     key = jax.random.PRNGKey(0) if key is None else key
-    est = _largest_eigenvalue(state.s, nb.nbrs, box, packing.radii, params.v0, key)
+    est = _largest_eigenvalue(s, nbrs, box, radii, v0, key)
     if not bool(est.converged):
         raise RuntimeError("lambda_max: power iteration did not converge in 5000 products")
     return 2.0 / abs(float(est.value))
 
 
-def check_time_step(state, nb, packing, params, dynamics: Dynamics) -> float:
-    """Refuse ``dynamics.dt`` above ``STABILITY_MARGIN`` times the Euler bound; return the bound.
+def check_time_step(dt, bound: float) -> None:
+    """Refuse ``dt`` above ``STABILITY_MARGIN`` times the Euler bound ``bound``.
 
     Raises:
       ValueError: naming dt, the bound and lambda_max.
     """
-    bound = stability_bound(state, nb, packing, params)
     allowed = STABILITY_MARGIN * bound
-    if float(dynamics.dt) > allowed:
+    if float(dt) > allowed:
         raise ValueError(
             f"dt must be <= {allowed:.4g} here ({STABILITY_MARGIN} x the explicit-Euler bound "
             f"2/lambda_max = {bound:.4g}, lambda_max = {2 / bound:.4g} by power iteration); "
-            f"got {float(dynamics.dt):.4g}: lower dt"
+            f"got {float(dt):.4g}: lower dt (it scales as 1/V0)"
         )
-    return bound
 
 
-def _phase(t, period):
-    """Triangle wave 0 -> 1 -> 0 over one period."""
-    return 1.0 - jnp.abs(1.0 - 2.0 * t / period)
+def cycle_steps(dynamics: Dynamics):
+    """Euler steps of one cycle, round(period / dt), an even int32 (two equal halves)."""
+    half = jnp.maximum(jnp.round(0.5 * dynamics.period / dynamics.dt), 1.0)
+    return 2 * half.astype(jnp.int32)
 
 
-def _cycle(carry, index, packing, params, dynamics, config, active):
-    state, nb, status = carry
-    n_steps = jnp.round(dynamics.period / dynamics.dt).astype(jnp.int32)
-    shift0 = state.shift
-    skip = (index >= active) | (status != 0)
+class Euler(NamedTuple):
+    """Result of one integrated cycle.
 
-    def body(c):
-        k, x, nb, status, info = c
-        t = (k + 1).astype(x[0].dtype) * dynamics.dt
-        scale = 1.0 + params.delta * _phase(t, dynamics.period)
-        system = hom._system(packing, params, scale, shift0, config)
-        nb = system.refresh(x, nb)
-        (f, _), info = system.forces(x, nb)
-        dx = (dynamics.dt * f, dynamics.dt * dynamics.eta * (params.sigma - info.sigma_m))
-        x = system.displace(x, dx)
-        status = status | system.failure(x, (state.s, shift0), info, nb)
-        return k + 1, x, nb, status, info
+    Attributes:
+      x, aux, info: coordinates, neighbors and the scene's info at the end.
+      half: coordinates at the top of the cycle (phase 1).
+      steps: Euler steps done.
+      status: status bits (0 = fine).
+      failed_step: the step at which a failure appeared, -1 if none.
+    """
 
-    def cond(c):
-        return (c[0] < n_steps) & (c[3] == 0)
-
-    info0 = hom.Info(*(jnp.zeros((), state.s.dtype) for _ in range(3)), jnp.ones((), bool))
-    init = (jnp.zeros((), jnp.int32), (state.s, state.shift), nb, status, info0)
-    k, x, nb, new_status, info = jax.lax.while_loop(lambda c: cond(c) & ~skip, body, init)
-    x, nb, wraps = hom._finish(packing)(x, nb, state.wraps)
-    state = hom.ShearState(x[0], x[1], wraps)
-    box = boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2, state.s.dtype))
-    record = hom.CycleRecord(
-        strain=boxes.strain(state.shift, state.wraps, packing.lengths),
-        stress=info.sigma_m,
-        energy=info.energy,
-        status=new_status,
-        steps=k,
-        failed_increment=jnp.where((new_status != 0) & (status == 0), k, -1),
-        positions=boxes.cartesian(state.s, box),
-        shift=state.shift,
-    )
-    return (state, nb, new_status), record
+    x: Any
+    aux: Any
+    info: Any
+    half: Any
+    steps: Any
+    status: Any
+    failed_step: Any
 
 
-@functools.partial(jax.jit, static_argnames=("config", "cycles"))
-def run_cycles(state, nb, packing, params, dynamics: Dynamics, config, cycles: int, active=None):
-    """Overdamped breathing cycles, compiled as one ``lax.scan`` (cf. the quasistatic one).
+def cycle(
+    system_at: Callable,
+    rate: Callable,
+    x0,
+    aux0,
+    info0,
+    dynamics: Dynamics,
+    status,
+) -> Euler:
+    """One breathing cycle of explicit Euler, as two ``while_loop`` halves.
 
     Args:
-      state, nb, packing, params: as :func:`jaxcreep.scenes.homogeneous.run_cycles`
-        (``params.force_tol`` and ``stress_tol`` are unused here).
-      dynamics: traced eta, dt, period; the caller checks dt with
-        :func:`check_time_step`.
-      config: static structure.
-      cycles: compiled number of cycles (static); ``active`` as in the quasistatic one.
+      system_at: ``phase -> relax.System`` (the scene at breathing phase in [0, 1]).
+      rate: ``(f, info) -> dx/dt``, shaped like the forces.
+      x0, aux0: start coordinates and neighbors; info0: an info pytree of the
+        scene's shape (returned if no step runs).
+      dynamics: traced dt and period (eta enters through ``rate``).
+      status: incoming status; nonzero runs nothing.
 
     Returns:
-      (state, nb, status, records); ``records.failed_increment`` is the Euler
-      step at which a failure appeared, ``records.steps`` the steps done.
+      :class:`Euler`. The phase at step k (1-based) is the triangle wave at
+      k dt over round(period / dt) dt, so the last step lands on phase 0.
     """
-    active = cycles if active is None else active
-    box = boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2, state.s.dtype))
-    nb = disks.rebuild(state.s, nb, box)
-    body = functools.partial(
-        _cycle, packing=packing, params=params, dynamics=dynamics, config=config, active=active
+    n_steps = cycle_steps(dynamics)
+    total = n_steps.astype(dynamics.dt.dtype) * dynamics.dt
+
+    def body(c):
+        k, x, aux, st, _, r_prev, run = c
+        t = (k + 1).astype(total.dtype) * dynamics.dt
+        system = system_at(1.0 - jnp.abs(1.0 - 2.0 * t / total))
+        aux = system.refresh(x, aux)
+        f, info = system.forces(x, aux)
+        r = rate(f, info)
+        x = system.displace(x, jax.tree.map(lambda v: dynamics.dt * v, r))
+        run = jnp.where(_overshoots(r, r_prev), run + 1, 0)
+        st = st | system.failure(x, x0, info, aux)
+        st = st | jnp.where(run >= UNSTABLE_RUN, Status.UNSTABLE.value, 0).astype(jnp.int32)
+        return k + 1, x, aux, st, info, r, run
+
+    def until(stop):
+        return lambda c: (c[0] < stop) & (c[3] == 0)
+
+    zero = jnp.zeros((), jnp.int32)
+    r0 = system_at(jnp.zeros_like(total)).velocity_like(x0)
+    c = (zero, x0, aux0, jnp.asarray(status, jnp.int32), info0, r0, zero)
+    c = jax.lax.while_loop(until(n_steps // 2), body, c)
+    half = c[1]
+    k, x, aux, st, info, _, _ = jax.lax.while_loop(until(n_steps), body, c)
+    failed = jnp.where((st != 0) & (status == 0), k, -1)
+    return Euler(x, aux, info, half, k, st, failed)
+
+
+def _overshoots(r, r_prev):
+    """True if the new rate points back along the old one by more than the old one's
+    length (-r . r_prev > |r_prev|^2): the Euler step overshot and the error grew,
+    the signature of dt > 2 / lambda along the step."""
+    dot = sum(
+        jnp.vdot(a, b) for a, b in zip(jax.tree.leaves(r), jax.tree.leaves(r_prev), strict=True)
     )
-    (state, nb, status), records = jax.lax.scan(
-        body, (state, nb, jnp.zeros((), jnp.int32)), jnp.arange(cycles)
-    )
-    return state, nb, status, records
+    norm = sum(jnp.vdot(b, b) for b in jax.tree.leaves(r_prev))
+    return (-dot > norm) & (norm > 0)

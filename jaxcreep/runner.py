@@ -15,7 +15,7 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from . import _checks, boxes, disks, io, schedules
+from . import _checks, boxes, disks, io, overdamped, schedules
 from .scenes import homogeneous as hom
 from .scenes import layered as lay
 from .status import STATUS_CODES, SimulationError, first_failure
@@ -171,21 +171,41 @@ def _resume(out, scene, attrs):
 # ----------------------------------------------------------------------------- homogeneous
 
 
-def run_attrs(scene: str, params, config, **extra) -> dict:
+SOLVERS = ("fire", "overdamped")
+
+
+def run_attrs(scene: str, params, config, dynamics=None, **extra) -> dict:
     """Root attributes of a run file: every traced parameter, every static setting, ``extra``.
 
     Args:
       scene: ``"homogeneous"`` or ``"layered"``.
       params: the scene's Params (traced scalars).
       config: the scene's static config dataclass.
+      dynamics: :class:`jaxcreep.overdamped.Dynamics` of an overdamped run
+        (``solver = "overdamped"`` and its eta, dt, period; no eta in the
+        layered scene, which has no shift), or None for the quasistatic FIRE
+        solver (``solver = "fire"``).
       **extra: run arguments that are neither (seed, cycles, chunk, ...).
     """
-    attrs = dict(scene=scene, solver="fire", dtype=str(jnp.result_type(params[0])))
+    solver = "fire" if dynamics is None else "overdamped"
+    attrs = dict(scene=scene, solver=solver, dtype=str(jnp.result_type(params[0])))
     attrs.update({k: float(v) for k, v in params._asdict().items()})
+    if dynamics is not None:
+        attrs.update({k: float(v) for k, v in dynamics._asdict().items()})
+        if scene == "layered":
+            del attrs["eta"]
     for k, v in dataclasses.asdict(config).items():
         attrs[k] = v if isinstance(v, (bool, int, float, str)) else str(v)
     attrs.update(extra)
     return attrs
+
+
+def _dynamics(solver: str, eta, dt, period):
+    """Validated Dynamics for ``solver = "overdamped"``, None for ``"fire"``."""
+    _checks.choice("solver", solver, SOLVERS)
+    if solver == "fire":
+        return None
+    return overdamped.make_dynamics(eta=eta, dt=dt, period=period)
 
 
 def _homogeneous_state(packing: hom.Packing):
@@ -215,6 +235,10 @@ def homogeneous(
     packing_fraction=disks.PAPER_PACKING_FRACTION,
     config=None,
     progress=True,
+    solver="fire",
+    eta=overdamped.DEFAULTS["eta"],
+    dt=overdamped.DEFAULTS["dt"],
+    period=overdamped.DEFAULTS["period"],
     **param_values,
 ) -> dict:
     """Prepare (or resume), cycle, and checkpoint a homogeneous run into ``out``.
@@ -230,6 +254,11 @@ def homogeneous(
       packing_fraction: nominal packing fraction of the random placement.
       config: static :class:`HomogeneousConfig` (default: ``n`` and defaults).
       progress: show a tqdm bar.
+      solver: ``"fire"`` (quasistatic: ``2 increments`` FIRE relaxations per
+        cycle) or ``"overdamped"`` (the paper's dynamics, explicit Euler).
+      eta, dt, period: the overdamped solver's feedback rate, time step and
+        cycle period (ignored by ``"fire"``); dt is checked against the
+        Euler bound 2/lambda_max of the relaxed state before cycling.
       **param_values: other :class:`Params` fields (tolerances, dt_max, ...).
 
     Returns:
@@ -244,6 +273,7 @@ def homogeneous(
     seed = _checks.integer("seed", seed, lo=0)
     chunk = _checks.integer("chunk", chunk, lo=1)
     params = hom.make_params(sigma=sigma, delta=delta, **param_values)
+    dynamics = _dynamics(solver, eta, dt, period)
     config = config or hom.HomogeneousConfig(n=n)
     if config.n != n:
         raise ValueError(f"config.n ({config.n}) must equal n ({n})")
@@ -251,6 +281,7 @@ def homogeneous(
         "homogeneous",
         params,
         config,
+        dynamics,
         seed=seed,
         cycles=cycles,
         chunk=chunk,
@@ -304,6 +335,17 @@ def homogeneous(
             raise SimulationError(status, "relaxation at sigma before cycling")
         _save(out, attrs, rows, state_data(state, nb), 0)
 
+    if dynamics is None:
+
+        def run_chunk(st, nb, active):
+            return hom.run_cycles(st, nb, packing, params, config, chunk, active)
+
+    else:
+        overdamped.check_time_step(dynamics.dt, hom.euler_bound(state, nb, packing, params))
+
+        def run_chunk(st, nb, active):
+            return hom.run_overdamped(st, nb, packing, params, dynamics, config, chunk, active)
+
     rows = _drive(
         out,
         attrs,
@@ -313,9 +355,7 @@ def homogeneous(
         done,
         cycles,
         chunk,
-        run_chunk=lambda st, nb, active: hom.run_cycles(
-            st, nb, packing, params, config, chunk, active
-        ),
+        run_chunk=run_chunk,
         grow=lambda nb, st: hom.grow(nb, st, packing, config, params),
         state_data=_homogeneous_state(packing),
         progress=progress,
@@ -389,6 +429,9 @@ def layered(
     bin_width=5.0,
     config=None,
     progress=True,
+    solver="fire",
+    dt=overdamped.DEFAULTS["dt"],
+    period=overdamped.DEFAULTS["period"],
     **param_values,
 ) -> dict:
     """Deposit (or resume), tilt, cycle and checkpoint a layered run into ``out``.
@@ -396,7 +439,8 @@ def layered(
     Deposition under (0, -g_y), buffer y < yb frozen, then g_x applied and the
     slope relaxed; then ``cycles`` breathing cycles. The profile (``profile/``)
     is recomputed from ``cycles/x`` and ``cycles/y`` at every checkpoint once
-    more than ``transient`` cycles are done.
+    more than ``transient`` cycles are done. ``solver``, ``dt`` and ``period``
+    as in :func:`homogeneous` (no shift, so no eta).
 
     Returns:
       Summary dict: ``profile`` (y, du, du_err) or None, ``status``, ``path``.
@@ -411,6 +455,7 @@ def layered(
     chunk = _checks.integer("chunk", chunk, lo=1)
     transient = _checks.integer("transient", transient, lo=0, hi=cycles - 1)
     bin_width = _checks.positive("bin_width", bin_width)
+    dynamics = _dynamics(solver, overdamped.DEFAULTS["eta"], dt, period)
     config = config or lay.LayeredConfig(n=n)
     if config.n != n:
         raise ValueError(f"config.n ({config.n}) must equal n ({n})")
@@ -422,6 +467,7 @@ def layered(
         "layered",
         params,
         config,
+        dynamics,
         lx=float(lx),
         yb=float(yb),
         seed=seed,
@@ -472,6 +518,18 @@ def layered(
             raise SimulationError(status, where)
         _save(out, attrs, rows, state_data(state, nb, rows, 0), 0)
 
+    if dynamics is None:
+
+        def run_chunk(st, nb, active):
+            return lay.run_cycles(st, nb, packing, params, config, chunk, active)
+
+    else:
+        bound = lay.euler_bound(state, nb, packing, params, config)
+        overdamped.check_time_step(dynamics.dt, bound)
+
+        def run_chunk(st, nb, active):
+            return lay.run_overdamped(st, nb, packing, params, dynamics, config, chunk, active)
+
     rows = _drive(
         out,
         attrs,
@@ -481,9 +539,7 @@ def layered(
         done,
         cycles,
         chunk,
-        run_chunk=lambda st, nb, active: lay.run_cycles(
-            st, nb, packing, params, config, chunk, active
-        ),
+        run_chunk=run_chunk,
         grow=lambda nb, st: lay.grow(nb, st, packing, config),
         state_data=state_data,
         progress=progress,

@@ -23,6 +23,7 @@ class Status(enum.IntFlag):
     NEIGHBOR_OVERFLOW = 1 << 3
     CELL_SIZE_TOO_SMALL = 1 << 4
     ESCAPED = 1 << 5
+    UNSTABLE = 1 << 6
 
 
 _ADVICE = {
@@ -42,6 +43,10 @@ _ADVICE = {
     ),
     Status.CELL_SIZE_TOO_SMALL: ("the box deformed beyond what the cell list was allocated for"),
     Status.ESCAPED: "a particle left the simulation box in y (through the wall or above the top)",
+    Status.UNSTABLE: (
+        "the explicit-Euler iteration of the overdamped solver oscillated with growing "
+        "amplitude (dt above 2/lambda_max somewhere in the cycle); lower dt"
+    ),
 }
 
 #: The ``status_codes`` attribute of every result file: "1=NOT_CONVERGED; 2=FLOWING; ...".

@@ -4,8 +4,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcreep import boxes, overdamped
+from jaxcreep import boxes, io, overdamped, runner
 from jaxcreep.scenes import homogeneous as hom
+from jaxcreep.scenes import layered as lay
 from jaxcreep.status import Status
 
 
@@ -20,14 +21,11 @@ def held(small):
 
 def test_time_step_above_the_euler_bound_is_refused(held):
     packing, state, nb, config, params = held
-    bound = overdamped.stability_bound(state, nb, packing, params)
+    bound = hom.euler_bound(state, nb, packing, params)
     assert 0.05 < bound < 1.0  # lambda_max of order 2 V0 z
-    ok = overdamped.make_dynamics(dt=0.5 * bound, period=100.0)
-    assert overdamped.check_time_step(state, nb, packing, params, ok) == pytest.approx(bound)
+    overdamped.check_time_step(0.5 * bound, bound)
     with pytest.raises(ValueError, match="dt must be <="):
-        overdamped.check_time_step(
-            state, nb, packing, params, overdamped.make_dynamics(dt=bound, period=100.0)
-        )
+        overdamped.check_time_step(bound, bound)
     with pytest.raises(ValueError, match="period must be in"):
         overdamped.make_dynamics(dt=0.1, period=0.1)
 
@@ -36,7 +34,7 @@ def test_equilibrium_at_held_stress_stays_put(held):
     """Delta = 0 at the stress it was relaxed at: a fixed point of both equations."""
     packing, state, nb, config, params = held
     dyn = overdamped.make_dynamics(dt=0.1, period=300.0)
-    st, _, status, rec = overdamped.run_cycles(state, nb, packing, params, dyn, config, 2)
+    st, _, status, rec = hom.run_overdamped(state, nb, packing, params, dyn, config, 2)
     assert int(status) == 0 and np.all(np.asarray(rec.steps) == 3000)
     strain0 = float(boxes.strain(state.shift, state.wraps, packing.lengths))
     np.testing.assert_allclose(np.asarray(rec.strain), strain0, rtol=0, atol=1e-9)
@@ -47,7 +45,7 @@ def test_nan_is_located_at_its_step(held):
     packing, state, nb, config, params = held
     bad = packing._replace(radii=packing.radii.at[7].set(jnp.nan))
     dyn = overdamped.make_dynamics(dt=0.1, period=100.0)
-    _, _, status, rec = overdamped.run_cycles(state, nb, bad, params, dyn, config, 2)
+    _, _, status, rec = hom.run_overdamped(state, nb, bad, params, dyn, config, 2)
     assert int(status) & Status.NAN
     assert int(rec.failed_increment[0]) == 1  # the first Euler step sees it
     assert int(rec.steps[1]) == 0  # and nothing runs after it
@@ -56,13 +54,13 @@ def test_nan_is_located_at_its_step(held):
 def test_other_parameter_values_compile_nothing(held):
     packing, state, nb, config, params = held
     args = (state, nb, packing)
-    overdamped.run_cycles(*args, params, overdamped.make_dynamics(dt=0.1, period=50.0), config, 1)
-    before = overdamped.run_cycles._cache_size()
+    hom.run_overdamped(*args, params, overdamped.make_dynamics(dt=0.1, period=50.0), config, 1)
+    before = hom.run_overdamped._cache_size()
     p = hom.make_params(sigma=0.002, delta=0.01)
     dyn = overdamped.make_dynamics(eta=0.05, dt=0.08, period=80.0)
-    _, _, status, rec = overdamped.run_cycles(*args, p, dyn, config, 1)
+    _, _, status, rec = hom.run_overdamped(*args, p, dyn, config, 1)
     assert int(status) == 0 and int(rec.steps[0]) == 1000
-    assert overdamped.run_cycles._cache_size() == before
+    assert hom.run_overdamped._cache_size() == before
 
 
 def test_small_breathing_stays_in_its_basin(held):
@@ -71,7 +69,7 @@ def test_small_breathing_stays_in_its_basin(held):
     packing, state, nb, config, params = held
     p = hom.make_params(sigma=0.003, delta=0.002)
     dyn = overdamped.make_dynamics(dt=0.1, period=2000.0)
-    st, _, status, rec = overdamped.run_cycles(state, nb, packing, p, dyn, config, 1)
+    st, _, status, rec = hom.run_overdamped(state, nb, packing, p, dyn, config, 1)
     assert int(status) == 0
     strain0 = float(boxes.strain(state.shift, state.wraps, packing.lengths))
     assert abs(float(rec.strain[0]) - strain0) > 1e-4  # the lag is real and visible
@@ -80,3 +78,87 @@ def test_small_breathing_stays_in_its_basin(held):
     strain = float(boxes.strain(back.shift, back.wraps, packing.lengths))
     assert abs(strain - strain0) < 1e-8
     np.testing.assert_allclose(back.s, state.s, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("factor, unstable", [(0.9, False), (1.2, True)])
+def test_unstable_time_step_is_detected_not_returned(held, factor, unstable):
+    """Bypassing the check: above 2/lambda_max Euler oscillates with growing amplitude
+    (the energy climbs while the strain looks plausible); the cycle stops as UNSTABLE
+    at the step it happened. Just below the bound the same cycle runs clean."""
+    packing, state, nb, config, params = held
+    bound = hom.euler_bound(state, nb, packing, params)
+    p = hom.make_params(sigma=0.003, delta=0.02)
+    dyn = overdamped.make_dynamics(dt=factor * bound, period=2000 * bound)
+    _, _, status, rec = hom.run_overdamped(state, nb, packing, p, dyn, config, 1)
+    if unstable:
+        assert int(status) & Status.UNSTABLE
+        assert 0 < int(rec.failed_increment[0]) < int(overdamped.cycle_steps(dyn))
+    else:
+        assert int(status) == 0 and int(rec.steps[0]) == int(overdamped.cycle_steps(dyn))
+
+
+def test_stiff_contacts_move_the_bound_and_the_runner_refuses(held, tmp_path):
+    """lambda_max is linear in V0: a hundredfold stiffer contact needs a hundredfold
+    smaller dt, and the runner says so before cycling."""
+    packing, state, nb, config, params = held
+    bound = hom.euler_bound(state, nb, packing, params)
+    stiff = hom.euler_bound(state, nb, packing, params._replace(v0=jnp.asarray(100.0)))
+    assert stiff == pytest.approx(bound / 100, rel=1e-4)
+    with pytest.raises(ValueError, match=r"dt must be <= 0\.00\d+ here"):
+        runner.homogeneous(
+            tmp_path / "stiff.h5",
+            n=100,
+            sigma=0.3,
+            delta=0.02,
+            cycles=1,
+            seed=3,
+            progress=False,
+            config=config,
+            v0=100.0,
+            force_tol=1e-6,
+            stress_tol=1e-6,
+            solver="overdamped",
+            dt=0.1,
+        )
+
+
+def test_overdamped_run_file_names_its_solver(tmp_path, run_kwargs):
+    kw = dict(run_kwargs, cycles=1)
+    res = runner.homogeneous(tmp_path / "od.h5", solver="overdamped", period=500.0, **kw)
+    attrs, data = io.read(tmp_path / "od.h5")
+    assert attrs["solver"] == "overdamped"
+    assert (attrs["eta"], attrs["dt"], attrs["period"]) == (0.03, 0.1, 500.0)
+    assert int(data["cycles/steps"][1]) == 5000 and int(res["status"][1]) == 0
+    fire = runner.run_attrs("homogeneous", hom.make_params(), kw["config"])
+    assert fire["solver"] == "fire" and "period" not in fire
+
+
+def test_layered_overdamped_lag_shrinks_with_the_period(slope):
+    """The layered scene under dr/dt = F. Frozen disks never move; Delta0 = 0 leaves the
+    tilted slope at rest. At Delta0 = 0.1 this slope is elastic quasistatically (the top
+    returns to within 1e-5 after a cycle); the overdamped top ends each cycle behind by a lag
+    that is the same every cycle (so the advance per cycle agrees) and shrinks with the
+    period (measured: 0.061 at T = 2000, 0.0083 at T = 20000)."""
+    packing, state, nb, config = slope
+    params = lay.make_params(gx=0.0005, delta0=0.0, y0=35.0)
+    state, nb, *_ = lay.tilt(state, packing, config, params, nb)
+    overdamped.check_time_step(0.1, lay.euler_bound(state, nb, packing, params, config))
+    r0 = np.asarray(lay.unwrapped(state, packing))
+    frozen = np.asarray(packing.frozen)
+    top = r0[:, 1] > np.percentile(r0[~frozen, 1], 80)
+
+    def run(delta0, period, cycles, solver=lay.run_overdamped):
+        p = params._replace(delta0=jnp.asarray(delta0))
+        extra = () if solver is lay.run_cycles else (overdamped.make_dynamics(period=period),)
+        _, _, status, rec = solver(state, nb, packing, p, *extra, config, cycles)
+        assert int(status) == 0
+        dx = np.asarray(rec.x) - r0[:, 0]
+        np.testing.assert_array_equal(dx[:, frozen], 0.0)
+        return dx[:, top].mean(axis=1)
+
+    assert np.abs(run(0.0, 2000.0, 1)).max() < 1e-6  # residual forces < 1e-8 over t = 2000
+    quasistatic = run(0.1, None, 1, lay.run_cycles)[0]
+    assert abs(quasistatic) < 1e-5
+    short, long_ = run(0.1, 2000.0, 2), run(0.1, 20000.0, 1)
+    assert abs(short[1] - short[0]) < 0.01 * abs(short[0])  # a fixed lag, not a drift
+    assert abs(long_[0] - quasistatic) < abs(short[0] - quasistatic) / 5

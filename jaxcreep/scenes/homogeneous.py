@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax_md import partition
 
-from .. import _checks, boxes, disks, relax, schedules
+from .. import _checks, boxes, disks, overdamped, relax, schedules
 from ..status import SimulationError, Status
 
 #: Largest breathing amplitude the neighbor cell list is always allocated for.
@@ -272,6 +272,21 @@ def _finish(packing: Packing):
     return finish
 
 
+def _record(state, packing, info, status_in, status, steps, failed_at) -> CycleRecord:
+    """The cycle's record; ``failed_at`` counts only if the failure is new this cycle."""
+    box = boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2, state.s.dtype))
+    return CycleRecord(
+        strain=boxes.strain(state.shift, state.wraps, packing.lengths),
+        stress=info.sigma_m,
+        energy=info.energy,
+        status=status,
+        steps=steps,
+        failed_increment=jnp.where((status != 0) & (status_in == 0), failed_at, -1),
+        positions=boxes.cartesian(state.s, box),
+        shift=state.shift,
+    )
+
+
 def _cycle(carry, index, packing: Packing, params: Params, config: HomogeneousConfig, active):
     state, nb, status = carry
     scales = schedules.breathing_scales(params.delta, config.increments)
@@ -293,17 +308,7 @@ def _cycle(carry, index, packing: Packing, params: Params, config: HomogeneousCo
     )
     new_status = out.status & ~relax.SKIP
     state = ShearState(out.x[0], out.x[1], out.extra)
-    box = boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2, state.s.dtype))
-    record = CycleRecord(
-        strain=boxes.strain(state.shift, state.wraps, packing.lengths),
-        stress=out.info.sigma_m,
-        energy=out.info.energy,
-        status=new_status,
-        steps=out.steps,
-        failed_increment=jnp.where((new_status != 0) & (status == 0), out.failed_stage, -1),
-        positions=boxes.cartesian(state.s, box),
-        shift=state.shift,
-    )
+    record = _record(state, packing, out.info, status, new_status, out.steps, out.failed_stage)
     return (state, out.aux, new_status), record
 
 
@@ -340,6 +345,78 @@ def run_cycles(
         body, (state, nb, jnp.asarray(status, jnp.int32)), jnp.arange(cycles)
     )
     return state, nb, status, records
+
+
+def _overdamped_cycle(carry, index, packing, params, dynamics, config, active):
+    state, nb, status = carry
+    skip = jnp.where(index < active, 0, relax.SKIP).astype(jnp.int32)
+
+    def system_at(phase):
+        return _system(packing, params, 1.0 + params.delta * phase, state.shift, config)
+
+    def rate(f, info):
+        return f[0], dynamics.eta * (params.sigma - info.sigma_m)
+
+    info0 = Info(*(jnp.zeros((), state.s.dtype) for _ in range(3)), jnp.ones((), bool))
+    out = overdamped.cycle(
+        system_at, rate, (state.s, state.shift), nb, info0, dynamics, status | skip
+    )
+    new_status = out.status & ~relax.SKIP
+    x, nb, wraps = _finish(packing)(out.x, out.aux, state.wraps)
+    state = ShearState(x[0], x[1], wraps)
+    record = _record(state, packing, out.info, status, new_status, out.steps, out.failed_step)
+    return (state, nb, new_status), record
+
+
+@functools.partial(jax.jit, static_argnames=("config", "cycles"))
+def run_overdamped(
+    state: ShearState,
+    nb: Neighbors,
+    packing: Packing,
+    params: Params,
+    dynamics: overdamped.Dynamics,
+    config: HomogeneousConfig,
+    cycles: int,
+    active=None,
+    status=0,
+):
+    """Breathing cycles under the paper's overdamped dynamics, as one ``lax.scan``.
+
+    Explicit Euler for dr/dt = F and d(shift)/dt = eta (sigma - sigma_m) while
+    the box breathes at constant rate (:func:`jaxcreep.overdamped.cycle`);
+    the drop-in alternative to :func:`run_cycles`. The caller checks
+    ``dynamics.dt`` against :func:`euler_bound`.
+
+    Args:
+      state, nb, packing, params, config, cycles, active, status: as
+        :func:`run_cycles` (``force_tol``, ``stress_tol``, ``dt_max`` unused).
+      dynamics: traced eta, dt, period.
+
+    Returns:
+      (state, nb, status, records); ``records.failed_increment`` is the Euler
+      step at which a failure appeared, ``records.steps`` the steps done.
+    """
+    active = cycles if active is None else active
+    box = boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2, state.s.dtype))
+    nb = disks.rebuild(state.s, nb, box)
+    body = functools.partial(
+        _overdamped_cycle,
+        packing=packing,
+        params=params,
+        dynamics=dynamics,
+        config=config,
+        active=active,
+    )
+    (state, nb, status), records = jax.lax.scan(
+        body, (state, nb, jnp.asarray(status, jnp.int32)), jnp.arange(cycles)
+    )
+    return state, nb, status, records
+
+
+def euler_bound(state: ShearState, nb: Neighbors, packing: Packing, params: Params) -> float:
+    """2 / lambda_max of the Hessian at ``state`` in the square box (power iteration)."""
+    box = boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2, state.s.dtype))
+    return overdamped.stability_bound(state.s, nb.nbrs, box, packing.radii, params.v0)
 
 
 # ----------------------------------------------------------------------------- host side

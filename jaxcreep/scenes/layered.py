@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import _checks, disks, relax, schedules
+from .. import _checks, disks, overdamped, relax, schedules
 from ..status import SimulationError, Status
 
 #: Nominal packing fraction of a settled layer (used only to size boxes and validate).
@@ -359,6 +359,71 @@ def run_cycles(
         body, (state, nb, jnp.asarray(status, jnp.int32)), jnp.arange(cycles)
     )
     return state, nb, status, records
+
+
+def _overdamped_cycle(carry, index, packing, params, dynamics, config, active):
+    state, nb, status = carry
+    delta_i, h = amplitudes(state, packing, params, config)
+    skip = jnp.where(index < active, 0, relax.SKIP).astype(jnp.int32)
+    x0 = (state.s, state.images)
+
+    def system_at(phase):
+        return _system(packing, params, packing.radii * (1.0 + delta_i * phase), x0, config)
+
+    info0 = Info(*(jnp.zeros((), state.s.dtype) for _ in range(2)), jnp.ones((), bool))
+    out = overdamped.cycle(system_at, lambda f, info: f, x0, nb, info0, dynamics, status | skip)
+    new_status = out.status & ~relax.SKIP
+    state = SlopeState(*out.x)
+    r, r_max = unwrapped(state, packing), unwrapped(SlopeState(*out.half), packing)
+    record = CycleRecord(
+        r[:, 0], r[:, 1], r_max[:, 0], r_max[:, 1], h, new_status, out.steps, out.failed_step
+    )
+    return (state, out.aux, new_status), record
+
+
+@functools.partial(jax.jit, static_argnames=("config", "cycles"))
+def run_overdamped(
+    state: SlopeState,
+    nb,
+    packing: Packing,
+    params: Params,
+    dynamics: overdamped.Dynamics,
+    config: LayeredConfig,
+    cycles: int,
+    active=None,
+    status=0,
+):
+    """Breathing cycles of the slope under overdamped dynamics dr/dt = F, as one ``lax.scan``.
+
+    The drop-in alternative to :func:`run_cycles` (no shift, so ``dynamics.eta``
+    is unused); radii follow the triangle wave over ``dynamics.period``. The
+    caller checks ``dynamics.dt`` against :func:`euler_bound`.
+
+    Returns:
+      (state, nb, status, records): as :func:`run_cycles`; ``failed_increment``
+      is the Euler step of a failure.
+    """
+    active = cycles if active is None else active
+    nb = disks.rebuild(state.s, nb, box_of(packing))
+    body = functools.partial(
+        _overdamped_cycle,
+        packing=packing,
+        params=params,
+        dynamics=dynamics,
+        config=config,
+        active=active,
+    )
+    (state, nb, status), records = jax.lax.scan(
+        body, (state, nb, jnp.asarray(status, jnp.int32)), jnp.arange(cycles)
+    )
+    return state, nb, status, records
+
+
+def euler_bound(state: SlopeState, nb, packing: Packing, params: Params, config) -> float:
+    """2 / lambda_max of the pair Hessian at the largest radii of the coming cycle."""
+    delta_i, _ = amplitudes(state, packing, params, config)
+    radii = packing.radii * (1.0 + delta_i)
+    return overdamped.stability_bound(state.s, nb.nbrs, box_of(packing), radii, params.v0)
 
 
 # ----------------------------------------------------------------------------- host side
