@@ -106,6 +106,37 @@ def _fire_update(f, v, dt, alpha, n_pos, params: FireParams):
     return dx, v, dt, alpha, n_pos
 
 
+def _fire_start(system: System, x0, aux0, params: FireParams, status0):
+    aux = system.refresh(x0, aux0)
+    f, info = system.forces(x0, aux)
+    status = jnp.asarray(status0, jnp.int32) | system.failure(x0, x0, info, aux)
+    v = system.velocity_like(x0)
+    dt0 = jnp.asarray(params.dt_start, dtype=jnp.result_type(params.dt_start))
+    return (x0, v, f, info, aux, dt0, jnp.asarray(ALPHA_START, dt0.dtype), 0, 0, status)
+
+
+def _fire_step(system: System, params: FireParams, x0):
+    """One FIRE step on the carry (x, v, f, info, aux, dt, alpha, n_pos, steps, status)."""
+
+    def body(c):
+        x, v, f, info, aux, dt, alpha, n_pos, steps, status = c
+        dx, v, dt, alpha, n_pos = _fire_update(f, v, dt, alpha, n_pos, params)
+        x = system.displace(x, dx)
+        aux = system.refresh(x, aux)
+        f, info = system.forces(x, aux)
+        status = status | system.failure(x, x0, info, aux)
+        return (x, v, f, info, aux, dt, alpha, n_pos, steps + 1, status)
+
+    return body
+
+
+def _fire_result(system: System, c) -> Relaxed:
+    x, _, _, info, aux, _, _, _, steps, status = c
+    hit_cap = (status == 0) & ~system.converged(info)
+    status = status | jnp.where(hit_cap, Status.NOT_CONVERGED.value, 0).astype(jnp.int32)
+    return Relaxed(x, aux, info, steps, status)
+
+
 def fire_relax(system: System, x0, aux0, params: FireParams, max_steps: int, status0=0) -> Relaxed:
     """Relax ``x0`` with FIRE until converged, failed, or ``max_steps`` steps.
 
@@ -123,30 +154,37 @@ def fire_relax(system: System, x0, aux0, params: FireParams, max_steps: int, sta
     Returns:
       :class:`Relaxed`; ``status`` has ``NOT_CONVERGED`` if the cap was hit.
     """
-    aux = system.refresh(x0, aux0)
-    f, info = system.forces(x0, aux)
-    status = jnp.asarray(status0, jnp.int32) | system.failure(x0, x0, info, aux)
-    v = system.velocity_like(x0)
-    dt0 = jnp.asarray(params.dt_start, dtype=jnp.result_type(params.dt_start))
-    carry = (x0, v, f, info, aux, dt0, jnp.asarray(ALPHA_START, dt0.dtype), 0, 0, status)
 
     def cond(c):
         info, steps, status = c[3], c[8], c[9]
         return (steps < max_steps) & (status == 0) & ~system.converged(info)
 
-    def body(c):
-        x, v, f, info, aux, dt, alpha, n_pos, steps, status = c
-        dx, v, dt, alpha, n_pos = _fire_update(f, v, dt, alpha, n_pos, params)
-        x = system.displace(x, dx)
-        aux = system.refresh(x, aux)
-        f, info = system.forces(x, aux)
-        status = status | system.failure(x, x0, info, aux)
-        return (x, v, f, info, aux, dt, alpha, n_pos, steps + 1, status)
+    carry = _fire_start(system, x0, aux0, params, status0)
+    return _fire_result(system, jax.lax.while_loop(cond, _fire_step(system, params, x0), carry))
 
-    x, v, f, info, aux, dt, alpha, n_pos, steps, status = jax.lax.while_loop(cond, body, carry)
-    hit_cap = (status == 0) & ~system.converged(info)
-    status = status | jnp.where(hit_cap, Status.NOT_CONVERGED.value, 0).astype(jnp.int32)
-    return Relaxed(x, aux, info, steps, status)
+
+def fire_scan(system: System, x0, aux0, params: FireParams, steps: int, status0=0) -> Relaxed:
+    """Exactly ``steps`` FIRE steps as a ``lax.scan``: the relaxation reverse-mode autodiff
+    can go through (a ``while_loop`` cannot).
+
+    Each step is rematerialised (``jax.checkpoint``): the backward pass stores
+    one carry per step, not the pair terms of every force evaluation. Steps
+    after convergence go on (they only move the state by less than the
+    tolerance); ``status`` gets ``NOT_CONVERGED`` if the last one is not
+    converged, so a truncated relaxation is reported, not differentiated
+    silently.
+
+    Args:
+      system, x0, aux0, params, status0: as :func:`fire_relax`.
+      steps: static number of steps.
+
+    Returns:
+      :class:`Relaxed` with ``steps`` steps.
+    """
+    body = jax.checkpoint(_fire_step(system, params, x0))
+    carry = _fire_start(system, x0, aux0, params, status0)
+    carry, _ = jax.lax.scan(lambda c, _: (body(c), None), carry, length=steps)
+    return _fire_result(system, carry)
 
 
 class Staged(NamedTuple):

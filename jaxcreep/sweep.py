@@ -70,6 +70,19 @@ def make_grid(sigmas, deltas, seeds) -> Grid:
     )
 
 
+def _checked(points: Grid) -> Grid:
+    """An explicit grid, validated like :func:`make_grid` (the same lengths, finite sigma,
+    Delta in (-1, 1), seeds >= 0)."""
+    sigma, delta, seed = (np.atleast_1d(np.asarray(a)) for a in points)
+    if not (sigma.shape == delta.shape == seed.shape and sigma.ndim == 1 and sigma.size):
+        raise ValueError("points must hold sigma, delta and seed arrays of one common length")
+    for s, d, k in zip(sigma, delta, seed, strict=True):
+        _checks.finite("sigma", s)
+        _checks.in_range("delta", d, -1.0, 1.0, lo_open=True)
+        _checks.integer("seed", k, lo=0)
+    return Grid(sigma.astype(np.float64), delta.astype(np.float64), seed.astype(np.int64))
+
+
 def parse_values(text: str, name: str) -> list[float]:
     """Values from ``"a,b,c"`` or ``"start:stop:count"`` (inclusive, like ``np.linspace``).
 
@@ -241,6 +254,7 @@ def run(
     critical=False,
     config=None,
     progress=True,
+    points: Grid | None = None,
     **param_values,
 ) -> dict:
     """Run (or resume) a sweep of the homogeneous protocol into one HDF5 file.
@@ -262,6 +276,9 @@ def run(
       critical: also find sigma_c of every seed (``seeds/sigma_c``).
       config: static :class:`HomogeneousConfig` (default: ``n`` and defaults).
       progress: show a tqdm bar (points, cycles, time left).
+      points: an explicit :class:`Grid` of (sigma, Delta, seed) points instead of
+        the product of ``sigma``, ``delta`` and ``seeds`` (which are then ignored),
+        e.g. the perturbed parameters of :func:`jaxcreep.sensitivity.smoothed`.
       **param_values: other :class:`Params` fields (tolerances, dt_max, ...).
 
     Returns:
@@ -277,8 +294,14 @@ def run(
     cycles = _checks.integer("cycles", cycles, lo=1)
     chunk = _checks.integer("chunk", chunk, lo=1)
     transient = _checks.integer("transient", transient, lo=0, hi=cycles - 1)
-    seed_list = list(range(_checks.integer("seeds", seeds, lo=1))) if np.isscalar(seeds) else seeds
-    grid = make_grid(np.atleast_1d(sigma), np.atleast_1d(delta), seed_list)
+    if points is None:
+        if np.isscalar(seeds):
+            seeds = list(range(_checks.integer("seeds", seeds, lo=1)))
+        seed_list = seeds
+        grid = make_grid(np.atleast_1d(sigma), np.atleast_1d(delta), seed_list)
+    else:
+        grid = _checked(points)
+        sigma, delta = grid.sigma, grid.delta
     config = config or hom.HomogeneousConfig(n=n)
     if config.n != n:
         raise ValueError(f"config.n ({config.n}) must equal n ({n})")

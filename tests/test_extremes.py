@@ -1,13 +1,15 @@
 """Stiff and extreme cases: a correct result or a clear error, never a hang or a silent NaN."""
 
 import dataclasses
+import re
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import reference
 
-from jaxcreep import disks, runner
+from jaxcreep import boxes, disks, runner
 from jaxcreep.scenes import homogeneous as hom
 from jaxcreep.status import SimulationError, Status
 
@@ -63,8 +65,94 @@ def test_below_jamming_cannot_hold_stress(tmp_path):
 
 
 def test_too_few_disks_for_the_box_is_refused():
-    with pytest.raises(ValueError, match="n must be large enough"):
+    """N = 16 at the paper's density: a box of side 10.8 cannot hold the neighbor cutoff
+    twice (minimum image); the message gives the smallest N, and that N runs."""
+    with pytest.raises(ValueError, match=r"n must be >= (\d+) at packing fraction") as err:
         hom.random_packing(0, 16, radius_ratio=2.0)
+    smallest = int(re.search(r">= (\d+)", str(err.value)).group(1))
+    assert 16 < smallest < 25
+    hom.random_packing(0, smallest, radius_ratio=2.0)
+    with pytest.raises(ValueError, match="n must be >="):
+        hom.random_packing(0, smallest - 1, radius_ratio=2.0)
+
+
+def test_sixteen_disks_run_in_a_looser_box():
+    """N = 16 itself runs where the box allows it (packing fraction 0.8): one cycle that
+    holds its stress or reports flowing, nothing silent."""
+    config = hom.HomogeneousConfig(n=16, increments=4)
+    packing, state, nb, config = hom.prepare(0, 16, config, packing_fraction=0.8)
+    params = hom.make_params(sigma=0.001, delta=0.05)
+    state, nb, info, steps, status = hom.relax_state(state, packing, config, params, nb)
+    assert status in (0, Status.FLOWING)
+    if status == 0:
+        _, _, code, rec = hom.run_cycles(state, nb, packing, params, config, 1)
+        assert int(code) in (0, Status.FLOWING)
+        if int(code) == 0:
+            assert abs(float(rec.stress[0]) - 0.001) < 1e-8
+
+
+def test_sigma_zero_has_no_mean_drift(small):
+    """At sigma = 0 the protocol is symmetric under the mirror x -> -x (which maps the shift
+    to -shift): the mirrored packing must creep by exactly minus the original's strain,
+    cycle by cycle, so the ensemble mean drift is zero; any x bias in the Lees-Edwards
+    shift, the feedback or the breathing would break this."""
+    packing, state, nb, config = small
+    params = hom.make_params(sigma=0.0, delta=0.08)
+    mirrored = hom.ShearState(
+        jnp.stack([(1.0 - state.s[:, 0]) % 1.0, state.s[:, 1]], 1), -state.shift, -state.wraps
+    )
+    strains = []
+    for st in (state, mirrored):
+        nb_st = hom.allocate(st, packing, config, 0.08)
+        _, _, status, rec = hom.run_cycles(st, nb_st, packing, params, config, 2)
+        assert int(status) == 0
+        strains.append(np.asarray(rec.strain))
+    assert np.abs(strains[0]).max() > 1e-6  # it does move
+    np.testing.assert_allclose(strains[1], -strains[0], rtol=0, atol=1e-9)
+
+
+def test_dense_packing_holds_stress():
+    """Packing fraction 1.1 (overlaps of order 0.1 r_min): prepared, relaxed at sigma and
+    cycled to the default tolerances, the stress held after the cycle."""
+    config = hom.HomogeneousConfig(n=100, increments=6)
+    packing, state, nb, config = hom.prepare(1, 100, config, packing_fraction=1.1)
+    params = hom.make_params(sigma=0.01, delta=0.05)
+    state, nb, info, steps, status = hom.relax_state(state, packing, config, params, nb)
+    assert status == 0
+    _, _, code, rec = hom.run_cycles(state, nb, packing, params, config, 1)
+    assert int(code) == 0
+    assert abs(float(rec.stress[0]) - 0.01) < 1e-8
+
+
+@pytest.mark.parametrize("ratio", [1.4, 3.0])
+def test_other_radius_ratios_match_numpy_and_cycle(ratio):
+    """Radii uniform in [1, ratio]: forces, energy and stress of a random (overlapping)
+    placement in a sheared box against the all-pairs numpy reference, then a relaxed
+    packing that cycles and holds its stress."""
+    packing, state = hom.random_packing(2, 100, radius_ratio=ratio)
+    radii = np.asarray(packing.radii)
+    assert radii.min() >= 1.0 and radii.max() <= ratio and radii.max() > 0.9 * ratio
+    config = hom.HomogeneousConfig(n=100, increments=6, radius_ratio=ratio)
+    state = state._replace(shift=jnp.asarray(3.1))
+    nb = hom.allocate(state, packing, config)
+    box = boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2))
+    u, g_s, g_box = disks.energy_and_gradients(state.s, nb.nbrs, box, packing.radii, 1.0)
+    lx, ly = (float(v) for v in packing.lengths)
+    r = np.asarray(boxes.cartesian(state.s, box))
+    u_ref, f_ref, sxy_ref = reference.energy_forces_stress(r, radii, lx, ly, 3.1)
+    assert u_ref > 1.0
+    # float64 sums of O(100) terms of O(1): ~1e-13 relative.
+    np.testing.assert_allclose(float(u), u_ref, rtol=1e-12)
+    f = -np.asarray(g_s) @ np.linalg.inv(np.asarray(box))
+    np.testing.assert_allclose(f, f_ref, rtol=0, atol=1e-11 * np.abs(f_ref).max())
+    np.testing.assert_allclose(float(boxes.shear_stress(g_box, box)), sxy_ref, rtol=1e-11)
+
+    packing, state, nb, config = hom.prepare(2, 100, config, radius_ratio=ratio)
+    params = hom.make_params(sigma=0.002, delta=0.05)
+    state, nb, info, steps, status = hom.relax_state(state, packing, config, params, nb)
+    assert status == 0
+    _, _, code, rec = hom.run_cycles(state, nb, packing, params, config, 1)
+    assert int(code) == 0 and abs(float(rec.stress[0]) - 0.002) < 1e-8
 
 
 def test_neighbor_overflow_is_reallocated_and_rerun_identically(small):

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from typing import Any, NamedTuple
 
 import jax
@@ -450,9 +451,11 @@ def random_packing(
     side = disks.square_box_side(n, packing_fraction, radius_ratio)
     min_side = 2.0 * (disks.interaction_range(radius_ratio) + 1.0) * (1 + DELTA_ALLOCATION)
     if side < min_side:
+        smallest = math.ceil(n * (min_side / side) ** 2)
         raise ValueError(
-            f"n must be large enough for a box side of at least {min_side:.1f} "
-            f"(twice the neighbor cutoff); n = {n} gives {side:.1f}"
+            f"n must be >= {smallest} at packing fraction {packing_fraction:.3g} and radius "
+            f"ratio {radius_ratio:g}: the box side must be at least {min_side:.1f} (twice the "
+            f"neighbor cutoff, compressed by 1 + {DELTA_ALLOCATION}); n = {n} gives {side:.1f}"
         )
     s = jax.random.uniform(k_s, (n, 2), dtype=dtype)
     lengths = jnp.array([side, side], dtype=dtype)

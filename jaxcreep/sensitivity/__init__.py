@@ -1,0 +1,27 @@
+"""Gradients of the creep observables with respect to the protocol parameters.
+
+Three estimators, named for what they differentiate:
+
+- :func:`implicit`: the elastic response of one equilibrium, d(strain)/d(sigma, Delta),
+  by the implicit function theorem (Hessian-vector products and conjugate gradients);
+  exact on an elastic branch, blind to plastic events.
+- :func:`pathwise`: ``jax.grad`` through a fixed number of rematerialised FIRE steps
+  per quasistatic increment: the derivative of one trajectory, which also sees only
+  the elastic branches between its plastic events.
+- :func:`smoothed`: the derivative of the ensemble-mean creep rate, smoothed over a
+  Gaussian of given width in parameter space, from antithetic pairs of runs with
+  common random numbers, with its standard error. This is the one that measures how
+  the rate of plastic events, which is what creep is made of, changes.
+
+All three return a :class:`Gradient`. ``benchmarks/sensitivity.py`` compares them
+with finite differences along the creep-rate curve.
+"""
+
+from __future__ import annotations
+
+from .gradient import Gradient
+from .implicit import implicit
+from .pathwise import pathwise
+from .smoothed import homogeneous_rates, smoothed
+
+__all__ = ["Gradient", "homogeneous_rates", "implicit", "pathwise", "smoothed"]

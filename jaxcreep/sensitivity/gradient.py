@@ -1,0 +1,35 @@
+"""The result type shared by the three estimators."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+
+class Gradient(NamedTuple):
+    """A gradient estimate on the host.
+
+    Attributes:
+      estimator: ``"implicit"``, ``"pathwise"`` or ``"smoothed"``.
+      observable: what was differentiated, in words.
+      names: parameter names, e.g. ``("sigma", "delta")``.
+      value: the gradient, shape (P,), observable units per parameter unit.
+      se: its standard error, shape (P,): 0 for the deterministic estimators
+        (their error is numerical, see ``info``).
+      info: estimator diagnostics (iterations, residuals, steps, samples).
+    """
+
+    estimator: str
+    observable: str
+    names: tuple
+    value: np.ndarray
+    se: np.ndarray
+    info: dict
+
+    def __str__(self) -> str:
+        parts = [
+            f"d/d{n} = {v:.6g}" + (f" +- {e:.2g}" if e > 0 else "")
+            for n, v, e in zip(self.names, self.value, self.se, strict=True)
+        ]
+        return f"{self.estimator} ({self.observable}): " + ", ".join(parts)

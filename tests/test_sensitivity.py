@@ -1,0 +1,83 @@
+"""Gradients: implicit and pathwise against central differences on an elastic branch; the
+smoothed estimator against a finite difference of the ensemble mean."""
+
+import numpy as np
+import pytest
+
+from jaxcreep import boxes, sensitivity
+from jaxcreep.scenes import homogeneous as hom
+
+TIGHT = dict(force_tol=1e-12, stress_tol=1e-12)
+SIGMA, DELTA = 0.003, 0.002  # a small breathing step: elastic for this packing (checked)
+
+
+@pytest.fixture(scope="module")
+def branch(small):
+    """The small packing at sigma = 0.003 (start x0), and the equilibrium at maximum
+    expansion 1 + Delta reached from it (the observable's point), both to 1e-12."""
+    packing, state, nb, config = small
+    x0, nb, *_ = hom.relax_state(state, packing, config, hom.make_params(sigma=SIGMA, **TIGHT), nb)
+    strain, top = _top(x0, nb, packing, config, SIGMA, DELTA)
+    return packing, config, nb, x0, top, strain
+
+
+def _top(start, nb, packing, config, sigma, delta):
+    """Equilibrium strain at (sigma, scale 1 + delta) relaxed from ``start``."""
+    p = hom.make_params(sigma=sigma, delta=delta, **TIGHT)
+    st, _, _, _, status = hom.relax_state(start, packing, config, p, nb, scale=1.0 + delta)
+    assert status == 0
+    return float(boxes.strain(st.shift, st.wraps, packing.lengths)), st
+
+
+def _central(branch, h):
+    """Central differences of the top strain in sigma and Delta, and the largest move of a
+    disk between the two sides (a plastic event would move some disk by ~r_min)."""
+    packing, config, nb, x0, top, _ = branch
+    grads, moved = [], 0.0
+    for dsig, ddel in ((h, 0.0), (0.0, h)):
+        sides = [
+            _top(top, nb, packing, config, SIGMA + k * dsig, DELTA + k * ddel) for k in (1, -1)
+        ]
+        grads.append((sides[0][0] - sides[1][0]) / (2 * h))
+        ds = np.asarray(sides[0][1].s - sides[1][1].s)
+        moved = max(moved, float(np.abs((ds - np.round(ds)) * np.asarray(packing.lengths)).max()))
+    return np.array(grads), moved
+
+
+@pytest.fixture(scope="module")
+def differences(branch):
+    """Central differences at h and h/2, Richardson-combined (error O(h^4))."""
+    (d1, m1), (d2, m2) = _central(branch, 1e-5), _central(branch, 5e-6)
+    # Elastic between the sides: disks move by O(h) (a plastic event moves one by ~1), and
+    # the two step sizes agree to O(h^2).
+    assert max(m1, m2) < 1e-3
+    np.testing.assert_allclose(d2, d1, rtol=1e-6)
+    return (4 * d2 - d1) / 3
+
+
+def test_implicit_matches_central_differences(branch, differences):
+    packing, config, nb, x0, top, _ = branch
+    params = hom.make_params(sigma=SIGMA, delta=DELTA, **TIGHT)
+    g = sensitivity.implicit(top, nb, packing, params, config, phase=1.0)
+    assert g.names == ("sigma", "delta") and abs(g.value[0]) > 0.1 and abs(g.value[1]) > 0.1
+    # float64, equilibria to 1e-12 and CG to 1e-10: 1e-6 relative leaves a wide margin.
+    np.testing.assert_allclose(g.value, differences, rtol=1e-6)
+    at_boundary = sensitivity.implicit(top, nb, packing, params, config, phase=0.0)
+    assert at_boundary.value[1] == 0.0  # no breathing at a cycle boundary
+
+
+def test_pathwise_matches_central_differences(branch, differences):
+    """jax.grad through 3000 rematerialised FIRE steps from x0 to the top equilibrium."""
+    packing, config, nb, x0, top, strain = branch
+    params = hom.make_params(sigma=SIGMA, delta=DELTA, **TIGHT)
+    g = sensitivity.pathwise(x0, nb, packing, params, config, steps=3000, phases=[1.0])
+    start = float(boxes.strain(x0.shift, x0.wraps, packing.lengths))
+    assert g.info["deps"] == pytest.approx(strain - start, abs=1e-10)
+    np.testing.assert_allclose(g.value, differences, rtol=1e-6)
+
+
+def test_pathwise_refuses_a_truncated_relaxation(branch):
+    packing, config, nb, x0, top, _ = branch
+    params = hom.make_params(sigma=SIGMA, delta=DELTA, **TIGHT)
+    with pytest.raises(ArithmeticError, match="raise steps"):
+        sensitivity.pathwise(x0, nb, packing, params, config, steps=20, phases=[1.0])
