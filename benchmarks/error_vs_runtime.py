@@ -20,7 +20,9 @@ and cycles, with its standard error):
   knobs sigma_step 0.002 .. 0.00025 and force_tol.
 - layered: surface advance per cycle (mean x advance of the top fifth of the
   mobile disks) of a 120-disk slope on l_x = 14 (g_x = 0.0008, Delta_0 = 0.1,
-  y_0 = 35), seeds 0-5, cycles 3-8; knobs force_tol, increments, and the
+  y_0 = 35), seeds 0-5, cycles 1-8 (this small slope creeps for a few cycles
+  and then settles into a periodic state, so no cycle is left out); knobs
+  force_tol, increments, and the
   overdamped period.
 
 The reference of each observable is its most accurate quasistatic setting
@@ -127,7 +129,7 @@ def _measure(table, solver, knob, value, work, dtype="float64", ref=None, note="
             dtype=dtype,
             seconds=f"{seconds:.2f}",
             compile_s=f"{compile_s:.2f}",
-            note=note,
+            note=note() if callable(note) else note,
             **_stats(samples, per_seed, ref),
         )
         table.add(row)
@@ -183,8 +185,11 @@ def _homogeneous_work(increments=20, tol=1e-8, dtype=jnp.float64, dynamics=None)
                 raise RuntimeError(f"seed {seed}: cycles failed with status {int(status)}")
             samples += list(np.diff(strain)[TRANSIENT - 1 :])
             first.append(strain[0] - float(boxes.strain(st.shift, st.wraps, packing.lengths)))
+            stress.append(np.asarray(rec.stress))
+        work.sigma_m = float(np.mean(stress))
         return samples, first, seconds, compile_s
 
+    stress = []
     return work
 
 
@@ -204,14 +209,16 @@ def part_overdamped(table):
     ref = Table("homogeneous").find("fire", "reference", 0)
     if ref is None:
         sys.exit("run --part homogeneous first (its reference is this part's reference)")
+
+    def note(work, fixed):
+        return lambda: f"{fixed} eta=0.03; mean sigma_m at cycle ends {work.sigma_m:.4g}"
+
     for period in (1e3, 3e3, 1e4, 3e4, 1e5):
-        dyn = overdamped.make_dynamics(period=period)
-        work = _homogeneous_work(dynamics=dyn)
-        _measure(table, "overdamped", "period", period, work, ref=ref, note="dt=0.1 eta=0.03")
+        work = _homogeneous_work(dynamics=overdamped.make_dynamics(period=period))
+        _measure(table, "overdamped", "period", period, work, ref=ref, note=note(work, "dt=0.1"))
     for dt in (0.025, 0.05):
-        dyn = overdamped.make_dynamics(dt=dt, period=1e4)
-        work = _homogeneous_work(dynamics=dyn)
-        _measure(table, "overdamped", "dt", dt, work, ref=ref, note="period=1e4 eta=0.03")
+        work = _homogeneous_work(dynamics=overdamped.make_dynamics(dt=dt, period=1e4))
+        _measure(table, "overdamped", "dt", dt, work, ref=ref, note=note(work, "period=1e4"))
 
 
 # ------------------------------------------------------------------------- critical stress
@@ -244,7 +251,7 @@ def part_critical(table):
 
 # ------------------------------------------------------------------------- layered
 
-L_N, L_LX, L_SEEDS, L_CYCLES, L_TRANSIENT = 120, 14.0, tuple(range(6)), 8, 2
+L_N, L_LX, L_SEEDS, L_CYCLES, L_TRANSIENT = 120, 14.0, tuple(range(6)), 8, 0
 
 
 def _layered_work(increments=20, tol=1e-8, dynamics=None):

@@ -17,6 +17,7 @@ _LAZY = {
     "io": ("io", None),
     "plots": ("plots", None),
     "sweep": ("sweep", None),
+    "sensitivity": ("sensitivity", None),
     "run_homogeneous": ("runner", "homogeneous"),
     "run_sweep": ("sweep", "run"),
     "CriticalStress": ("scenes.homogeneous", "CriticalStress"),
@@ -68,5 +69,6 @@ __all__ = [
     "run_cycles",
     "run_homogeneous",
     "run_sweep",
+    "sensitivity",
     "sweep",
 ]

@@ -129,14 +129,52 @@ def _cmd_plot(a):
     print(f"wrote {a.out}")
 
 
-def _cmd_sweep(a):
-    _x64()
+def _cpu_devices(count):
+    """One CPU device per core (or ``count``), set before the XLA backend starts."""
     from ._checks import integer
 
-    cores = integer("cpu_devices", a.cpu_devices, lo=0) or os.cpu_count() or 1
+    cores = integer("cpu_devices", count, lo=0) or os.cpu_count() or 1
     flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_force_host_platform_device_count" not in flags:  # before the backend starts
+    if "xla_force_host_platform_device_count" not in flags:
         os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={cores}"
+
+
+def _cmd_sensitivity(a):
+    _cpu_devices(a.cpu_devices)
+    _x64()
+    from . import sensitivity
+    from .scenes import homogeneous as hom
+
+    config = hom.HomogeneousConfig(n=a.n, increments=a.increments, max_steps=a.max_steps)
+    tol = dict(force_tol=a.force_tol, stress_tol=a.force_tol)
+    t0 = time.perf_counter()
+    if a.estimator == "smoothed":
+        evaluate = sensitivity.homogeneous_rates(
+            a.out, a.n, a.cycles, a.transient, {}, config=config, progress=not a.quiet, **tol
+        )
+        g = sensitivity.smoothed(
+            evaluate, [a.sigma, a.delta], [a.width_sigma, a.width_delta], a.pairs, a.seed
+        )
+        print(f"smoothed mean delta eps = {g.info['mean']:.5g} +- {g.info['mean_se']:.2g}")
+    else:
+        packing, state, nb, config = hom.prepare(a.seed, a.n, config)
+        params = hom.make_params(sigma=a.sigma, delta=a.delta, **tol)
+        state, nb, *_, status = hom.relax_state(state, packing, config, params, nb)
+        if status:
+            from .status import SimulationError
+
+            raise SimulationError(status, f"relaxation at sigma = {a.sigma}")
+        if a.estimator == "implicit":
+            g = sensitivity.implicit(state, nb, packing, params, config, phase=0.0)
+        else:
+            g = sensitivity.pathwise(state, nb, packing, params, config, a.cycles, a.steps)
+    print(f"time {time.perf_counter() - t0:.1f} s")
+    print(g)
+
+
+def _cmd_sweep(a):
+    _cpu_devices(a.cpu_devices)
+    _x64()
     if a.coordinator or a.distributed:  # before jax-md is imported (it starts the backend)
         import jax
 
@@ -299,6 +337,28 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--quiet", action="store_true")
     _tolerances(w)
     w.set_defaults(func=_cmd_sweep)
+
+    g = sub.add_parser(
+        "sensitivity", help="d(delta eps)/d(sigma, Delta) by one of three estimators"
+    )
+    g.add_argument("--estimator", choices=("smoothed", "implicit", "pathwise"), required=True)
+    g.add_argument("--n", type=int, default=200, help="number of disks")
+    g.add_argument("--sigma", type=float, default=0.004, help="applied shear stress")
+    g.add_argument("--delta", type=float, default=0.06, help="breathing amplitude Delta")
+    g.add_argument("--seed", type=int, default=0, help="packing (smoothed: direction seed)")
+    g.add_argument("--cycles", type=int, default=4, help="cycles per run (pathwise: through)")
+    g.add_argument("--transient", type=int, default=1, help="smoothed: cycles left out")
+    g.add_argument("--increments", type=int, default=20, help="increments per half cycle")
+    g.add_argument("--steps", type=int, default=2000, help="pathwise: FIRE steps per increment")
+    g.add_argument("--pairs", type=int, default=16, help="smoothed: antithetic pairs")
+    g.add_argument("--width-sigma", type=float, default=0.0005, help="smoothed: width in sigma")
+    g.add_argument("--width-delta", type=float, default=0.01, help="smoothed: width in Delta")
+    g.add_argument("--out", default="sensitivity", help="smoothed: folder of its sweep files")
+    g.add_argument("--cpu-devices", type=int, default=0, help="smoothed: CPU devices (0: cores)")
+    g.add_argument("--force-tol", type=float, default=1e-8, help="force and stress tolerance")
+    g.add_argument("--max-steps", type=int, default=100_000, help="FIRE steps per relaxation")
+    g.add_argument("--quiet", action="store_true")
+    g.set_defaults(func=_cmd_sensitivity)
 
     s = sub.add_parser("layered", help="breathing cycles of a slope on a wall under gravity")
     s.add_argument("--n", type=int, default=500, help="number of disks")

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax_md import energy, partition, smap, space
 
-from . import boxes
+from . import boxes, native
 from .paper import MEAN_R2 as MEAN_R2
 from .paper import PAPER_PACKING_FRACTION as PAPER_PACKING_FRACTION
 from .status import RECOVERABLE, SimulationError, Status
@@ -144,6 +144,11 @@ def energy_and_gradients(s, neighbor, box, radii, v0=1.0):
     ``dU/dB = sum_pairs dV/dr (x) wrap(s_i - s_j)``. Other list formats fall
     back to autodiff of :func:`energy_on`.
 
+    On the CPU the sums run in the compiled kernel of :mod:`jaxcreep.native`
+    (one pass over the slots, 4-5x faster than this XLA version at N = 2000);
+    its derivative, for ``jax.grad`` through the solver, is that of the XLA
+    version (a ``custom_vjp``), so both give the same numbers to round-off.
+
     Args:
       s: fractional positions, shape (N, 2).
       neighbor: jax-md neighbor list over ``s``.
@@ -157,8 +162,15 @@ def energy_and_gradients(s, neighbor, box, radii, v0=1.0):
     if neighbor.format != partition.OrderedSparse:
         u, (g_s, g_box) = jax.value_and_grad(energy_on, argnums=(0, 2))(s, neighbor, box, radii, v0)
         return u, g_s, g_box
+    if native.available(s.dtype, neighbor.idx.dtype):
+        return _pairs_native(s, box, radii, jnp.asarray(v0, s.dtype), neighbor.idx)
+    return _pairs_xla(s, neighbor.idx, box, radii, v0)
+
+
+def _pairs_xla(s, idx, box, radii, v0):
+    """The XLA version of :func:`energy_and_gradients` on the pair slots ``idx`` (2, M)."""
     n = s.shape[0]
-    i, j = neighbor.idx[0], neighbor.idx[1]  # empty slots hold n
+    i, j = idx[0], idx[1]  # empty slots hold n
     zero = jnp.zeros((1,), s.dtype)
     x, y, r = (jnp.concatenate([a, zero]) for a in (s[:, 0], s[:, 1], radii))
     dsx = x[i] - x[j]
@@ -196,6 +208,24 @@ def energy_and_gradients(s, neighbor, box, radii, v0=1.0):
     )
     u = v0 * total(overlap * overlap)
     return u, g_s, g_box
+
+
+@jax.custom_vjp
+def _pairs_native(s, box, radii, v0, idx):
+    return native.pairs(s, idx, box, radii, v0)
+
+
+def _pairs_native_fwd(s, box, radii, v0, idx):
+    return native.pairs(s, idx, box, radii, v0), (s, box, radii, v0, idx)
+
+
+def _pairs_native_bwd(res, cotangent):
+    s, box, radii, v0, idx = res
+    _, vjp = jax.vjp(lambda *a: _pairs_xla(a[0], idx, *a[1:]), s, box, radii, v0)
+    return (*vjp(cotangent), np.zeros(idx.shape, jax.dtypes.float0))
+
+
+_pairs_native.defvjp(_pairs_native_fwd, _pairs_native_bwd)
 
 
 @functools.cache

@@ -118,20 +118,49 @@ def test_neighbor_list_equals_all_pairs_through_a_cycle(small):
         assert abs(sxy_ref - float(params.sigma)) < 10 * float(params.stress_tol)
 
 
+@pytest.mark.parametrize("kernel", ["native", "xla"])
 @pytest.mark.parametrize("shift", [0.0, 7.3, -12.0])
-def test_closed_form_gradients_equal_autodiff(shift):
-    """disks.energy_and_gradients (what the solvers use) against jax.grad of jax-md's energy."""
+def test_closed_form_gradients_equal_autodiff(shift, kernel):
+    """disks.energy_and_gradients (what the solvers use: the compiled kernel on the CPU, the
+    XLA version elsewhere) against jax.grad of jax-md's energy."""
+    from jaxcreep import native
+
     s, box, radii, _ = _config(shift=shift)
     nb = disks.allocate_neighbors(s, box, box, 5.0)
     u_ad, (g_s_ad, g_box_ad) = jax.value_and_grad(disks.energy_on, argnums=(0, 2))(
         s, nb, box, radii, 2.5
     )
-    u, g_s, g_box = disks.energy_and_gradients(s, nb, box, radii, 2.5)
+    if kernel == "native":
+        assert native.available(s.dtype, nb.idx.dtype)  # g++ is part of the CI machine
+        u, g_s, g_box = jax.jit(disks.energy_and_gradients)(s, nb, box, radii, 2.5)
+    else:
+        u, g_s, g_box = disks._pairs_xla(s, nb.idx, box, radii, 2.5)
     assert float(u_ad) > 1.0
     # Same sums in another order: float64 round-off of O(100) terms.
     np.testing.assert_allclose(float(u), float(u_ad), rtol=1e-13)
     np.testing.assert_allclose(g_s, g_s_ad, rtol=0, atol=1e-12 * float(jnp.abs(g_s_ad).max()))
     np.testing.assert_allclose(g_box, g_box_ad, rtol=0, atol=1e-12 * float(jnp.abs(g_box_ad).max()))
+
+
+def test_native_kernel_derivative_and_batch_equal_the_xla_version():
+    """The compiled kernel's custom_vjp (for jax.grad through the solver) and its vmap rule
+    (one call per replica) against the XLA version."""
+    s, box, radii, _ = _config(shift=7.3)
+    nb = disks.allocate_neighbors(s, box, box, 5.0)
+
+    def loss(fn):
+        return lambda s, box: sum(jnp.sum(jnp.sin(a)) for a in fn(s, box))
+
+    native = loss(lambda s, box: disks.energy_and_gradients(s, nb, box, radii, 2.5))
+    xla = loss(lambda s, box: disks._pairs_xla(s, nb.idx, box, radii, 2.5))
+    for a, b in zip(jax.grad(native, (0, 1))(s, box), jax.grad(xla, (0, 1))(s, box), strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-10 * float(jnp.abs(b).max()))
+    batch = jnp.stack([s, jnp.roll(s, 1, axis=0)])
+    out = jax.vmap(lambda q: disks.energy_and_gradients(q, nb, box, radii, 2.5))(batch)
+    for k in range(2):
+        one = disks.energy_and_gradients(batch[k], nb, box, radii, 2.5)
+        for a, b in zip(out, one, strict=True):
+            np.testing.assert_array_equal(a[k], b)
 
 
 def test_largest_hessian_eigenvalue_matches_dense():

@@ -81,3 +81,38 @@ def test_pathwise_refuses_a_truncated_relaxation(branch):
     params = hom.make_params(sigma=SIGMA, delta=DELTA, **TIGHT)
     with pytest.raises(ArithmeticError, match="raise steps"):
         sensitivity.pathwise(x0, nb, packing, params, config, steps=20, phases=[1.0])
+
+
+def test_smoothed_matches_the_ensemble_finite_difference(tmp_path):
+    """d<delta eps>/d sigma at three points of the creep-rate curve (N = 64, Delta = 0.1):
+    the smoothed estimate (12 antithetic pairs on seeds 0-11, width 0.0005) against a central
+    difference of the ensemble mean over sigma +- 0.001 on 12 independent seeds (1000-1011),
+    within two combined standard errors; and the slope is resolved (not all noise) where the
+    curve is steep."""
+    config = hom.HomogeneousConfig(n=64, increments=6)
+    rates = sensitivity.homogeneous_rates(
+        tmp_path, 64, 4, 1, {"delta": 0.1}, names=("sigma",), config=config, progress=False
+    )
+    h, pairs = 0.001, 12
+    seeds = np.concatenate([np.arange(pairs), np.arange(pairs)]) + 1000
+    resolved = []
+    for sigma in (0.002, 0.004, 0.006):
+        g = sensitivity.smoothed(rates, [sigma], [0.0005], pairs=pairs)
+        v = rates(np.array([[sigma + h]] * pairs + [[sigma - h]] * pairs), seeds)
+        v = v.reshape(2, pairs)
+        fd = (v[0].mean() - v[1].mean()) / (2 * h)
+        fd_se = np.hypot(*(v.std(axis=1, ddof=1) / np.sqrt(pairs))) / (2 * h)
+        assert abs(g.value[0] - fd) < 2 * np.hypot(g.se[0], fd_se), (sigma, g, fd, fd_se)
+        resolved.append(g.value[0] > 2 * g.se[0] and fd > 2 * fd_se)
+    assert any(resolved)
+
+
+def test_smoothed_refuses_flowing_points(tmp_path):
+    config = hom.HomogeneousConfig(n=64, increments=6)
+    rates = sensitivity.homogeneous_rates(
+        tmp_path, 64, 2, 0, {"delta": 0.05}, names=("sigma",), config=config, progress=False
+    )
+    with pytest.raises(ValueError, match="flowed or failed"):
+        sensitivity.smoothed(rates, [0.05], [0.001], pairs=2)
+    with pytest.raises(ValueError, match="width of sigma must be"):
+        sensitivity.smoothed(rates, [0.004], [0.0], pairs=2)

@@ -14,14 +14,24 @@ Three estimators, named for what they differentiate:
   the rate of plastic events, which is what creep is made of, changes.
 
 All three return a :class:`Gradient`. ``benchmarks/sensitivity.py`` compares them
-with finite differences along the creep-rate curve.
+with finite differences along the creep-rate curve. :func:`find_delta` uses the
+smoothed one with an optax optimiser for inverse design.
 """
 
 from __future__ import annotations
 
+from .design import Design, find_delta
 from .gradient import Gradient
 from .implicit import implicit
 from .pathwise import pathwise
 from .smoothed import homogeneous_rates, smoothed
 
-__all__ = ["Gradient", "homogeneous_rates", "implicit", "pathwise", "smoothed"]
+__all__ = [
+    "Design",
+    "Gradient",
+    "find_delta",
+    "homogeneous_rates",
+    "implicit",
+    "pathwise",
+    "smoothed",
+]

@@ -1,0 +1,92 @@
+// Pair energy and gradients of V = V0 (d - R_i - R_j)^2 on a jax-md OrderedSparse list,
+// as an XLA FFI custom call on the CPU: the same arithmetic as the XLA version in
+// jaxcreep/disks.py (energy_and_gradients), one pass over the slots.
+//
+// Inputs: s (N, 2) fractional positions, idx (2, M) pair list (empty slots hold N),
+// box (2, 2) upper-triangular, radii (N,), v0 (). Outputs: U (), dU/ds (N, 2), dU/dB (2, 2).
+// A contact is "not apart" (!(d2 >= c^2)), so a NaN reaches the energy as in the XLA code.
+// Sums run over the slots in order: a list with more empty slots gives identical results.
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+#include "xla/ffi/api/ffi.h"
+
+namespace ffi = xla::ffi;
+
+template <typename T, typename I>
+static void pairs(const T* s, const I* idx, const T* box, const T* radii, T v0, int64_t n,
+                  int64_t m, T* u_out, T* g_s, T* g_box) {
+  const T b00 = box[0], b01 = box[1], b11 = box[3];
+  std::vector<T> gr(2 * n, T(0));
+  T u = 0, g00 = 0, g01 = 0, g10 = 0, g11 = 0;
+  const I* ii = idx;
+  const I* jj = idx + m;
+  for (int64_t k = 0; k < m; ++k) {
+    const int64_t i = ii[k], j = jj[k];
+    if (i >= n) continue;
+    T dsx = s[2 * i] - s[2 * j];
+    dsx -= std::nearbyint(dsx);
+    T dsy = s[2 * i + 1] - s[2 * j + 1];
+    dsy -= std::nearbyint(dsy);
+    const T drx = b00 * dsx + b01 * dsy;
+    const T dry = b11 * dsy;
+    const T d2 = drx * drx + dry * dry;
+    const T contact = radii[i] + radii[j];
+    if (d2 >= contact * contact) continue;
+    const T d = std::sqrt(d2);
+    const T overlap = d - contact;
+    const T coef = T(2) * v0 * overlap / d;
+    const T gx = coef * drx, gy = coef * dry;
+    gr[2 * i] += gx;
+    gr[2 * i + 1] += gy;
+    gr[2 * j] -= gx;
+    gr[2 * j + 1] -= gy;
+    g00 += gx * dsx;
+    g01 += gx * dsy;
+    g10 += gy * dsx;
+    g11 += gy * dsy;
+    u += overlap * overlap;
+  }
+  for (int64_t a = 0; a < n; ++a) {
+    g_s[2 * a] = b00 * gr[2 * a];
+    g_s[2 * a + 1] = b01 * gr[2 * a] + b11 * gr[2 * a + 1];
+  }
+  *u_out = v0 * u;
+  g_box[0] = g00;
+  g_box[1] = g01;
+  g_box[2] = g10;
+  g_box[3] = g11;
+}
+
+template <ffi::DataType F, ffi::DataType I>
+static ffi::Error PairsImpl(ffi::Buffer<F> s, ffi::Buffer<I> idx, ffi::Buffer<F> box,
+                            ffi::Buffer<F> radii, ffi::Buffer<F> v0, ffi::ResultBuffer<F> u,
+                            ffi::ResultBuffer<F> g_s, ffi::ResultBuffer<F> g_box) {
+  const auto sd = s.dimensions();
+  const auto id = idx.dimensions();
+  if (sd.size() != 2 || sd[1] != 2 || id.size() != 2 || id[0] != 2) {
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "pairs: s must be (N, 2), idx (2, M)");
+  }
+  pairs(s.typed_data(), idx.typed_data(), box.typed_data(), radii.typed_data(),
+        *v0.typed_data(), sd[0], id[1], u->typed_data(), g_s->typed_data(),
+        g_box->typed_data());
+  return ffi::Error::Success();
+}
+
+#define JAXCREEP_PAIRS(NAME, F, I)                                                        \
+  XLA_FFI_DEFINE_HANDLER_SYMBOL(NAME, (PairsImpl<F, I>),                                  \
+                                ffi::Ffi::Bind()                                          \
+                                    .Arg<ffi::Buffer<F>>()                                \
+                                    .Arg<ffi::Buffer<I>>()                                \
+                                    .Arg<ffi::Buffer<F>>()                                \
+                                    .Arg<ffi::Buffer<F>>()                                \
+                                    .Arg<ffi::Buffer<F>>()                                \
+                                    .Ret<ffi::Buffer<F>>()                                \
+                                    .Ret<ffi::Buffer<F>>()                                \
+                                    .Ret<ffi::Buffer<F>>());
+
+JAXCREEP_PAIRS(PairsF64I32, ffi::F64, ffi::S32)
+JAXCREEP_PAIRS(PairsF64I64, ffi::F64, ffi::S64)
+JAXCREEP_PAIRS(PairsF32I32, ffi::F32, ffi::S32)
+JAXCREEP_PAIRS(PairsF32I64, ffi::F32, ffi::S64)

@@ -1,0 +1,84 @@
+"""Inverse design: the breathing amplitude that gives a target creep rate, with optax.
+
+The loss (f_w(Delta) - target)^2 of the smoothed mean creep rate f_w has the
+gradient 2 (f_w - target) df_w/dDelta; one :func:`jaxcreep.sensitivity.smoothed`
+call estimates both factors from the same antithetic pairs, and an optax
+optimiser takes the step. Every evaluation is a sweep file, so an interrupted
+design resumes from the files already written.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+
+from .. import _checks
+from .smoothed import smoothed
+
+
+class Design(NamedTuple):
+    """History of a design run, one entry per iteration (shape (I,) each).
+
+    Attributes:
+      delta: the amplitude evaluated at each iteration.
+      rate, rate_se: smoothed mean creep rate there and its standard error.
+      grad, grad_se: d rate / d Delta and its standard error.
+    """
+
+    delta: np.ndarray
+    rate: np.ndarray
+    rate_se: np.ndarray
+    grad: np.ndarray
+    grad_se: np.ndarray
+
+
+def find_delta(
+    evaluate: Callable,
+    target: float,
+    delta0: float,
+    width: float = 0.01,
+    pairs: int = 8,
+    iterations: int = 8,
+    optimizer=None,
+    bounds=(0.005, 0.15),
+    seed: int = 0,
+) -> Design:
+    """Minimise (rate(Delta) - target)^2 at fixed sigma with the smoothed gradient.
+
+    Args:
+      evaluate: ``(points (2M, 1), replicas) -> rates``, e.g.
+        ``homogeneous_rates(..., names=("delta",), base={"sigma": s})``.
+      target: creep rate delta eps per cycle to reach.
+      delta0: starting amplitude.
+      width: Gaussian smoothing width in Delta.
+      pairs: antithetic pairs per iteration (the same replicas every iteration:
+        common random numbers along the path).
+      iterations: optimiser steps.
+      optimizer: an ``optax.GradientTransformation`` (default ``optax.adam(0.01)``).
+      bounds: Delta is kept in [lo, hi] (the cell list is sized for Delta <= 0.15).
+      seed: seed of the smoothing directions.
+
+    Returns:
+      :class:`Design`; the last entry is the final estimate.
+    """
+    import jax.numpy as jnp
+    import optax
+
+    _checks.finite("target", target)
+    lo, hi = bounds
+    _checks.in_range("delta0", delta0, lo, hi)
+    iterations = _checks.integer("iterations", iterations, lo=1)
+    opt = optimizer or optax.adam(0.01)
+    delta = jnp.asarray([float(delta0)])
+    state = opt.init(delta)
+    rows = []
+    for _ in range(iterations):
+        g = smoothed(evaluate, np.asarray(delta), width, pairs, seed, names=("delta",))
+        rate, rate_se = g.info["mean"], g.info["mean_se"]
+        rows.append((float(delta[0]), rate, rate_se, float(g.value[0]), float(g.se[0])))
+        loss_grad = jnp.asarray([2.0 * (rate - target) * g.value[0]])
+        updates, state = opt.update(loss_grad, state, delta)
+        delta = jnp.clip(optax.apply_updates(delta, updates), lo, hi)
+    return Design(*(np.array(c) for c in zip(*rows, strict=True)))
