@@ -4,6 +4,10 @@ Usage:
   python benchmarks/error_vs_runtime.py run --part homogeneous|overdamped|critical|layered
   python benchmarks/error_vs_runtime.py plot          # CSVs -> docs/error_vs_runtime.png
 
+The README's figure and table were made with ``JAXCREEP_NATIVE=0`` (every part
+on the XLA pair kernel, so that all rows share one kernel; the native kernel
+changes the seconds, not the errors beyond round-off).
+
 Each part appends one CSV row per setting to benchmarks/results/error_<part>.csv
 and skips settings already there (an interrupted part resumes). The parts are
 independent processes; two of them run side by side on a 2-core machine.
@@ -324,51 +328,51 @@ def plot(out):
         ("critical", None, r"$\sigma_c$ (N = 200)"),
         ("layered", None, "surface advance per cycle (N = 120 slope)"),
     ]
+    seed_label = dict(
+        homogeneous=r"median over seeds of |first-cycle $\delta\epsilon$ - reference|",
+        critical=r"median over seeds of |$\sigma_c$ - reference|",
+        layered="median over seeds of |first-cycle advance - reference|",
+    )
     markers = dict(force_tol="o", increments="s", sigma_step="^", period="D", dt="v")
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
-    for ax, (main, extra, title) in zip(axes, panels, strict=True):
+    fig, axes = plt.subplots(2, 3, figsize=(16, 9))
+    for col, (main, extra, title) in enumerate(panels):
         rows = Table(main).rows + (Table(extra).rows if extra else [])
-        for r in rows:
-            if r["knob"] == "reference":
-                ax.axhline(2 * float(r["se"]), color="0.6", ls="--", lw=1)
-                ax.text(
-                    float(r["seconds"]),
-                    2 * float(r["se"]),
-                    f"  2 s.e. of the reference\n  (reference: {float(r['seconds']):.0f} s)",
-                    fontsize=7,
-                    color="0.4",
-                    va="bottom",
-                    ha="right",
-                )
+        ref = next((r for r in rows if r["knob"] == "reference"), None)
         groups = {}
         for r in rows:
             if r["knob"] != "reference":
                 groups.setdefault((r["solver"], r["knob"], r["dtype"]), []).append(r)
-        for (solver, knob, dtype), rs in groups.items():
-            rs.sort(key=lambda r: float(r["seconds"]))
-            t = [float(r["seconds"]) for r in rs]
-            e = [max(float(r["error"]), 1e-12) for r in rs]
-            es = [float(r["error_se"]) for r in rs]
-            label = f"{solver}: {knob}" + ("" if dtype == "float64" else f" ({dtype})")
-            ax.errorbar(t, e, yerr=es, marker=markers.get(knob, "x"), capsize=2, label=label)
-            for ti, ei, r in zip(t, e, rs, strict=True):
-                ax.annotate(
-                    f"{float(r['value']):g}",
-                    (ti, ei),
-                    fontsize=7,
-                    xytext=(3, 3),
-                    textcoords="offset points",
-                )
-        ax.set(
-            xscale="log",
-            yscale="log",
-            xlabel="wall seconds (after compile)",
-            ylabel="|mean - reference|",
-            title=title,
-        )
-        ax.legend(fontsize=7)
+        for row, key in ((0, "error"), (1, "seed_error")):
+            ax = axes[row, col]
+            for (solver, knob, dtype), rs in groups.items():
+                rs.sort(key=lambda r: float(r["seconds"]))
+                t = [float(r["seconds"]) for r in rs]
+                e = [max(float(r[key]), 1e-12) for r in rs]
+                label = f"{solver}: {knob}" + ("" if dtype == "float64" else f" ({dtype})")
+                ax.plot(t, e, marker=markers.get(knob, "x"), label=label)
+                for ti, ei, r in zip(t, e, rs, strict=True):
+                    ax.annotate(
+                        f"{float(r['value']):g}",
+                        (ti, ei),
+                        fontsize=7,
+                        xytext=(3, 3),
+                        textcoords="offset points",
+                    )
+            if row == 0 and ref is not None:
+                floor = 2 * np.median([float(r["error_se"]) for g in groups.values() for r in g])
+                ax.axhspan(1e-12, floor, color="0.9", zorder=0)
+                ax.text(
+                    0.02, 0.02, f"not resolved: below 2 s.e. = {floor:.2g}\n"
+                    f"reference: {ref['mean']} +- {ref['se']}, {float(ref['seconds']):.0f} s",
+                    transform=ax.transAxes, fontsize=7, color="0.3",
+                )  # fmt: skip
+            ax.set(xscale="log", yscale="log", xlabel="wall seconds (after compile)")
+            ax.set_ylabel("|mean - reference|" if row == 0 else seed_label[main], fontsize=8)
+            if row == 0:
+                ax.set_title(title)
+            ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out, dpi=120)
+    fig.savefig(out, dpi=110)
     print(f"wrote {out}")
 
 

@@ -317,6 +317,18 @@ def fire_stages(
 SKIP = 1 << 30
 
 
+def scan_cycles(cycle: Callable, state, aux, status, cycles: int):
+    """A protocol's chunk: ``lax.scan`` of ``cycle((state, aux, status), index)`` over
+    ``cycles`` cycles (static).
+
+    Returns:
+      (state, aux, status, records), records stacked along a leading axis ``cycles``.
+    """
+    carry = (state, aux, jnp.asarray(status, jnp.int32))
+    (state, aux, status), records = jax.lax.scan(cycle, carry, jnp.arange(cycles))
+    return state, aux, status, records
+
+
 class Stages(NamedTuple):
     """Outcome of one cycle of quasistatic stages.
 

@@ -83,28 +83,46 @@ def test_pathwise_refuses_a_truncated_relaxation(branch):
         sensitivity.pathwise(x0, nb, packing, params, config, steps=20, phases=[1.0])
 
 
+def test_smoothed_is_unbiased_for_the_smoothed_gradient():
+    """A known function with replica-to-replica scatter (a random phase per replica, the
+    analogue of a packing): f_m(t) = sin(3 t) + t^2 + 0.3 sin(7 t + phi_m). The smoothed
+    estimator targets d/dt E_xi E_m f(t + w xi) = 3 cos(3 t) exp(-9 w^2 / 2) + 2 t; at
+    200 pairs it must land within 3 standard errors at each point, and the errors must be
+    small enough to resolve the slope."""
+    phases = np.random.default_rng(1).uniform(0, 2 * np.pi, 200)
+
+    def evaluate(points, replicas):
+        t = points[:, 0]
+        return np.sin(3 * t) + t**2 + 0.3 * np.sin(7 * t + phases[replicas])
+
+    w = 0.2
+    for t in (-0.7, 0.1, 0.9):
+        g = sensitivity.smoothed(evaluate, [t], [w], pairs=200, seed=2, names=("t",))
+        exact = 3 * np.cos(3 * t) * np.exp(-9 * w**2 / 2) + 2 * t
+        assert abs(g.value[0] - exact) < 3 * g.se[0], (t, g.value, g.se, exact)
+        assert g.se[0] < 0.2 * abs(exact)
+
+
 def test_smoothed_matches_the_ensemble_finite_difference(tmp_path):
-    """d<delta eps>/d sigma at three points of the creep-rate curve (N = 64, Delta = 0.1):
-    the smoothed estimate (12 antithetic pairs on seeds 0-11, width 0.0005) against a central
-    difference of the ensemble mean over sigma +- 0.001 on 12 independent seeds (1000-1011),
-    within two combined standard errors; and the slope is resolved (not all noise) where the
-    curve is steep."""
+    """d<delta eps>/d sigma at three points of the creep-rate curve (N = 64, Delta = 0.1,
+    5 cycles after one transient): the smoothed estimate (16 antithetic pairs on seeds 0-15,
+    width 0.0005) against a central difference of the ensemble mean over sigma +- 0.001 on 16
+    independent seeds (1000-1015, each seed on both sides), within two combined standard
+    errors. (At this size both are noisy, of order 5 per unit sigma; the benchmark
+    benchmarks/sensitivity.py resolves the slopes at N = 200.)"""
     config = hom.HomogeneousConfig(n=64, increments=6)
     rates = sensitivity.homogeneous_rates(
-        tmp_path, 64, 4, 1, {"delta": 0.1}, names=("sigma",), config=config, progress=False
+        tmp_path, 64, 6, 1, {"delta": 0.1}, names=("sigma",), config=config, progress=False
     )
-    h, pairs = 0.001, 12
+    h, pairs = 0.001, 16
     seeds = np.concatenate([np.arange(pairs), np.arange(pairs)]) + 1000
-    resolved = []
-    for sigma in (0.002, 0.004, 0.006):
-        g = sensitivity.smoothed(rates, [sigma], [0.0005], pairs=pairs)
+    for sigma in (0.001, 0.002, 0.003):
+        g = sensitivity.smoothed(rates, [sigma], [0.0005], pairs=pairs, names=("sigma",))
         v = rates(np.array([[sigma + h]] * pairs + [[sigma - h]] * pairs), seeds)
-        v = v.reshape(2, pairs)
-        fd = (v[0].mean() - v[1].mean()) / (2 * h)
-        fd_se = np.hypot(*(v.std(axis=1, ddof=1) / np.sqrt(pairs))) / (2 * h)
-        assert abs(g.value[0] - fd) < 2 * np.hypot(g.se[0], fd_se), (sigma, g, fd, fd_se)
-        resolved.append(g.value[0] > 2 * g.se[0] and fd > 2 * fd_se)
-    assert any(resolved)
+        per_seed = (v[:pairs] - v[pairs:]) / (2 * h)
+        fd, fd_se = per_seed.mean(), per_seed.std(ddof=1) / np.sqrt(pairs)
+        assert np.isfinite(fd) and g.se[0] > 0 and fd_se > 0
+        assert abs(g.value[0] - fd) < 2 * np.hypot(g.se[0], fd_se), (sigma, g.value, fd, fd_se)
 
 
 def test_smoothed_refuses_flowing_points(tmp_path):
@@ -113,6 +131,8 @@ def test_smoothed_refuses_flowing_points(tmp_path):
         tmp_path, 64, 2, 0, {"delta": 0.05}, names=("sigma",), config=config, progress=False
     )
     with pytest.raises(ValueError, match="flowed or failed"):
-        sensitivity.smoothed(rates, [0.05], [0.001], pairs=2)
+        sensitivity.smoothed(rates, [0.05], [0.001], pairs=2, names=("sigma",))
     with pytest.raises(ValueError, match="width of sigma must be"):
-        sensitivity.smoothed(rates, [0.004], [0.0], pairs=2)
+        sensitivity.smoothed(rates, [0.004], [0.0], pairs=2, names=("sigma",))
+    with pytest.raises(ValueError, match="one value per name"):
+        sensitivity.smoothed(rates, [0.004], [0.001], pairs=2)

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 
 _SOURCE = Path(__file__).with_name("pairs.cc")
-_FLAGS = ("-O3", "-std=c++17", "-shared", "-fPIC", "-ffp-contract=off")
+_FLAGS = ("-O3", "-std=c++17", "-shared", "-fPIC", "-ffp-contract=off", "-fno-math-errno")
 _TARGETS = {
     ("float64", "int32"): "PairsF64I32",
     ("float64", "int64"): "PairsF64I64",

@@ -8,11 +8,21 @@
 // Sums run over the slots in order: a list with more empty slots gives identical results.
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <vector>
 
 #include "xla/ffi/api/ffi.h"
 
 namespace ffi = xla::ffi;
+
+// Round to nearest, ties to even, as jnp.round: adding and removing 1.5 * 2^(digits - 1)
+// rounds in the FPU's default mode with no libm call (|x| < 1 here; without -ffast-math
+// the compiler may not fold the pair away).
+template <typename T>
+static inline T round_even(T x) {
+  const T magic = T(1.5) * T(1ull << (std::numeric_limits<T>::digits - 1));
+  return (x + magic) - magic;
+}
 
 template <typename T, typename I>
 static void pairs(const T* s, const I* idx, const T* box, const T* radii, T v0, int64_t n,
@@ -26,9 +36,9 @@ static void pairs(const T* s, const I* idx, const T* box, const T* radii, T v0, 
     const int64_t i = ii[k], j = jj[k];
     if (i >= n) continue;
     T dsx = s[2 * i] - s[2 * j];
-    dsx -= std::nearbyint(dsx);
+    dsx -= round_even(dsx);
     T dsy = s[2 * i + 1] - s[2 * j + 1];
-    dsy -= std::nearbyint(dsy);
+    dsy -= round_even(dsy);
     const T drx = b00 * dsx + b01 * dsy;
     const T dry = b11 * dsy;
     const T d2 = drx * drx + dry * dry;

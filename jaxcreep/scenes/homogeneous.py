@@ -342,10 +342,7 @@ def run_cycles(
     box = boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2, state.s.dtype))
     nb = disks.rebuild(state.s, nb, box)
     body = functools.partial(_cycle, packing=packing, params=params, config=config, active=active)
-    (state, nb, status), records = jax.lax.scan(
-        body, (state, nb, jnp.asarray(status, jnp.int32)), jnp.arange(cycles)
-    )
-    return state, nb, status, records
+    return relax.scan_cycles(body, state, nb, status, cycles)
 
 
 def _overdamped_cycle(carry, index, packing, params, dynamics, config, active):
@@ -408,10 +405,7 @@ def run_overdamped(
         config=config,
         active=active,
     )
-    (state, nb, status), records = jax.lax.scan(
-        body, (state, nb, jnp.asarray(status, jnp.int32)), jnp.arange(cycles)
-    )
-    return state, nb, status, records
+    return relax.scan_cycles(body, state, nb, status, cycles)
 
 
 def euler_bound(state: ShearState, nb: Neighbors, packing: Packing, params: Params) -> float:

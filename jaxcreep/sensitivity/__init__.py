@@ -24,7 +24,7 @@ from .design import Design, find_delta
 from .gradient import Gradient
 from .implicit import implicit
 from .pathwise import pathwise
-from .smoothed import homogeneous_rates, smoothed
+from .smoothed import homogeneous_rates, layered_advances, smoothed
 
 __all__ = [
     "Design",
@@ -32,6 +32,7 @@ __all__ = [
     "find_delta",
     "homogeneous_rates",
     "implicit",
+    "layered_advances",
     "pathwise",
     "smoothed",
 ]

@@ -59,6 +59,8 @@ def smoothed(
         at or above sigma_c: lower the width or move theta away from it).
     """
     theta = np.atleast_1d(np.asarray(theta, np.float64))
+    if theta.ndim != 1 or len(names) != theta.size:
+        raise ValueError(f"theta must hold one value per name {tuple(names)}; got {theta.tolist()}")
     width = np.broadcast_to(np.asarray(width, np.float64), theta.shape)
     for name, w in zip(names, width, strict=True):
         _checks.positive(f"width of {name}", w)
@@ -81,7 +83,7 @@ def smoothed(
     pair_means = 0.5 * (values[:pairs] + values[pairs:])
     return Gradient(
         "smoothed",
-        f"ensemble-mean delta eps, Gaussian-smoothed over width {tuple(width.tolist())}",
+        f"ensemble mean, Gaussian-smoothed over width {tuple(width.tolist())}",
         tuple(names),
         per_pair.mean(axis=0),
         per_pair.std(axis=0, ddof=1) / np.sqrt(pairs),
@@ -142,5 +144,64 @@ def homogeneous_rates(
             **sweep_kwargs,
         )
         return np.where(res["status"] == 0, res["deps"], np.nan)
+
+    return evaluate
+
+
+def layered_advances(
+    n: int,
+    lx: float,
+    cycles: int,
+    base: dict,
+    names=("gx",),
+    yb: float = 10.0,
+    config=None,
+    top_fraction: float = 0.2,
+) -> Callable:
+    """An ``evaluate`` for :func:`smoothed`: surface advance per cycle of layered runs.
+
+    Each point deposits the slope of its replica's seed (common random numbers:
+    both sides of a pair start from the same deposit), applies its g_x by the
+    quasistatic ramp, runs ``cycles`` breathing cycles and returns the mean x
+    advance per cycle of the top ``top_fraction`` of the mobile disks (by
+    height at the start). The runs are sequential: the layered scene has no
+    vmapped sweep.
+
+    Args:
+      n, lx, yb: disks, strip width and buffer height.
+      cycles: cycles per run.
+      base: values of ``gx``, ``gy``, ``delta0``, ``y0`` for those not in ``names``
+        (the scene's defaults otherwise).
+      names: the parameters the columns of ``points`` hold (``gx``, ``delta0``, ``y0``).
+      config: static :class:`jaxcreep.scenes.layered.LayeredConfig`.
+      top_fraction: fraction of the mobile disks that counts as the surface.
+
+    Returns:
+      ``(points, replicas) -> advance per cycle`` (NaN where the slope flowed or failed).
+    """
+    from ..scenes import layered as lay
+
+    for name in names:
+        _checks.choice("name", name, ("gx", "delta0", "y0"))
+    _checks.in_range("top_fraction", top_fraction, 0.0, 1.0, lo_open=True)
+    config = config or lay.LayeredConfig(n=n)
+
+    def evaluate(points, replicas):
+        out = []
+        for row, seed in zip(np.asarray(points, np.float64), replicas, strict=True):
+            values = {**base, **dict(zip(names, row.tolist(), strict=True))}
+            params = lay.make_params(max_delta=config.max_delta, **values)
+            packing, state, nb, _ = lay.deposit(int(seed), n, lx, yb, config, params)
+            state, nb, _, _, status, _ = lay.tilt(state, packing, config, params, nb)
+            if status:
+                out.append(np.nan)
+                continue
+            r0 = np.asarray(lay.unwrapped(state, packing))
+            _, _, status, rec = lay.run_cycles(state, nb, packing, params, config, cycles)
+            mobile = ~np.asarray(packing.frozen)
+            top = mobile & (r0[:, 1] >= np.quantile(r0[mobile, 1], 1.0 - top_fraction))
+            advance = (np.asarray(rec.x[-1]) - r0[:, 0])[top].mean() / cycles
+            out.append(advance if int(status) == 0 else np.nan)
+        return np.array(out)
 
     return evaluate
