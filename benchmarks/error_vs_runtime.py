@@ -19,7 +19,8 @@ and cycles, with its standard error):
   36 samples. Knobs: force_tol (= stress_tol) 1e-2 .. 1e-10, increments per
   half cycle 5 .. 120, float32 against float64 (at force_tol 3e-5, above the
   float32 floor), and (part overdamped) the paper's dynamics with period
-  1e3 .. 1e5 at dt = 0.1 and dt 0.025 .. 0.1 at period 1e4.
+  1e3 .. 1e5 at dt = 0.1, dt 0.025 .. 0.1 at period 1e4, and the feedback
+  rate eta 0.3 and 3 (the paper: 0.03) at period 1e4.
 - critical: sigma_c by the descending-stress protocol at N = 200, seeds 0-5;
   knobs sigma_step 0.002 .. 0.00025 and force_tol.
 - layered: surface advance per cycle (mean x advance of the top fifth of the
@@ -215,14 +216,25 @@ def part_overdamped(table):
         sys.exit("run --part homogeneous first (its reference is this part's reference)")
 
     def note(work, fixed):
-        return lambda: f"{fixed} eta=0.03; mean sigma_m at cycle ends {work.sigma_m:.4g}"
+        return lambda: f"{fixed}; mean sigma_m at cycle ends {work.sigma_m:.4g}"
 
-    for period in (1e3, 3e3, 1e4, 3e4, 1e5):
+    def period_row(period):
         work = _homogeneous_work(dynamics=overdamped.make_dynamics(period=period))
         _measure(table, "overdamped", "period", period, work, ref=ref, note=note(work, "dt=0.1"))
-    for dt in (0.025, 0.05):
+
+    for period in (1e3, 3e3, 1e4, 3e4):
+        period_row(period)
+    # Not an accuracy knob of the paper's model (eta = 0.03 is), but the test of why the
+    # rate lags: with a faster feedback the stress is held through the cycle.
+    for eta in (0.3, 3.0):
+        work = _homogeneous_work(dynamics=overdamped.make_dynamics(eta=eta, period=1e4))
+        _measure(
+            table, "overdamped", "eta", eta, work, ref=ref, note=note(work, "dt=0.1 period=1e4")
+        )
+    for dt in (0.05, 0.025):
         work = _homogeneous_work(dynamics=overdamped.make_dynamics(dt=dt, period=1e4))
         _measure(table, "overdamped", "dt", dt, work, ref=ref, note=note(work, "period=1e4"))
+    period_row(1e5)
 
 
 # ------------------------------------------------------------------------- critical stress
@@ -322,6 +334,7 @@ def plot(out):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     panels = [
         ("homogeneous", "overdamped", r"$\delta\epsilon$ per cycle (N = 200, $\sigma$ = 0.004)"),
@@ -360,13 +373,14 @@ def plot(out):
                     )
             if row == 0 and ref is not None:
                 floor = 2 * np.median([float(r["error_se"]) for g in groups.values() for r in g])
-                ax.axhspan(1e-12, floor, color="0.9", zorder=0)
+                ax.axhspan(min(ax.get_ylim()[0], floor / 10), floor, color="0.9", zorder=0)
                 ax.text(
                     0.02, 0.02, f"not resolved: below 2 s.e. = {floor:.2g}\n"
                     f"reference: {ref['mean']} +- {ref['se']}, {float(ref['seconds']):.0f} s",
                     transform=ax.transAxes, fontsize=7, color="0.3",
                 )  # fmt: skip
             ax.set(xscale="log", yscale="log", xlabel="wall seconds (after compile)")
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
             ax.set_ylabel("|mean - reference|" if row == 0 else seed_label[main], fontsize=8)
             if row == 0:
                 ax.set_title(title)

@@ -2,23 +2,26 @@
 what each costs.
 
 Usage:
-  python benchmarks/sensitivity.py bias [--n 200] [--delta 0.06] [--sigmas 0.001 0.003 0.005]
+  python benchmarks/sensitivity.py bias [--n 200] [--delta 0.1] [--sigmas 0.0008 0.0013 0.0018]
   python benchmarks/sensitivity.py cost [--n 500] [--cycles 10]
   python benchmarks/sensitivity.py design [--n 200] [--sigma 0.004] [--target 0.05]
   python benchmarks/sensitivity.py plot        # -> docs/sensitivity_bias.png
 
 bias: at each sigma of the curve (Delta fixed), d(delta eps)/d(sigma) and
 d(delta eps)/d(Delta) by
-- fd: central finite difference of the ensemble mean, sigma +- 0.001 and
-  Delta +- 0.02, over 16 independent seeds (1000-1015), C cycles after a
-  transient: the reference (its s.e. from the seed scatter);
-- smoothed: 16 antithetic pairs (seeds 0-15), widths 0.0005 in sigma and 0.01
+- fd: central finite difference of the ensemble mean, sigma +- 0.0005 and
+  Delta +- 0.02, over 24 independent seeds (1000-1023, each on both sides),
+  4 cycles after 2 transient ones: the reference (its s.e. from the seed
+  scatter);
+- smoothed: 24 antithetic pairs (seeds 0-23), widths 0.0005 in sigma and 0.015
   in Delta, the same cycles;
 - pathwise: jax.grad through 2 cycles from each of seeds 0-3 (2000 FIRE steps
   per increment), mean and s.e. over the seeds;
 - implicit: the elastic response of delta eps, (d eps_end - d eps_start) /
   cycles with both equilibria at the cycle boundary, seeds 0-3.
 Rows go to benchmarks/results/sensitivity_bias.csv (a finished sigma is skipped).
+The stresses stay low because at Delta = 0.1 breathing lowers the stress a
+packing can hold: at N = 200 one of seeds 0-23 flowed at sigma = 0.0035.
 
 cost: wall time and peak resident memory of each estimator at N disks over C
 cycles, each in its own process, against the forward quasistatic run.
@@ -53,7 +56,8 @@ from jaxcreep.scenes import homogeneous as hom  # noqa: E402
 RESULTS = Path(__file__).parent / "results"
 BIAS = RESULTS / "sensitivity_bias.csv"
 FIELDS = "sigma delta estimator d_sigma se_sigma d_delta se_delta seconds".split()
-CYCLES, TRANSIENT, SEEDS = 6, 2, 16
+CYCLES, TRANSIENT, SEEDS = 6, 2, 24
+WIDTH = (0.0005, 0.015)  # smoothing widths in sigma and Delta
 
 
 def _rates(n, config, directory, seed_offset=0):
@@ -62,8 +66,9 @@ def _rates(n, config, directory, seed_offset=0):
     )
 
 
-def _finite_difference(n, config, sigma, delta, h=(0.001, 0.02)):
-    """Central difference of the ensemble mean over independent seeds, with its s.e."""
+def _finite_difference(n, config, sigma, delta, h=(0.0005, 0.02)):
+    """Central difference of the ensemble mean over independent seeds (each seed on both
+    sides), with its s.e. over seeds; seeds where a side flowed are left out (counted)."""
     seeds = np.arange(SEEDS) + 1000
     sides = [
         (sigma + h[0], delta),
@@ -72,13 +77,16 @@ def _finite_difference(n, config, sigma, delta, h=(0.001, 0.02)):
         (sigma, delta - h[1]),
     ]
     points = np.repeat(np.array(sides), SEEDS, axis=0)
-    values = _rates(n, config, RESULTS / "sweeps")(points, np.tile(seeds, 4))
-    v = values.reshape(4, SEEDS)
-    if not np.all(np.isfinite(v)):
-        raise RuntimeError(f"fd: {np.count_nonzero(~np.isfinite(v))} runs flowed at sigma={sigma}")
-    mean, se = v.mean(axis=1), v.std(axis=1, ddof=1) / np.sqrt(SEEDS)
-    d = [(mean[0] - mean[1]) / (2 * h[0]), (mean[2] - mean[3]) / (2 * h[1])]
-    e = [np.hypot(se[0], se[1]) / (2 * h[0]), np.hypot(se[2], se[3]) / (2 * h[1])]
+    v = _rates(n, config, RESULTS / "sweeps")(points, np.tile(seeds, 4)).reshape(4, SEEDS)
+    d, e, flowed = [], [], 0
+    for k, step in enumerate(h):
+        per_seed = (v[2 * k] - v[2 * k + 1]) / (2 * step)
+        ok = np.isfinite(per_seed)
+        flowed += int(np.count_nonzero(~ok))
+        d.append(per_seed[ok].mean())
+        e.append(per_seed[ok].std(ddof=1) / np.sqrt(ok.sum()))
+    if flowed:
+        print(f"fd at sigma={sigma}: {flowed} seed-sides flowed and were left out", flush=True)
     return d, e
 
 
@@ -119,7 +127,7 @@ def bias(a):
                 d, e = _finite_difference(a.n, config, sigma, a.delta)
             elif name == "smoothed":
                 g = sensitivity.smoothed(
-                    _rates(a.n, config, RESULTS / "sweeps"), [sigma, a.delta], [0.0005, 0.01], SEEDS
+                    _rates(a.n, config, RESULTS / "sweeps"), [sigma, a.delta], WIDTH, SEEDS
                 )
                 d, e = g.value, g.se
             else:
@@ -259,8 +267,8 @@ def main():
     sub = p.add_subparsers(dest="cmd", required=True)
     b = sub.add_parser("bias")
     b.add_argument("--n", type=int, default=200)
-    b.add_argument("--delta", type=float, default=0.06)
-    b.add_argument("--sigmas", type=float, nargs="+", default=[0.001, 0.003, 0.005])
+    b.add_argument("--delta", type=float, default=0.1)
+    b.add_argument("--sigmas", type=float, nargs="+", default=[0.0008, 0.0013, 0.0018])
     c = sub.add_parser("cost")
     c.add_argument("--n", type=int, default=500)
     c.add_argument("--cycles", type=int, default=10)

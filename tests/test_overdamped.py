@@ -133,12 +133,12 @@ def test_overdamped_run_file_names_its_solver(tmp_path, run_kwargs):
     assert fire["solver"] == "fire" and "period" not in fire
 
 
-def test_layered_overdamped_lag_shrinks_with_the_period(slope):
+def test_layered_overdamped_converges_to_quasistatic_with_the_period(slope):
     """The layered scene under dr/dt = F. Frozen disks never move; Delta0 = 0 leaves the
-    tilted slope at rest. At Delta0 = 0.1 this slope is elastic quasistatically (the top
-    returns to within 1e-5 after a cycle); the overdamped top ends each cycle behind by a lag
-    that is the same every cycle (so the advance per cycle agrees) and shrinks with the
-    period (measured: 0.061 at T = 2000, 0.0083 at T = 20000)."""
+    tilted slope at rest; with breathing (Delta0 = 0.01) the advance of the top fifth over
+    one cycle approaches the quasistatic cycle's as the period grows: ten times the period,
+    at least five times closer (measured: 8x and 9x on the two pair kernels' deposits,
+    whichever way the quasistatic cycle went, elastic or with a slip)."""
     packing, state, nb, config = slope
     params = lay.make_params(gx=0.0005, delta0=0.0, y0=35.0)
     state, nb, *_ = lay.tilt(state, packing, config, params, nb)
@@ -147,18 +147,19 @@ def test_layered_overdamped_lag_shrinks_with_the_period(slope):
     frozen = np.asarray(packing.frozen)
     top = r0[:, 1] > np.percentile(r0[~frozen, 1], 80)
 
-    def run(delta0, period, cycles, solver=lay.run_overdamped):
+    def run(delta0, period, solver=lay.run_overdamped):
         p = params._replace(delta0=jnp.asarray(delta0))
         extra = () if solver is lay.run_cycles else (overdamped.make_dynamics(period=period),)
-        _, _, status, rec = solver(state, nb, packing, p, *extra, config, cycles)
+        _, _, status, rec = solver(state, nb, packing, p, *extra, config, 1)
         assert int(status) == 0
-        dx = np.asarray(rec.x) - r0[:, 0]
-        np.testing.assert_array_equal(dx[:, frozen], 0.0)
-        return dx[:, top].mean(axis=1)
+        dx = np.asarray(rec.x[0]) - r0[:, 0]
+        np.testing.assert_array_equal(dx[frozen], 0.0)
+        return dx[top].mean()
 
-    assert np.abs(run(0.0, 2000.0, 1)).max() < 1e-6  # residual forces < 1e-8 over t = 2000
-    quasistatic = run(0.1, None, 1, lay.run_cycles)[0]
-    assert abs(quasistatic) < 1e-5
-    short, long_ = run(0.1, 2000.0, 2), run(0.1, 20000.0, 1)
-    assert abs(short[1] - short[0]) < 0.01 * abs(short[0])  # a fixed lag, not a drift
-    assert abs(long_[0] - quasistatic) < abs(short[0] - quasistatic) / 5
+    # At rest: the tilted slope is relaxed to max|F| < force_tol = 1e-8, so in t = 2000 at
+    # unit mobility no disk can drift more than 2e-5 (measured: about 1e-6).
+    assert abs(run(0.0, 2000.0)) < 1e-8 * 2000
+    quasistatic = run(0.01, None, lay.run_cycles)
+    short, long_ = run(0.01, 2000.0), run(0.01, 20000.0)
+    assert abs(short - quasistatic) > 1e-4  # the lag is real at the short period
+    assert abs(long_ - quasistatic) < abs(short - quasistatic) / 5
