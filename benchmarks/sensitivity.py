@@ -4,7 +4,7 @@ what each costs.
 Usage:
   python benchmarks/sensitivity.py bias [--n 200] [--delta 0.1] [--sigmas 0.0008 0.0013 0.0018]
   python benchmarks/sensitivity.py cost [--n 500] [--cycles 10]
-  python benchmarks/sensitivity.py design [--n 200] [--sigma 0.004] [--target 0.05]
+  python benchmarks/sensitivity.py design [--n 200] [--sigma 0.0013] [--target 0.03]
   python benchmarks/sensitivity.py plot        # -> docs/sensitivity_bias.png
 
 bias: at each sigma of the curve (Delta fixed), d(delta eps)/d(sigma) and
@@ -208,17 +208,20 @@ def design(a):
         config=config, progress=False,
     )  # fmt: skip
     t0 = time.perf_counter()
-    d = sensitivity.find_delta(evaluate, a.target, a.delta0, iterations=a.iterations, pairs=8)
+    d = sensitivity.find_delta(
+        evaluate, a.target, a.delta0, width=0.015, pairs=16, iterations=a.iterations
+    )
     print(f"design: {time.perf_counter() - t0:.0f} s")
     for row in zip(*d, strict=True):
         print("delta={:.4f} rate={:.4g}+-{:.2g} grad={:.3g}+-{:.2g}".format(*row))
     deltas = np.linspace(0.02, 0.14, 7)
-    points = np.repeat(deltas, 8)[:, None]
-    curve = evaluate(points, np.tile(np.arange(8), len(deltas))).reshape(len(deltas), 8)
+    points = np.repeat(deltas, 16)[:, None]
+    curve = evaluate(points, np.tile(np.arange(16), len(deltas))).reshape(len(deltas), 16)
     mean = np.nanmean(curve, axis=1)
     print("sweep curve at sigma =", a.sigma)
-    for x, m in zip(deltas, mean, strict=True):
-        print(f"  delta={x:.3f} rate={m:.4g}")
+    se = np.nanstd(curve, axis=1, ddof=1) / np.sqrt(curve.shape[1])
+    for x, m, e in zip(deltas, mean, se, strict=True):
+        print(f"  delta={x:.3f} rate={m:.4g} +- {e:.2g}")
     cross = np.interp(a.target, mean, deltas) if np.all(np.diff(mean) > 0) else float("nan")
     print(
         f"target {a.target}: design Delta = {d.delta[-1]:.4f}, sweep curve crosses at {cross:.4f}"
@@ -250,7 +253,8 @@ def plot(a):
             e = [float(r[f"se_{key}"]) for r in rs]
             ax.errorbar(x, y, yerr=e, fmt=fmt, capsize=3, label=name)
         ax.axhline(0, color="0.7", lw=0.8)
-        ax.set(xlabel=r"$\sigma$", ylabel=rf"d$\delta\epsilon$/d$\{key}$")
+        symbol = r"\sigma" if key == "sigma" else r"\Delta"
+        ax.set(xlabel=r"$\sigma$", ylabel=rf"d$\delta\epsilon$/d${symbol}$")
         ax.set_yscale("symlog", linthresh=1.0 if key == "delta" else 10.0)
         ax.legend(fontsize=8)
     fig.suptitle(
@@ -278,9 +282,9 @@ def main():
     k.add_argument("cycles", type=int)
     d = sub.add_parser("design")
     d.add_argument("--n", type=int, default=200)
-    d.add_argument("--sigma", type=float, default=0.004)
-    d.add_argument("--target", type=float, default=0.05)
-    d.add_argument("--delta0", type=float, default=0.04)
+    d.add_argument("--sigma", type=float, default=0.0013)
+    d.add_argument("--target", type=float, default=0.03)
+    d.add_argument("--delta0", type=float, default=0.08)
     d.add_argument("--iterations", type=int, default=8)
     q = sub.add_parser("plot")
     q.add_argument("--out", default=str(Path(__file__).parents[1] / "docs/sensitivity_bias.png"))

@@ -17,6 +17,7 @@ import functools
 import hashlib
 import os
 import subprocess
+import tempfile
 import warnings
 from pathlib import Path
 
@@ -42,9 +43,13 @@ def _library():
         _SOURCE.read_bytes() + " ".join((*_FLAGS, include, jax.__version__)).encode()
     ).hexdigest()[:16]
     cache = Path(os.environ.get("JAXCREEP_CACHE", Path.home() / ".cache" / "jaxcreep"))
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+    except OSError:  # a read-only home: build into the temporary directory instead
+        cache = Path(tempfile.gettempdir()) / f"jaxcreep-{os.getuid()}"
+        cache.mkdir(parents=True, exist_ok=True)
     lib = cache / f"pairs_{key}.so"
     if not lib.exists():
-        cache.mkdir(parents=True, exist_ok=True)
         tmp = lib.with_name(f"{lib.name}.{os.getpid()}.tmp")
         cmd = [os.environ.get("CXX", "g++"), *_FLAGS, "-I", include, str(_SOURCE), "-o", str(tmp)]
         try:
