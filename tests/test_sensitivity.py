@@ -136,3 +136,16 @@ def test_smoothed_refuses_flowing_points(tmp_path):
         sensitivity.smoothed(rates, [0.004], [0.0], pairs=2, names=("sigma",))
     with pytest.raises(ValueError, match="one value per name"):
         sensitivity.smoothed(rates, [0.004], [0.001], pairs=2)
+
+
+def test_sensitivity_cli_prints_the_gradient(capsys, small):
+    """`jaxcreep sensitivity --estimator implicit` on the tests' packing size: the elastic
+    compliance d eps/d sigma (positive) and 0 for Delta at a cycle boundary."""
+    from jaxcreep.cli import main
+
+    args = ["sensitivity", "--estimator", "implicit", "--n", "100", "--seed", "3"]
+    assert main([*args, "--sigma", "0.003", "--increments", "6"]) == 0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last.startswith("implicit (equilibrium strain at phase 0): d/dsigma = ")
+    d_sigma = float(last.split("d/dsigma = ")[1].split(",")[0])
+    assert d_sigma > 0 and last.endswith("d/ddelta = 0")

@@ -162,7 +162,7 @@ def implicit(
             f"in {max_iter} iterations; raise max_iter or tol"
         )
     d = np.asarray(dstrain)
-    value = np.array([d[0], d[1] * float(phase)])  # d scale / d Delta = phase
+    value = np.array([d[0], d[1] * float(phase)]) + 0.0  # d scale / d Delta = phase; no -0
     return Gradient(
         "implicit",
         f"equilibrium strain at phase {float(phase):g}",
