@@ -222,7 +222,14 @@ def design(a):
     se = np.nanstd(curve, axis=1, ddof=1) / np.sqrt(curve.shape[1])
     for x, m, e in zip(deltas, mean, se, strict=True):
         print(f"  delta={x:.3f} rate={m:.4g} +- {e:.2g}")
-    cross = np.interp(a.target, mean, deltas) if np.all(np.diff(mean) > 0) else float("nan")
+    # The first segment of the (noisy, not always monotonic) curve that brackets the target.
+    up = np.flatnonzero((mean[:-1] - a.target) * (mean[1:] - a.target) <= 0)
+    cross = float("nan")
+    if up.size:
+        k = up[0]
+        cross = deltas[k] + (deltas[k + 1] - deltas[k]) * (a.target - mean[k]) / (
+            mean[k + 1] - mean[k]
+        )
     print(
         f"target {a.target}: design Delta = {d.delta[-1]:.4f}, sweep curve crosses at {cross:.4f}"
     )
