@@ -145,7 +145,7 @@ def energy_and_gradients(s, neighbor, box, radii, v0=1.0):
     back to autodiff of :func:`energy_on`.
 
     On the CPU the sums run in the compiled kernel of :mod:`jaxcreep.native`
-    (one pass over the slots, 4-5x faster than this XLA version at N = 2000);
+    (one pass over the slots, about 3x faster than this XLA version at N = 2000);
     its derivative, for ``jax.grad`` through the solver, is that of the XLA
     version (a ``custom_vjp``), so both give the same numbers to round-off.
 

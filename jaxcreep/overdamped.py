@@ -23,7 +23,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import _checks, hessian
+from . import _checks, hessian, relax
 from .status import Status
 
 #: Fraction of the explicit-Euler bound 2 / lambda_max a time step may use
@@ -139,7 +139,6 @@ def cycle(
     rate: Callable,
     x0,
     aux0,
-    info0,
     dynamics: Dynamics,
     status,
 ) -> Euler:
@@ -148,8 +147,8 @@ def cycle(
     Args:
       system_at: ``phase -> relax.System`` (the scene at breathing phase in [0, 1]).
       rate: ``(f, info) -> dx/dt``, shaped like the forces.
-      x0, aux0: start coordinates and neighbors; info0: an info pytree of the
-        scene's shape (returned if no step runs).
+      x0, aux0: start coordinates and neighbors (if no step runs, the info
+        returned is zeros of the scene's info structure).
       dynamics: traced dt and period (eta enters through ``rate``).
       status: incoming status; nonzero runs nothing.
 
@@ -177,7 +176,10 @@ def cycle(
         return lambda c: (c[0] < stop) & (c[3] == 0)
 
     zero = jnp.zeros((), jnp.int32)
-    r0 = system_at(jnp.zeros_like(total)).velocity_like(x0)
+    start = system_at(jnp.zeros_like(total))
+    r0 = start.velocity_like(x0)
+    info_shape = jax.eval_shape(lambda: start.forces(x0, aux0)[1])  # no evaluation
+    info0 = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), info_shape)
     c = (zero, x0, aux0, jnp.asarray(status, jnp.int32), info0, r0, zero)
     c = jax.lax.while_loop(until(n_steps // 2), body, c)
     half = c[1]
@@ -190,8 +192,5 @@ def _overshoots(r, r_prev):
     """True if the new rate points back along the old one by more than the old one's
     length (-r . r_prev > |r_prev|^2): the Euler step overshot and the error grew,
     the signature of dt > 2 / lambda along the step."""
-    dot = sum(
-        jnp.vdot(a, b) for a, b in zip(jax.tree.leaves(r), jax.tree.leaves(r_prev), strict=True)
-    )
-    norm = sum(jnp.vdot(b, b) for b in jax.tree.leaves(r_prev))
-    return (-dot > norm) & (norm > 0)
+    norm = relax.tree_dot(r_prev, r_prev)
+    return (-relax.tree_dot(r, r_prev) > norm) & (norm > 0)

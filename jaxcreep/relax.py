@@ -74,7 +74,8 @@ class Relaxed(NamedTuple):
     status: jax.Array
 
 
-def _dot(a, b):
+def tree_dot(a, b):
+    """Sum of ``vdot`` over the leaves of two pytrees of one structure (a scalar)."""
     return sum(jnp.vdot(u, w) for u, w in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True))
 
 
@@ -88,7 +89,7 @@ def _fire_update(f, v, dt, alpha, n_pos, params: FireParams):
     On P <= 0 it steps half a step back and stops (FIRE 2.0); the step back and
     the new step are returned as one displacement.
     """
-    power = _dot(f, v)
+    power = tree_dot(f, v)
     up = power > 0
     n_pos = jnp.where(up, n_pos + 1, 0)
     grow = up & (n_pos > N_DELAY)
@@ -98,8 +99,8 @@ def _fire_update(f, v, dt, alpha, n_pos, params: FireParams):
     v = jax.tree.map(lambda u: jnp.where(up, u, 0.0), v)
     dt = dt_new
     v = _axpy(dt, f, v)
-    v_norm = jnp.sqrt(_dot(v, v))
-    f_norm = jnp.sqrt(_dot(f, f))
+    v_norm = jnp.sqrt(tree_dot(v, v))
+    f_norm = jnp.sqrt(tree_dot(f, f))
     mix = alpha * v_norm / jnp.where(f_norm > 0, f_norm, 1.0)
     v = jax.tree.map(lambda u, g: (1.0 - alpha) * u + mix * g, v, f)
     dx = jax.tree.map(lambda b, u: b + dt * u, back, v)

@@ -297,8 +297,7 @@ def run(
     if points is None:
         if np.isscalar(seeds):
             seeds = list(range(_checks.integer("seeds", seeds, lo=1)))
-        seed_list = seeds
-        grid = make_grid(np.atleast_1d(sigma), np.atleast_1d(delta), seed_list)
+        grid = make_grid(np.atleast_1d(sigma), np.atleast_1d(delta), seeds)
     else:
         grid = _checked(points)
         sigma, delta = grid.sigma, grid.delta

@@ -355,10 +355,7 @@ def _overdamped_cycle(carry, index, packing, params, dynamics, config, active):
     def rate(f, info):
         return f[0], dynamics.eta * (params.sigma - info.sigma_m)
 
-    info0 = Info(*(jnp.zeros((), state.s.dtype) for _ in range(3)), jnp.ones((), bool))
-    out = overdamped.cycle(
-        system_at, rate, (state.s, state.shift), nb, info0, dynamics, status | skip
-    )
+    out = overdamped.cycle(system_at, rate, (state.s, state.shift), nb, dynamics, status | skip)
     new_status = out.status & ~relax.SKIP
     x, nb, wraps = _finish(packing)(out.x, out.aux, state.wraps)
     state = ShearState(x[0], x[1], wraps)

@@ -367,8 +367,7 @@ def _overdamped_cycle(carry, index, packing, params, dynamics, config, active):
     def system_at(phase):
         return _system(packing, params, packing.radii * (1.0 + delta_i * phase), x0, config)
 
-    info0 = Info(*(jnp.zeros((), state.s.dtype) for _ in range(2)), jnp.ones((), bool))
-    out = overdamped.cycle(system_at, lambda f, info: f, x0, nb, info0, dynamics, status | skip)
+    out = overdamped.cycle(system_at, lambda f, info: f, x0, nb, dynamics, status | skip)
     new_status = out.status & ~relax.SKIP
     state = SlopeState(*out.x)
     r, r_max = unwrapped(state, packing), unwrapped(SlopeState(*out.half), packing)

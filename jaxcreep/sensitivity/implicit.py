@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import boxes, disks
+from ..relax import tree_dot
 from ..scenes import homogeneous as hom
 from .gradient import Gradient
 
@@ -51,10 +52,6 @@ def _enthalpy(x, sigma, scale, state, packing, nbrs, v0, direction):
     return disks.energy_on(u / packing.lengths, nbrs, box, packing.radii, v0) - w * sigma * h
 
 
-def _dot(a, b):
-    return sum(jnp.vdot(p, q) for p, q in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True))
-
-
 def _project(v):
     """Remove the uniform translation from the positions part."""
     u, h = v
@@ -68,7 +65,7 @@ def conjugate_gradients(hvp, b, tol, max_iter) -> Solve:
     direction of non-positive curvature (``positive`` False).
     """
     b = _project(b)
-    b_norm = jnp.sqrt(_dot(b, b))
+    b_norm = jnp.sqrt(tree_dot(b, b))
     zero = jax.tree.map(jnp.zeros_like, b)
 
     def cond(c):
@@ -78,16 +75,16 @@ def conjugate_gradients(hvp, b, tol, max_iter) -> Solve:
     def body(c):
         x, r, p, rr, k, ok = c
         hp = _project(hvp(p))
-        curv = _dot(p, hp)
+        curv = tree_dot(p, hp)
         ok = curv > 0
         alpha = jnp.where(ok, rr / jnp.where(ok, curv, 1.0), 0.0)
         x = jax.tree.map(lambda a, q: a + alpha * q, x, p)
         r = jax.tree.map(lambda a, q: a - alpha * q, r, hp)
-        rr_new = _dot(r, r)
+        rr_new = tree_dot(r, r)
         p = jax.tree.map(lambda a, q: a + (rr_new / rr) * q, r, p)
         return x, r, p, rr_new, k + 1, ok
 
-    rr0 = _dot(b, b)
+    rr0 = tree_dot(b, b)
     x, r, _, rr, k, ok = jax.lax.while_loop(
         cond, body, (zero, b, b, rr0, jnp.zeros((), jnp.int32), jnp.ones((), bool))
     )
