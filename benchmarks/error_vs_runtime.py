@@ -166,7 +166,7 @@ def _homogeneous_work(increments=20, tol=1e-8, dtype=jnp.float64, dynamics=None)
             packing, state, nb = _prepared(seed)
             if dtype != jnp.float64:
                 packing, state = _cast(packing, dtype), _cast(state, dtype)
-                nb = hom.Neighbors(_cast(nb.nbrs, dtype), nb.box_ref.astype(dtype))
+                nb = _cast(nb, dtype)
             params = hom.make_params(dtype, sigma=SIGMA, delta=DELTA, force_tol=tol, stress_tol=tol)
             if dynamics is None:
                 args = (packing, params, config, CYCLES)

@@ -3,7 +3,8 @@
 Usage:
   python benchmarks/throughput.py steps [--sizes 500 2000 8000 32000] [--steps 1000]
   python benchmarks/throughput.py batch [--n 500] [--batches 1 4 16 64] [--increments 5]
-  python benchmarks/throughput.py            # both, with the defaults
+  python benchmarks/throughput.py profile [--profile-n 2000]
+  python benchmarks/throughput.py            # steps and batch, with the defaults
 
 steps: each N runs in its own process (so that the peak resident memory is
 that N's): a relaxed packing (for N > 2000, k x k copies of the relaxed
@@ -13,6 +14,11 @@ sigma = 0.004 on a breathing stage 1.03. Compile time is reported apart; the
 step time is the best of three runs. float32 rows show speed only (float32
 cannot reach the default tolerances). For N <= 2000 also the wall time of one
 quasistatic cycle at the defaults.
+
+profile: where a FIRE step of the steps table spends its time: each part
+run 1000 times inside one compiled loop (pair sums, the scene's forces, the
+rebuild test, FIRE's update and displacement), one neighbor-list build, the
+number of builds in the 1000 steps, and the whole step.
 
 batch: one seed's relaxed packing of N disks, B replicas at B stresses in
 [0.002, 0.006], Delta = 0.06, one quasistatic cycle. Sequential: the B
@@ -79,7 +85,7 @@ def one_size(n, steps):
     for dtype in (jnp.float64, jnp.float32):
         config = hom.HomogeneousConfig(n=n, max_steps=steps)
         pk, st = _cast(packing, dtype), _cast(state, dtype)
-        nbd = hom.Neighbors(_cast(nb.nbrs, dtype), nb.box_ref.astype(dtype))
+        nbd = _cast(nb, dtype)
         params = hom.make_params(dtype, sigma=0.004, force_tol=1e-30, stress_tol=1e-30)
         scale = jnp.asarray(1.03, dtype)
         t0 = time.perf_counter()
@@ -138,6 +144,99 @@ def steps_table(sizes, steps):
             f"one quasistatic cycle, N={row['n']} (sigma 0.005, Delta 0.06, 2 x 20 increments): "
             f"{row['cycle_s']} s, {row['cycle_steps']} FIRE steps"
         )
+
+
+def _loop_us(fn, *args, reps=1000):
+    """Best of three of ``fn`` applied ``reps`` times in one fori_loop, per application (us)."""
+
+    def loop(*args):
+        def body(k, acc):
+            # The carried scalar enters the arguments so that nothing is hoisted out of the loop.
+            moved = jax.tree.map(lambda a: a + acc * 0 if a.dtype.kind == "f" else a, args)
+            out = fn(*moved)
+            return acc + sum(jnp.sum(a).astype(acc.dtype) for a in jax.tree.leaves(out))
+
+        return jax.lax.fori_loop(0, reps, body, jnp.zeros((), jnp.float64))
+
+    loop = jax.jit(loop)
+    jax.block_until_ready(loop(*args))
+    best = np.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        jax.block_until_ready(loop(*args))
+        best = min(best, time.perf_counter() - t0)
+    return best / reps * 1e6
+
+
+def profile(n):
+    """Cost of the parts of one FIRE step at the steps table's setting; prints a table."""
+    from jaxcreep import boxes, relax
+
+    packing, state, nb = _packing(n)
+    config = hom.HomogeneousConfig(n=n, max_steps=1000)
+    params = hom.make_params(sigma=0.004, force_tol=1e-30, stress_tol=1e-30)
+    scale = jnp.asarray(1.03)
+    system = hom._system(packing, params, scale, state.shift, config)
+    box = boxes.box_matrix(packing.lengths, state.shift, boxes.deformation(scale))
+    x = (state.s, state.shift)
+    fire = relax.fire_params(params.dt_max, params.v0)
+
+    def update(x, f):
+        return relax._fire_update(f, system.velocity_like(x), fire.dt_start, 0.1, 0, fire)[0]
+
+    f, _ = system.forces(x, nb)
+    rows = {
+        "pair sums (energy_and_gradients)": _loop_us(
+            lambda s: disks.energy_and_gradients(s, nb.nbrs, box, packing.radii), state.s
+        ),
+        "scene forces (pairs, stress, checks)": _loop_us(lambda x: system.forces(x, nb), x),
+        "rebuild test (needs_rebuild)": _loop_us(
+            lambda s: disks.needs_rebuild(
+                s,
+                nb.nbrs.reference_position,
+                box,
+                nb.box_ref,
+                config.interaction_range,
+                config.cutoff,
+            ),
+            state.s,
+        ),
+        "FIRE update + displacement": _loop_us(lambda x, f: system.displace(x, update(x, f)), x, f),
+        "one neighbor-list build": _loop_us(
+            lambda s: disks.rebuild(s, nb, box).nbrs.idx, state.s, reps=20
+        ),
+    }
+
+    def count_builds(st):
+        def step(c):
+            x, v, f, aux, dt, alpha, n_pos, k, builds = c
+            dx, v, dt, alpha, n_pos = relax._fire_update(f, v, dt, alpha, n_pos, fire)
+            x = system.displace(x, dx)
+            new = system.refresh(x, aux)
+            built = jnp.any(new.box_ref != aux.box_ref) | jnp.any(
+                new.nbrs.reference_position != aux.nbrs.reference_position
+            )
+            f, _ = system.forces(x, new)
+            return x, v, f, new, dt, alpha, n_pos, k + 1, builds + built
+
+        x0 = (st.s, st.shift)
+        c = (x0, system.velocity_like(x0), system.forces(x0, nb)[0], nb, fire.dt_start)
+        c = (*c, jnp.asarray(relax.ALPHA_START), 0, 0, 0)
+        return jax.lax.while_loop(lambda c: c[7] < 1000, step, c)[8]
+
+    builds = int(jax.jit(count_builds)(state))
+    fn = hom.relax_jit.lower(state, nb, packing, params, scale, config).compile()
+    jax.block_until_ready(fn(state, nb, packing, params, scale))
+    best = np.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(state, nb, packing, params, scale))
+        best = min(best, time.perf_counter() - t0)
+    print(f"N = {n}, {int(nb.nbrs.idx.shape[-1])} pair slots, float64, {jax.default_backend()}")
+    for name, us in rows.items():
+        print(f"{name:>40}: {us:9.1f} us")
+    print(f"{'neighbor-list builds in 1000 steps':>40}: {builds:9d}")
+    print(f"{'whole FIRE step (relax_at, 1000 steps)':>40}: {best / 1000 * 1e6:9.1f} us")
 
 
 def _replicas(n, b, increments):
@@ -232,17 +331,20 @@ def main():
         print(json.dumps(batch_run(*(int(v) for v in sys.argv[2:5]))))
         return
     p = argparse.ArgumentParser()
-    p.add_argument("what", nargs="?", choices=("steps", "batch", "both"), default="both")
+    p.add_argument("what", nargs="?", choices=("steps", "batch", "profile", "both"), default="both")
     p.add_argument("--sizes", type=int, nargs="+", default=[500, 2000, 8000, 32000])
     p.add_argument("--steps", type=int, default=1000)
     p.add_argument("--n", type=int, default=500)
     p.add_argument("--batches", type=int, nargs="+", default=[1, 4, 16, 64])
     p.add_argument("--increments", type=int, default=5)
+    p.add_argument("--profile-n", type=int, default=2000)
     a = p.parse_args()
     if a.what in ("steps", "both"):
         steps_table(a.sizes, a.steps)
     if a.what in ("batch", "both"):
         batch_table(a.n, a.batches, a.increments)
+    if a.what == "profile":
+        profile(a.profile_n)
 
 
 if __name__ == "__main__":

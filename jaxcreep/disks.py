@@ -258,6 +258,7 @@ def allocate_neighbors(
     fmt=partition.OrderedSparse,
     capacity_multiplier=1.5,
     extra_capacity: int = 0,
+    reach=None,
 ):
     """Allocate a neighbor list (host side, not jittable).
 
@@ -276,6 +277,8 @@ def allocate_neighbors(
       fmt: jax-md neighbor-list format.
       capacity_multiplier: headroom over the current occupancy.
       extra_capacity: extra slots (per particle for sparse formats).
+      reach: per-disk reach (N,) of the native build (:func:`build`); its
+        pair count sets the capacity there.
 
     Returns:
       A jax-md ``NeighborList``.
@@ -293,7 +296,14 @@ def allocate_neighbors(
     # static fields of the list, passed to it at every update).
     key = (float(cutoff), fmt, float(capacity_multiplier), s.shape, cell_size)
     canonical = _CANONICAL_CELL_FNS.setdefault(key, (nbrs.cell_list_fn, nbrs.cell_size))
-    return dataclasses.replace(nbrs, cell_list_fn=canonical[0], cell_size=canonical[1])
+    nbrs = dataclasses.replace(nbrs, cell_list_fn=canonical[0], cell_size=canonical[1])
+    if reach is None or not _native_build(nbrs):
+        return nbrs
+    _, count = native.build(s, box, reach, jnp.zeros((2, 0), nbrs.idx.dtype))
+    capacity = int(int(count) * capacity_multiplier) + s.shape[0] * extra_capacity
+    capacity = max(1, min(capacity, s.shape[0] * (s.shape[0] - 1) // 2))
+    nbrs = with_layout(Neighbors(nbrs, box, reach), capacity, nbrs.cell_list_capacity).nbrs
+    return build(s, nbrs, box, reach)
 
 
 def needs_rebuild(s, s_ref, box, box_ref, r_int, cutoff) -> jax.Array:
@@ -323,15 +333,80 @@ def needs_rebuild(s, s_ref, box, box_ref, r_int, cutoff) -> jax.Array:
 
 
 class Neighbors(NamedTuple):
-    """A jax-md neighbor list plus the box matrix it was built in."""
+    """A jax-md neighbor list, the box matrix it was built in, and the disks' reach.
+
+    Attributes:
+      nbrs: jax-md ``NeighborList``.
+      box_ref: box matrix of the last build, shape (2, 2).
+      reach: per-disk reach (N,) of the native build, ``R_i + skin / 2`` with
+        ``R_i`` the largest contact radius of disk i: a pair is listed while
+        closer than ``reach_i + reach_j``. jax-md's build (the fallback) lists
+        every pair within the uniform cutoff instead; both lists hold every
+        pair the rebuild test (:func:`needs_rebuild`) requires.
+    """
 
     nbrs: Any
     box_ref: jax.Array
+    reach: jax.Array
+
+
+def pair_reach(contact_radii, skin):
+    """The :class:`Neighbors` reach ``R_i + skin / 2`` (shape (N,)).
+
+    With ``R_i + R_j`` never above the interaction range, a pair farther
+    apart than its reach at the build can only touch after the displacement
+    that :func:`needs_rebuild` already guards: the per-pair form of the
+    uniform skin, on a list about 0.65 times as long for radii in [1, 2].
+    """
+    return contact_radii + 0.5 * skin
+
+
+def listing_area(nb: Neighbors, cutoff: float) -> float:
+    """Mean area around a disk in which a partner is listed (host side).
+
+    ``pi <(reach_i + reach_j)^2>`` over pairs for the native build, ``pi
+    cutoff^2`` for jax-md's; N(N - 1)/2 times it over the box area is the
+    expected list length of uniformly placed disks.
+    """
+    if not _native_build(nb.nbrs):
+        return math.pi * cutoff**2
+    r = np.asarray(nb.reach, np.float64)
+    return math.pi * (2.0 * np.mean(r**2) + 2.0 * np.mean(r) ** 2)
+
+
+def _native_build(nbrs) -> bool:
+    return nbrs.format == partition.OrderedSparse and native.available(
+        nbrs.reference_position.dtype, nbrs.idx.dtype
+    )
+
+
+def build(s, nbrs, box, reach, need=True):
+    """The list rebuilt at (s, box) where ``need``: the native build on the CPU, else jax-md's.
+
+    Args:
+      s: fractional positions, shape (N, 2).
+      nbrs: jax-md ``NeighborList`` (its static layout is kept).
+      box: box matrix, shape (2, 2).
+      reach: per-disk reach, shape (N,) (native build only).
+      need: traced bool; the native build skips the work where it is False
+        (jax-md's update runs under a ``lax.cond``).
+
+    Returns:
+      The ``NeighborList``; overflow is flagged in its error code.
+    """
+    if not _native_build(nbrs):
+        return jax.lax.cond(need, lambda n: n.update(s, box=box), lambda n: n, nbrs)
+    idx, count = native.build(s, box, reach, nbrs.idx, need)
+    error = nbrs.error.update(
+        partition.PartitionErrorCode.NEIGHBOR_LIST_OVERFLOW, count > nbrs.max_occupancy
+    )
+    ref = jnp.where(need, s, nbrs.reference_position)
+    return dataclasses.replace(nbrs, idx=idx, reference_position=ref, error=error)
 
 
 @jax.custom_batching.custom_vmap
 def _rebuild_if(need, s, nbrs, box):
-    return jax.lax.cond(need, lambda n: n.update(s, box=box), lambda n: n, nbrs)
+    return build(s, nbrs, box, None, need)
 
 
 @_rebuild_if.def_vmap
@@ -367,8 +442,11 @@ def refresh(s, nb: Neighbors, box, r_int, cutoff) -> Neighbors:
     """
     s, box = jax.lax.stop_gradient(s), jax.lax.stop_gradient(box)
     rebuild = needs_rebuild(s, nb.nbrs.reference_position, box, nb.box_ref, r_int, cutoff)
-    nbrs = _rebuild_if(rebuild, s, nb.nbrs, box)
-    return Neighbors(nbrs, jnp.where(rebuild, box, nb.box_ref))
+    if _native_build(nb.nbrs):  # batched natively, building only where needed
+        nbrs = build(s, nb.nbrs, box, nb.reach, rebuild)
+    else:
+        nbrs = _rebuild_if(rebuild, s, nb.nbrs, box)
+    return Neighbors(nbrs, jnp.where(rebuild, box, nb.box_ref), nb.reach)
 
 
 def rebuild(s, nb: Neighbors, box) -> Neighbors:
@@ -378,7 +456,7 @@ def rebuild(s, nb: Neighbors, box) -> Neighbors:
     depends only on the state and the list's static layout and a run resumed
     from a checkpoint repeats the uninterrupted one bit for bit.
     """
-    return Neighbors(nb.nbrs.update(s, box=box), box)
+    return Neighbors(build(s, nb.nbrs, box, nb.reach), box, nb.reach)
 
 
 def with_layout(nb: Neighbors, max_occupancy: int, cell_capacity) -> Neighbors:
@@ -398,7 +476,7 @@ def with_layout(nb: Neighbors, max_occupancy: int, cell_capacity) -> Neighbors:
     nbrs = dataclasses.replace(
         nbrs, idx=idx, max_occupancy=max_occupancy, cell_list_capacity=cell_capacity
     )
-    return Neighbors(nbrs, nb.box_ref)
+    return nb._replace(nbrs=nbrs)
 
 
 def with_reallocation(run, grow, nb, where: str, tries: int = 8):

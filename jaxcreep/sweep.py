@@ -198,12 +198,13 @@ def _shared_layout(template: disks.Neighbors, lengths, config) -> tuple[int, int
 
     So that every grid of the same N and box compiles to the same program: the
     pair capacity is ``capacity_multiplier`` x 0.9 x the number of pairs within
-    the cutoff of N uniformly placed disks (allocated lists hold 0.85 of it);
+    the listing distance (:func:`jaxcreep.disks.listing_area`) of N uniformly
+    placed disks (allocated lists hold 0.85 of it);
     the cell capacity is the mean count per cell plus 3 standard deviations
     plus 2. An overflow grows both and reruns (:func:`_grow_layout`).
     """
     n, (lx, ly) = config.n, (float(v) for v in lengths)
-    pairs = 0.5 * n * (n - 1) * np.pi * config.cutoff**2 / (lx * ly)
+    pairs = 0.5 * n * (n - 1) * disks.listing_area(template, config.cutoff) / (lx * ly)
     occupancy = int(np.ceil(config.capacity_multiplier * 0.9 * pairs / 64.0)) * 64
     occupancy = min(occupancy, n * (n - 1) // 2)
     size = template.nbrs.cell_size
@@ -218,9 +219,11 @@ def _grow_layout(layout) -> tuple[int, int | None]:
     return 2 * occ, None if cap is None else cap + max(2, cap // 2)
 
 
-def _broadcast_nb(template: disks.Neighbors, layout, count: int) -> disks.Neighbors:
+def _broadcast_nb(template: disks.Neighbors, layout, reach) -> disks.Neighbors:
+    """The template's list in the shared layout for every point, with each point's own reach."""
     nb = disks.with_layout(template, *layout)
-    return jax.tree.map(lambda a: jnp.broadcast_to(a, (count, *a.shape)), nb)
+    nb = jax.tree.map(lambda a: jnp.broadcast_to(a, (reach.shape[0], *a.shape)), nb)
+    return nb._replace(reach=reach)
 
 
 def _summary(strain, status, done: int, transient: int):
@@ -412,7 +415,8 @@ def run(
         """``fn(nb)`` on the shared layout, doubled and rerun while any point overflows."""
 
         def run(layout):
-            result = fn(_shard(_broadcast_nb(template, layout, padded), mesh))
+            nb = _broadcast_nb(template, layout, hom.neighbor_reach(_take(packing, pad), config))
+            result = fn(_shard(nb, mesh))
             codes = _host(status_of(result))
             return np.bitwise_or.reduce(codes), (result, codes)
 

@@ -192,7 +192,7 @@ def test_float32_tolerance_below_its_floor_is_refused(small):
         )
 
     pk, st = cast(packing), cast(state)
-    nb32 = hom.Neighbors(cast(nb.nbrs), nb.box_ref.astype(jnp.float32))
+    nb32 = cast(nb)
     floor = hom.force_floor(pk, hom.make_params(jnp.float32))
     assert 1e-5 < floor < 2e-5  # l = 28, eps = 2^-23
     with pytest.raises(ValueError, match="force_tol must be >= .* in float32"):

@@ -94,7 +94,9 @@ def test_no_downslope_gravity_no_mean_advance(slope):
         jnp.stack([jnp.mod(1.0 - state.s[:, 0], 1.0), state.s[:, 1]], axis=1), -state.images
     )
     nb_m = lay.allocate(mirrored, packing, config)
-    params = lay.make_params(gx=0.0, delta0=0.12, y0=50.0)
+    # Breathing from y0 = 20 (buffer below 10): on this deposit one cycle with y0 >= 35 stays
+    # elastic (moves below 1e-5), which would leave the mirror test little to compare.
+    params = lay.make_params(gx=0.0, delta0=0.12, y0=20.0)
     adv = []
     for st, nbx in ((state, nb), (mirrored, nb_m)):
         _, _, status, rec = lay.run_cycles(st, nbx, packing, params, config, 1)

@@ -183,3 +183,83 @@ def test_largest_hessian_eigenvalue_matches_dense():
     # The Rayleigh quotient converges quadratically in the vector error.
     np.testing.assert_allclose(float(est.value), lam_ref, rtol=1e-8)
     assert abs(float(est.value)) <= abs(lam_ref) * (1 + 1e-12)
+
+
+def _listed(idx, count, n):
+    """The pairs of a native list as a set, checking its layout (i < j, no repeats, empty = n)."""
+    idx = np.asarray(idx)
+    k = min(int(count), idx.shape[1])
+    pairs = [tuple(p) for p in idx[:, :k].T.tolist()]
+    assert all(i < j < n for i, j in pairs) and len(set(pairs)) == len(pairs)
+    assert np.all(idx[:, k:] == n)
+    return set(pairs)
+
+
+@pytest.mark.parametrize("n", [60, 200])
+@pytest.mark.parametrize(
+    "shift, stretch", [(0.0, (1.0, 1.0)), (7.3, (1 / 1.1, 1.1)), (-12.0, (1.15, 1 / 1.15))]
+)
+def test_native_build_lists_exactly_the_pairs_within_reach(n, shift, stretch):
+    """The native build against brute force over explicit Lees-Edwards images (tests/reference.py):
+    every pair closer than reach_i + reach_j, once; with a uniform reach, jax-md's own list."""
+    from jaxcreep import native
+
+    s, box, radii, _ = _config(n=n, shift=shift, stretch=stretch)
+    r = np.asarray(boxes.cartesian(s, box))
+    lx, ly, dx = float(box[0, 0]), float(box[1, 1]), float(box[0, 1])
+    reach = disks.pair_reach(radii, 1.0)
+    idx, count = jax.jit(native.build)(s, box, reach, jnp.zeros((2, 20 * n), jnp.int32))
+    expect = {(i, j) for i, j, _ in reference.pairs(r, np.asarray(reach), lx, ly, dx)}
+    assert len(expect) > 2 * n and _listed(idx, count, n) == expect
+    uniform = jnp.full(n, 2.5)
+    idx, count = native.build(s, box, uniform, jnp.zeros((2, 20 * n), jnp.int32))
+    jaxmd = disks.allocate_neighbors(s, box, box, 5.0)
+    expect = {tuple(sorted(p)) for p in np.asarray(jaxmd.idx).T.tolist() if p[0] < n}
+    assert _listed(idx, count, n) == expect
+
+
+def test_native_build_overflow_condition_and_batch():
+    """Too few slots: the count says so and the list holds the first M pairs of the full list
+    (so a regrown list repeats the run); need=False keeps the list; under vmap each replica
+    is built only where it needs to be."""
+    from jaxcreep import native
+
+    s, box, radii, _ = _config(n=100, shift=3.0)
+    reach = disks.pair_reach(radii, 1.0)
+    full, total = native.build(s, box, reach, jnp.zeros((2, 2000), jnp.int32))
+    short, count = native.build(s, box, reach, jnp.zeros((2, 100), jnp.int32))
+    assert int(count) == int(total) > 100
+    np.testing.assert_array_equal(short, full[:, :100])
+    old = jnp.full((2, 2000), 7, jnp.int32)
+    kept, count = jax.jit(native.build)(s, box, reach, old, False)
+    assert int(count) == 0
+    np.testing.assert_array_equal(kept, old)
+    s2 = jnp.stack([s, jnp.roll(s, 1, axis=0)])
+    olds = jnp.stack([old, old])
+    idx, counts = jax.vmap(native.build, (0, None, None, 0, 0))(
+        s2, box, reach, olds, jnp.array([False, True])
+    )
+    np.testing.assert_array_equal(idx[0], old)
+    alone, count = native.build(s2[1], box, reach, old)
+    np.testing.assert_array_equal(idx[1], alone)
+    assert int(counts[0]) == 0 and int(counts[1]) == int(count) > 0
+
+
+def test_jax_md_lists_reach_the_same_equilibrium(small, monkeypatch):
+    """The fallback (jax-md's cell-list build, used without a compiler) and the native build
+    list other pairs in another order but relax to the same state."""
+    packing, state, nb, config = small
+    params = hom.make_params(sigma=0.003)
+
+    def relax(nb):
+        fn = jax.jit(lambda st, nb: hom.relax_at(st, nb, packing, params, 1.03, config))
+        return fn(state, nb)
+
+    native_out = relax(nb)
+    monkeypatch.setattr(disks, "_native_build", lambda nbrs: False)
+    fallback = relax(hom.allocate(state, packing, config))
+    assert fallback[1].nbrs.idx.shape[1] > 1.3 * nb.nbrs.idx.shape[1]  # a uniform cutoff
+    assert int(native_out[4]) == int(fallback[4]) == 0
+    # Both converged to max|F| < 1e-8: equal states to far better than a contact's overlap.
+    np.testing.assert_allclose(fallback[0].s, native_out[0].s, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(float(fallback[0].shift), float(native_out[0].shift), atol=1e-6)

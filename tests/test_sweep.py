@@ -17,7 +17,9 @@ from jaxcreep.scenes import homogeneous as hom
 from jaxcreep.status import Status
 
 CONFIG = hom.HomogeneousConfig(n=100, increments=6)
-GRID = dict(sigma=[0.004, 0.006, 0.03], delta=[0.0, 0.08], seeds=[3])
+# Seed 4 first: its list is the template the points share, and seed 3's points must
+# still be seed 3's own runs (each point lists its pairs with its own radii).
+GRID = dict(sigma=[0.004, 0.006, 0.03], delta=[0.0, 0.08], seeds=[4, 3])
 RUN = dict(n=100, cycles=3, chunk=2, transient=1, config=CONFIG, progress=False)
 # The grid the command-line tests run (two points, one chunk per cycle).
 CLI = [
@@ -41,9 +43,9 @@ def cli_reference(tmp_path_factory):
     return io.read(path)
 
 
-def _point(res, sigma, delta):
+def _point(res, sigma, delta, seed=3):
     g = res["grid"]
-    (i,) = np.flatnonzero((g.sigma == sigma) & (g.delta == delta))
+    (i,) = np.flatnonzero((g.sigma == sigma) & (g.delta == delta) & (g.seed == seed))
     return i
 
 
@@ -88,7 +90,7 @@ def test_file_layout(grid_run):
 def test_second_grid_compiles_nothing(grid_run, tmp_path):
     before = (sweep.run_batch._cache_size(), sweep.relax_batch._cache_size())
     res = sweep.run(
-        tmp_path / "other.h5", sigma=[0.001, 0.002, 0.003], delta=[0.05, 0.1], seeds=[4], **RUN
+        tmp_path / "other.h5", sigma=[0.001, 0.002, 0.003], delta=[0.05, 0.1], seeds=[5, 6], **RUN
     )
     assert np.all(res["status"] == 0)
     assert (sweep.run_batch._cache_size(), sweep.relax_batch._cache_size()) == before

@@ -1,13 +1,15 @@
 """Compiled CPU kernels, called from XLA as FFI custom calls.
 
-The pair kernel (``pairs.cc``: U, dU/ds and dU/dB on an ``OrderedSparse``
-list in one pass over the slots) is compiled on first use with the system C++
-compiler (``$CXX``, default ``g++``) into ``$JAXCREEP_CACHE`` (default
-``~/.cache/jaxcreep``), keyed by the source, the jaxlib headers and the flags,
-and registered with ``jax.ffi``. Without a compiler, on another backend, or
-with ``JAXCREEP_NATIVE=0``, :func:`available` is False and
-:func:`jaxcreep.disks.energy_and_gradients` uses its XLA version, which
-computes the same numbers (tested to round-off).
+Two kernels: the pair sums (``pairs.cc``: U, dU/ds and dU/dB on an
+``OrderedSparse`` list in one pass over the slots) and the neighbor-list
+build (``neighbors.cc``: one binning pass in the Lees-Edwards box). They are
+compiled on first use with the system C++ compiler (``$CXX``, default
+``g++``) into ``$JAXCREEP_CACHE`` (default ``~/.cache/jaxcreep``), keyed by
+the sources, the jaxlib headers and the flags, and registered with
+``jax.ffi``. Without a compiler, on another backend, or with
+``JAXCREEP_NATIVE=0``, :func:`available` is False and :mod:`jaxcreep.disks`
+uses its XLA pair sums and jax-md's cell-list build, which give the same
+numbers (tested to round-off) and the same pairs (tested).
 """
 
 from __future__ import annotations
@@ -24,14 +26,13 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
-_SOURCE = Path(__file__).with_name("pairs.cc")
+_HERE = Path(__file__).parent
+_SOURCES = (_HERE / "pairs.cc", _HERE / "neighbors.cc")
+_HEADERS = (_HERE / "round_even.h",)
 _FLAGS = ("-O3", "-std=c++17", "-shared", "-fPIC", "-ffp-contract=off", "-fno-math-errno")
-_TARGETS = {
-    ("float64", "int32"): "PairsF64I32",
-    ("float64", "int64"): "PairsF64I64",
-    ("float32", "int32"): "PairsF32I32",
-    ("float32", "int64"): "PairsF32I64",
-}
+_DTYPES = {("float64", "int32"): "F64I32", ("float64", "int64"): "F64I64"}
+_DTYPES |= {("float32", "int32"): "F32I32", ("float32", "int64"): "F32I64"}
+_KERNELS = ("Pairs", "Build")
 
 
 @functools.cache
@@ -40,7 +41,8 @@ def _library():
         return None
     include = jax.ffi.include_dir()
     key = hashlib.sha256(
-        _SOURCE.read_bytes() + " ".join((*_FLAGS, include, jax.__version__)).encode()
+        b"".join(p.read_bytes() for p in (*_SOURCES, *_HEADERS))
+        + " ".join((*_FLAGS, include, jax.__version__)).encode()
     ).hexdigest()[:16]
     cache = Path(os.environ.get("JAXCREEP_CACHE", Path.home() / ".cache" / "jaxcreep"))
     try:
@@ -48,31 +50,47 @@ def _library():
     except OSError:  # a read-only home: build into the temporary directory instead
         cache = Path(tempfile.gettempdir()) / f"jaxcreep-{os.getuid()}"
         cache.mkdir(parents=True, exist_ok=True)
-    lib = cache / f"pairs_{key}.so"
+    lib = cache / f"native_{key}.so"
     if not lib.exists():
         tmp = lib.with_name(f"{lib.name}.{os.getpid()}.tmp")
-        cmd = [os.environ.get("CXX", "g++"), *_FLAGS, "-I", include, str(_SOURCE), "-o", str(tmp)]
+        cmd = [
+            os.environ.get("CXX", "g++"),
+            *_FLAGS,
+            "-I",
+            include,
+            *map(str, _SOURCES),
+            "-o",
+            str(tmp),
+        ]
         try:
             subprocess.run(cmd, check=True, capture_output=True, text=True)
         except (OSError, subprocess.CalledProcessError) as e:
             detail = getattr(e, "stderr", "") or str(e)
             warnings.warn(
-                f"jaxcreep: the native pair kernel was not built ({detail.strip()[-300:]}); "
-                "using the XLA kernel",
+                f"jaxcreep: the native kernels were not built ({detail.strip()[-300:]}); "
+                "using the XLA pair sums and jax-md's neighbor lists",
                 stacklevel=2,
             )
             return None
         os.replace(tmp, lib)  # atomic: concurrent processes see a whole library or none
     handle = ctypes.cdll.LoadLibrary(str(lib))
-    for name in _TARGETS.values():
-        jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(getattr(handle, name)), platform="cpu")
+    for kernel in _KERNELS:
+        for suffix in _DTYPES.values():
+            name = kernel + suffix
+            capsule = jax.ffi.pycapsule(getattr(handle, name))
+            jax.ffi.register_ffi_target(name, capsule, platform="cpu")
     return handle
 
 
+def _loaded():
+    if _library() is None:
+        raise RuntimeError("jaxcreep.native: the kernels are not built (see available())")
+
+
 def available(dtype, index_dtype) -> bool:
-    """Whether the native kernel serves these dtypes on the default backend."""
+    """Whether the native kernels serve these dtypes on the default backend."""
     key = (jnp.dtype(dtype).name, jnp.dtype(index_dtype).name)
-    return key in _TARGETS and jax.default_backend() == "cpu" and _library() is not None
+    return key in _DTYPES and jax.default_backend() == "cpu" and _library() is not None
 
 
 def pairs(s, idx, box, radii, v0):
@@ -82,14 +100,40 @@ def pairs(s, idx, box, radii, v0):
       s: (N, 2) fractional positions; idx: (2, M) OrderedSparse pairs (empty = N);
       box: (2, 2) upper-triangular box; radii: (N,); v0: energy scale.
 
-    Under ``vmap`` the kernel runs once per replica (``vmap_method="sequential"``).
+    Under ``vmap`` one call serves the whole batch (``vmap_method="broadcast_all"``).
     It has no derivative: :func:`jaxcreep.disks.energy_and_gradients` supplies one.
     """
-    name = _TARGETS[(s.dtype.name, idx.dtype.name)]
+    _loaded()
+    name = "Pairs" + _DTYPES[(s.dtype.name, idx.dtype.name)]
     out = (
         jax.ShapeDtypeStruct((), s.dtype),
         jax.ShapeDtypeStruct(s.shape, s.dtype),
         jax.ShapeDtypeStruct((2, 2), s.dtype),
     )
-    call = jax.ffi.ffi_call(name, out, vmap_method="sequential")
+    call = jax.ffi.ffi_call(name, out, vmap_method="broadcast_all")
     return call(s, idx, box.astype(s.dtype), radii.astype(s.dtype), jnp.asarray(v0, s.dtype))
+
+
+def build(s, box, reach, idx, need=True):
+    """Pairs i < j closer than ``reach_i + reach_j`` in the Lees-Edwards box; see ``neighbors.cc``.
+
+    Args:
+      s: (N, 2) fractional positions; box: (2, 2) upper-triangular box;
+      reach: (N,) per-disk reach (real units); idx: (2, M) the current list,
+        whose shape and dtype the new one takes (its buffer is reused);
+      need: build only if True (a traced bool): no ``lax.cond`` around it.
+
+    Returns:
+      (idx of shape (2, M) in jax-md's ``OrderedSparse`` layout, empty slots N,
+      or the input list where ``need`` is False; the int32 number of pairs,
+      above M when the list overflowed, 0 where nothing was built).
+
+    Under ``vmap`` one call serves the whole batch (``vmap_method="broadcast_all"``),
+    building only the replicas that need it.
+    """
+    _loaded()
+    name = "Build" + _DTYPES[(s.dtype.name, idx.dtype.name)]
+    out = (jax.ShapeDtypeStruct(idx.shape, idx.dtype), jax.ShapeDtypeStruct((), jnp.int32))
+    call = jax.ffi.ffi_call(name, out, vmap_method="broadcast_all", input_output_aliases={4: 0})
+    need = jnp.asarray(need).astype(jnp.int32)
+    return call(s, box.astype(s.dtype), reach.astype(s.dtype), need, idx)

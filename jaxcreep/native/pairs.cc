@@ -8,21 +8,13 @@
 // Sums run over the slots in order: a list with more empty slots gives identical results.
 #include <cmath>
 #include <cstdint>
-#include <limits>
 #include <vector>
 
 #include "xla/ffi/api/ffi.h"
 
-namespace ffi = xla::ffi;
+#include "round_even.h"
 
-// Round to nearest, ties to even, as jnp.round: adding and removing 1.5 * 2^(digits - 1)
-// rounds in the FPU's default mode with no libm call (|x| < 1 here; without -ffast-math
-// the compiler may not fold the pair away).
-template <typename T>
-static inline T round_even(T x) {
-  const T magic = T(1.5) * T(1ull << (std::numeric_limits<T>::digits - 1));
-  return (x + magic) - magic;
-}
+namespace ffi = xla::ffi;
 
 template <typename T, typename I>
 static void pairs(const T* s, const I* idx, const T* box, const T* radii, T v0, int64_t n,
@@ -69,18 +61,29 @@ static void pairs(const T* s, const I* idx, const T* box, const T* radii, T v0, 
   g_box[3] = g11;
 }
 
+// A batch of B replicas (vmap_method="broadcast_all": every input has the batch axes) runs
+// one after another in the same call.
 template <ffi::DataType F, ffi::DataType I>
 static ffi::Error PairsImpl(ffi::Buffer<F> s, ffi::Buffer<I> idx, ffi::Buffer<F> box,
                             ffi::Buffer<F> radii, ffi::Buffer<F> v0, ffi::ResultBuffer<F> u,
                             ffi::ResultBuffer<F> g_s, ffi::ResultBuffer<F> g_box) {
   const auto sd = s.dimensions();
   const auto id = idx.dimensions();
-  if (sd.size() != 2 || sd[1] != 2 || id.size() != 2 || id[0] != 2) {
-    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "pairs: s must be (N, 2), idx (2, M)");
+  if (sd.size() < 2 || sd[sd.size() - 1] != 2 || id.size() < 2 || id[id.size() - 2] != 2) {
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument,
+                      "pairs: s must be (..., N, 2), idx (..., 2, M)");
   }
-  pairs(s.typed_data(), idx.typed_data(), box.typed_data(), radii.typed_data(),
-        *v0.typed_data(), sd[0], id[1], u->typed_data(), g_s->typed_data(),
-        g_box->typed_data());
+  const int64_t n = sd[sd.size() - 2], m = id[id.size() - 1];
+  const int64_t batch = v0.element_count();
+  if (s.element_count() != batch * n * 2 || idx.element_count() != batch * 2 * m ||
+      radii.element_count() != batch * n || box.element_count() != batch * 4) {
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "pairs: inconsistent batch axes");
+  }
+  for (int64_t r = 0; r < batch; ++r) {
+    pairs(s.typed_data() + r * 2 * n, idx.typed_data() + r * 2 * m, box.typed_data() + r * 4,
+          radii.typed_data() + r * n, v0.typed_data()[r], n, m, u->typed_data() + r,
+          g_s->typed_data() + r * 2 * n, g_box->typed_data() + r * 4);
+  }
   return ffi::Error::Success();
 }
 

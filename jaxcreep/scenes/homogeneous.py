@@ -268,7 +268,7 @@ def _finish(packing: Packing):
             nb.nbrs, reference_position=boxes.relabel(nb.nbrs.reference_position, k)
         )
         box_ref = nb.box_ref.at[0, 1].add(-k * nb.box_ref[0, 0])
-        return (s, shift), Neighbors(nbrs, box_ref), wraps
+        return (s, shift), nb._replace(nbrs=nbrs, box_ref=box_ref), wraps
 
     return finish
 
@@ -453,6 +453,15 @@ def random_packing(
     return Packing(radii, lengths), ShearState(s, jnp.zeros((), dtype), jnp.zeros((), jnp.int32))
 
 
+def neighbor_reach(packing: Packing, config: HomogeneousConfig):
+    """The neighbor list's per-disk reach R_i + skin / 2 (:class:`jaxcreep.disks.Neighbors`).
+
+    Any leading batch axes of ``packing`` are kept: a list shared by several
+    packings (a sweep) takes each packing's own reach.
+    """
+    return disks.pair_reach(packing.radii, config.skin)
+
+
 def allocate(
     state: ShearState,
     packing: Packing,
@@ -473,6 +482,7 @@ def allocate(
         [[lengths[0], 0.5 * lengths[0] + float(flow_strain) * lengths[1]], [0.0, lengths[1]]]
     ) / (1.0 + d)
     box = boxes.box_matrix(lengths, state.shift, jnp.ones(2, lengths.dtype))
+    reach = neighbor_reach(packing, config)
     nbrs = disks.allocate_neighbors(
         state.s,
         box,
@@ -481,8 +491,9 @@ def allocate(
         config.neighbor_format,
         config.capacity_multiplier,
         extra_capacity,
+        reach,
     )
-    return Neighbors(nbrs, box)
+    return Neighbors(nbrs, box, reach)
 
 
 def grow(

@@ -457,9 +457,16 @@ def check_geometry(n, lx, yb, y0, radius_ratio=2.0, max_delta=0.15, skin=1.0):
     return h
 
 
+def neighbor_reach(packing: Packing, config: LayeredConfig):
+    """The neighbor list's per-disk reach (:class:`jaxcreep.disks.Neighbors`): contact radii
+    grow to R_i (1 + Delta_i) <= R_i (1 + max_delta) while breathing."""
+    return disks.pair_reach(packing.radii * (1.0 + config.max_delta), config.skin)
+
+
 def allocate(state: SlopeState, packing: Packing, config: LayeredConfig, extra_capacity=0):
     """Neighbor list for the fixed box (host side)."""
     box = box_of(packing)
+    reach = neighbor_reach(packing, config)
     nbrs = disks.allocate_neighbors(
         state.s,
         box,
@@ -467,8 +474,9 @@ def allocate(state: SlopeState, packing: Packing, config: LayeredConfig, extra_c
         config.cutoff,
         capacity_multiplier=config.capacity_multiplier,
         extra_capacity=extra_capacity,
+        reach=reach,
     )
-    return disks.Neighbors(nbrs, box)
+    return disks.Neighbors(nbrs, box, reach)
 
 
 def grow(nb, state, packing, config):

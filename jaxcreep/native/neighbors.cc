@@ -1,0 +1,138 @@
+// Neighbor-list build for a Lees-Edwards box in the jax-md OrderedSparse format, as an XLA
+// FFI custom call on the CPU: the work of jax-md's cell-list update in one binning pass.
+//
+// Inputs: s (N, 2) fractional positions, box (2, 2) upper-triangular [[a, b], [0, c]],
+// reach (N,) per-disk reach. Outputs: idx (2, M) with the pairs i < j whose minimum-image
+// distance |B wrap(s_i - s_j)| (wrap: round each component, as the pair kernel) is below
+// reach_i + reach_j, empty slots holding N; count () the number of such pairs (> M means
+// the list overflowed and holds the first M). Pairs are written in order of i, then of the
+// cells around i, then of j: the same list whatever M. A pair with a non-finite distance is
+// written (a NaN position reaches the energy, where the solver detects it).
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+#include "xla/ffi/api/ffi.h"
+
+#include "round_even.h"
+
+namespace ffi = xla::ffi;
+
+// Cells per side and the cell offsets to search on one axis: at least one reach per cell;
+// `span` cells each side, or every cell once when the window covers the axis.
+struct Axis {
+  int64_t cells, lo, hi;
+};
+
+static Axis axis(double side, double pair_reach, double window) {
+  int64_t cells = std::max<int64_t>(1, static_cast<int64_t>(std::floor(side / pair_reach)));
+  int64_t span = static_cast<int64_t>(std::floor(window * cells)) + 1;
+  if (2 * span + 1 >= cells) return {cells, 0, cells - 1};
+  return {cells, -span, span};
+}
+
+template <typename T>
+static int64_t cell_of(T x, int64_t cells) {
+  if (!std::isfinite(x)) return 0;
+  int64_t k = static_cast<int64_t>(std::floor(x * cells));
+  return std::min<int64_t>(std::max<int64_t>(k, 0), cells - 1);
+}
+
+template <typename T, typename I>
+static int64_t build(const T* s, const T* box, const T* reach, int64_t n, int64_t m, I* idx) {
+  const T a = box[0], b = box[1], c = box[3];
+  T reach_max = 0;
+  for (int64_t i = 0; i < n; ++i) reach_max = std::max(reach_max, reach[i]);
+  const double pair_reach = 2.0 * static_cast<double>(reach_max);
+  // |c dsy| < r bounds dsy; then |a dsx + b dsy| < r bounds dsx.
+  const double wy = std::min(pair_reach / c, 0.5);
+  const Axis ay = axis(c, pair_reach, wy);
+  const Axis ax = axis(a, pair_reach, (pair_reach + std::abs(b) * wy) / a);
+
+  std::vector<int64_t> cell(n), start(ax.cells * ay.cells + 1, 0), order(n);
+  for (int64_t i = 0; i < n; ++i) {
+    cell[i] = cell_of(s[2 * i + 1], ay.cells) * ax.cells + cell_of(s[2 * i], ax.cells);
+    ++start[cell[i] + 1];
+  }
+  for (size_t k = 1; k < start.size(); ++k) start[k] += start[k - 1];
+  std::vector<int64_t> fill(start.begin(), start.end() - 1);
+  for (int64_t i = 0; i < n; ++i) order[fill[cell[i]]++] = i;
+
+  I* out_i = idx;
+  I* out_j = idx + m;
+  int64_t count = 0;
+  for (int64_t i = 0; i < n; ++i) {
+    const int64_t cx = cell[i] % ax.cells, cy = cell[i] / ax.cells;
+    for (int64_t dy = ay.lo; dy <= ay.hi; ++dy) {
+      const int64_t y = ay.lo == 0 ? dy : ((cy + dy) % ay.cells + ay.cells) % ay.cells;
+      for (int64_t dx = ax.lo; dx <= ax.hi; ++dx) {
+        const int64_t x = ax.lo == 0 ? dx : ((cx + dx) % ax.cells + ax.cells) % ax.cells;
+        const int64_t k = y * ax.cells + x;
+        for (int64_t p = start[k]; p < start[k + 1]; ++p) {
+          const int64_t j = order[p];
+          if (j <= i) continue;
+          T dsx = s[2 * i] - s[2 * j];
+          dsx -= round_even(dsx);
+          T dsy = s[2 * i + 1] - s[2 * j + 1];
+          dsy -= round_even(dsy);
+          const T drx = a * dsx + b * dsy, dry = c * dsy;
+          const T r = reach[i] + reach[j];
+          if (drx * drx + dry * dry >= r * r) continue;
+          if (count < m) {
+            out_i[count] = static_cast<I>(i);
+            out_j[count] = static_cast<I>(j);
+          }
+          ++count;
+        }
+      }
+    }
+  }
+  for (int64_t k = std::min(count, m); k < m; ++k) out_i[k] = out_j[k] = static_cast<I>(n);
+  return count;
+}
+
+// A batch of B replicas (vmap_method="broadcast_all": every input has the batch axes) runs
+// one after another; a replica whose `need` is 0 keeps its list (idx is aliased to the
+// input list) and reports count 0.
+template <ffi::DataType F, ffi::DataType I>
+static ffi::Error BuildImpl(ffi::Buffer<F> s, ffi::Buffer<F> box, ffi::Buffer<F> reach,
+                            ffi::Buffer<ffi::S32> need, ffi::Buffer<I> idx_in,
+                            ffi::ResultBuffer<I> idx, ffi::ResultBuffer<ffi::S32> count) {
+  const auto sd = s.dimensions();
+  const auto id = idx->dimensions();
+  if (sd.size() < 2 || sd[sd.size() - 1] != 2 || id.size() < 2 || id[id.size() - 2] != 2) {
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument,
+                      "build: s must be (..., N, 2), idx (..., 2, M)");
+  }
+  const int64_t n = sd[sd.size() - 2], m = id[id.size() - 1];
+  const int64_t batch = need.element_count();
+  if (s.element_count() != batch * n * 2 || idx->element_count() != batch * 2 * m) {
+    return ffi::Error(ffi::ErrorCode::kInvalidArgument, "build: inconsistent batch axes");
+  }
+  for (int64_t r = 0; r < batch; ++r) {
+    int64_t total = 0;
+    if (need.typed_data()[r]) {
+      total = build(s.typed_data() + r * 2 * n, box.typed_data() + r * 4,
+                    reach.typed_data() + r * n, n, m, idx->typed_data() + r * 2 * m);
+    }
+    count->typed_data()[r] = static_cast<int32_t>(std::min<int64_t>(total, INT32_MAX));
+  }
+  return ffi::Error::Success();
+}
+
+#define JAXCREEP_BUILD(NAME, F, I)                                                        \
+  XLA_FFI_DEFINE_HANDLER_SYMBOL(NAME, (BuildImpl<F, I>),                                  \
+                                ffi::Ffi::Bind()                                          \
+                                    .Arg<ffi::Buffer<F>>()                                \
+                                    .Arg<ffi::Buffer<F>>()                                \
+                                    .Arg<ffi::Buffer<F>>()                                \
+                                    .Arg<ffi::Buffer<ffi::S32>>()                         \
+                                    .Arg<ffi::Buffer<I>>()                                \
+                                    .Ret<ffi::Buffer<I>>()                                \
+                                    .Ret<ffi::Buffer<ffi::S32>>());
+
+JAXCREEP_BUILD(BuildF64I32, ffi::F64, ffi::S32)
+JAXCREEP_BUILD(BuildF64I64, ffi::F64, ffi::S64)
+JAXCREEP_BUILD(BuildF32I32, ffi::F32, ffi::S32)
+JAXCREEP_BUILD(BuildF32I64, ffi::F32, ffi::S64)
