@@ -184,12 +184,12 @@ def profile(n):
     def update(x, f):
         return relax._fire_update(f, system.velocity_like(x), fire.dt_start, 0.1, 0, fire)[0]
 
-    f, _ = system.forces(x, nb)
+    f, _ = system.forces(x, nb, True)
     rows = {
         "pair sums (energy_and_gradients)": _loop_us(
             lambda s: disks.energy_and_gradients(s, nb.nbrs, box, packing.radii), state.s
         ),
-        "scene forces (pairs, stress, checks)": _loop_us(lambda x: system.forces(x, nb), x),
+        "scene forces (pairs, stress, checks)": _loop_us(lambda x: system.forces(x, nb, True), x),
         "rebuild test (needs_rebuild)": _loop_us(
             lambda s: disks.needs_rebuild(
                 s,
@@ -216,11 +216,11 @@ def profile(n):
             built = jnp.any(new.box_ref != aux.box_ref) | jnp.any(
                 new.nbrs.reference_position != aux.nbrs.reference_position
             )
-            f, _ = system.forces(x, new)
+            f, _ = system.forces(x, new, True)
             return x, v, f, new, dt, alpha, n_pos, k + 1, builds + built
 
         x0 = (st.s, st.shift)
-        c = (x0, system.velocity_like(x0), system.forces(x0, nb)[0], nb, fire.dt_start)
+        c = (x0, system.velocity_like(x0), system.forces(x0, nb, True)[0], nb, fire.dt_start)
         c = (*c, jnp.asarray(relax.ALPHA_START), 0, 0, 0)
         return jax.lax.while_loop(lambda c: c[7] < 1000, step, c)[8]
 

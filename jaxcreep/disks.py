@@ -131,7 +131,7 @@ def energy_on(s, neighbor, box, radii, v0=1.0):
 _BLOCK = 512
 
 
-def energy_and_gradients(s, neighbor, box, radii, v0=1.0):
+def energy_and_gradients(s, neighbor, box, radii, v0=1.0, live=True):
     """U with its gradients dU/ds and dU/dB, in closed form on an ``OrderedSparse`` list.
 
     The same quantity as ``jax.value_and_grad(energy_on, argnums=(0, 2))``
@@ -155,6 +155,9 @@ def energy_and_gradients(s, neighbor, box, radii, v0=1.0):
       box: upper-triangular box matrix, shape (2, 2).
       radii: shape (N,).
       v0: energy scale V0.
+      live: traced bool; where False the result is not used (a finished
+        replica of a vmapped solver loop) and the native kernel skips the
+        work, returning zeros.
 
     Returns:
       (U, dU/ds of shape (N, 2), dU/dB of shape (2, 2)).
@@ -163,7 +166,8 @@ def energy_and_gradients(s, neighbor, box, radii, v0=1.0):
         u, (g_s, g_box) = jax.value_and_grad(energy_on, argnums=(0, 2))(s, neighbor, box, radii, v0)
         return u, g_s, g_box
     if native.available(s.dtype, neighbor.idx.dtype):
-        return _pairs_native(s, box, radii, jnp.asarray(v0, s.dtype), neighbor.idx)
+        live = jnp.asarray(live, jnp.int32)
+        return _pairs_native(s, box, radii, jnp.asarray(v0, s.dtype), neighbor.idx, live)
     return _pairs_xla(s, neighbor.idx, box, radii, v0)
 
 
@@ -211,18 +215,19 @@ def _pairs_xla(s, idx, box, radii, v0):
 
 
 @jax.custom_vjp
-def _pairs_native(s, box, radii, v0, idx):
-    return native.pairs(s, idx, box, radii, v0)
+def _pairs_native(s, box, radii, v0, idx, live):
+    return native.pairs(s, idx, box, radii, v0, live)
 
 
-def _pairs_native_fwd(s, box, radii, v0, idx):
-    return native.pairs(s, idx, box, radii, v0), (s, box, radii, v0, idx)
+def _pairs_native_fwd(s, box, radii, v0, idx, live):
+    return native.pairs(s, idx, box, radii, v0, live), (s, box, radii, v0, idx, live)
 
 
 def _pairs_native_bwd(res, cotangent):
-    s, box, radii, v0, idx = res
+    s, box, radii, v0, idx, live = res
     _, vjp = jax.vjp(lambda *a: _pairs_xla(a[0], idx, *a[1:]), s, box, radii, v0)
-    return (*vjp(cotangent), np.zeros(idx.shape, jax.dtypes.float0))
+    no_tangent = (np.zeros(a.shape, jax.dtypes.float0) for a in (idx, live))
+    return (*vjp(cotangent), *no_tangent)
 
 
 _pairs_native.defvjp(_pairs_native_fwd, _pairs_native_bwd)

@@ -159,31 +159,34 @@ def cycle(
     n_steps = cycle_steps(dynamics)
     total = n_steps.astype(dynamics.dt.dtype) * dynamics.dt
 
-    def body(c):
-        k, x, aux, st, _, r_prev, run = c
-        t = (k + 1).astype(total.dtype) * dynamics.dt
-        system = system_at(1.0 - jnp.abs(1.0 - 2.0 * t / total))
-        aux = system.refresh(x, aux)
-        f, info = system.forces(x, aux)
-        r = rate(f, info)
-        x = system.displace(x, jax.tree.map(lambda v: dynamics.dt * v, r))
-        run = jnp.where(_overshoots(r, r_prev), run + 1, 0)
-        st = st | system.failure(x, x0, info, aux)
-        st = st | jnp.where(run >= UNSTABLE_RUN, Status.UNSTABLE.value, 0).astype(jnp.int32)
-        return k + 1, x, aux, st, info, r, run
-
     def until(stop):
         return lambda c: (c[0] < stop) & (c[3] == 0)
+
+    def steps_to(stop, c):
+        def body(c):
+            k, x, aux, st, _, r_prev, run = c
+            t = (k + 1).astype(total.dtype) * dynamics.dt
+            system = system_at(1.0 - jnp.abs(1.0 - 2.0 * t / total))
+            aux = system.refresh(x, aux)
+            f, info = system.forces(x, aux, until(stop)(c))
+            r = rate(f, info)
+            x = system.displace(x, jax.tree.map(lambda v: dynamics.dt * v, r))
+            run = jnp.where(_overshoots(r, r_prev), run + 1, 0)
+            st = st | system.failure(x, x0, info, aux)
+            st = st | jnp.where(run >= UNSTABLE_RUN, Status.UNSTABLE.value, 0).astype(jnp.int32)
+            return k + 1, x, aux, st, info, r, run
+
+        return jax.lax.while_loop(until(stop), body, c)
 
     zero = jnp.zeros((), jnp.int32)
     start = system_at(jnp.zeros_like(total))
     r0 = start.velocity_like(x0)
-    info_shape = jax.eval_shape(lambda: start.forces(x0, aux0)[1])  # no evaluation
+    info_shape = jax.eval_shape(lambda: start.forces(x0, aux0, True)[1])  # no evaluation
     info0 = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), info_shape)
     c = (zero, x0, aux0, jnp.asarray(status, jnp.int32), info0, r0, zero)
-    c = jax.lax.while_loop(until(n_steps // 2), body, c)
+    c = steps_to(n_steps // 2, c)
     half = c[1]
-    k, x, aux, st, info, _, _ = jax.lax.while_loop(until(n_steps), body, c)
+    k, x, aux, st, info, _, _ = steps_to(n_steps, c)
     failed = jnp.where((st != 0) & (status == 0), k, -1)
     return Euler(x, aux, info, half, k, st, failed)
 

@@ -34,8 +34,11 @@ class System(NamedTuple):
     """What FIRE needs from a scene; every field is a pure function.
 
     Attributes:
-      forces: ``(x, aux) -> (f, info)``: generalized forces (a pytree shaped
-        like the velocity, real-space units) and a scene-defined info pytree.
+      forces: ``(x, aux, live) -> (f, info)``: generalized forces (a pytree
+        shaped like the velocity, real-space units) and a scene-defined info
+        pytree. ``live`` (traced bool) is False where the result is discarded
+        (a finished replica inside a vmapped loop): the scene may skip its
+        work there and return zeros.
       displace: ``(x, dx) -> x``: apply a real-space step ``dx``.
       refresh: ``(x, aux) -> aux``: rebuild the neighbor list if needed.
       converged: ``info -> bool``.
@@ -109,22 +112,27 @@ def _fire_update(f, v, dt, alpha, n_pos, params: FireParams):
 
 def _fire_start(system: System, x0, aux0, params: FireParams, status0):
     aux = system.refresh(x0, aux0)
-    f, info = system.forces(x0, aux)
+    f, info = system.forces(x0, aux, True)
     status = jnp.asarray(status0, jnp.int32) | system.failure(x0, x0, info, aux)
     v = system.velocity_like(x0)
     dt0 = jnp.asarray(params.dt_start, dtype=jnp.result_type(params.dt_start))
     return (x0, v, f, info, aux, dt0, jnp.asarray(ALPHA_START, dt0.dtype), 0, 0, status)
 
 
-def _fire_step(system: System, params: FireParams, x0):
-    """One FIRE step on the carry (x, v, f, info, aux, dt, alpha, n_pos, steps, status)."""
+def _fire_step(system: System, params: FireParams, x0, running=None):
+    """One FIRE step on the carry (x, v, f, info, aux, dt, alpha, n_pos, steps, status).
+
+    ``running`` (the loop's condition on the carry) tells the forces where the
+    step is discarded; without it every step is live.
+    """
 
     def body(c):
+        live = True if running is None else running(c)
         x, v, f, info, aux, dt, alpha, n_pos, steps, status = c
         dx, v, dt, alpha, n_pos = _fire_update(f, v, dt, alpha, n_pos, params)
         x = system.displace(x, dx)
         aux = system.refresh(x, aux)
-        f, info = system.forces(x, aux)
+        f, info = system.forces(x, aux, live)
         status = status | system.failure(x, x0, info, aux)
         return (x, v, f, info, aux, dt, alpha, n_pos, steps + 1, status)
 
@@ -161,7 +169,8 @@ def fire_relax(system: System, x0, aux0, params: FireParams, max_steps: int, sta
         return (steps < max_steps) & (status == 0) & ~system.converged(info)
 
     carry = _fire_start(system, x0, aux0, params, status0)
-    return _fire_result(system, jax.lax.while_loop(cond, _fire_step(system, params, x0), carry))
+    body = _fire_step(system, params, x0, cond)
+    return _fire_result(system, jax.lax.while_loop(cond, body, carry))
 
 
 def fire_scan(system: System, x0, aux0, params: FireParams, steps: int, status0=0) -> Relaxed:
@@ -245,7 +254,7 @@ def fire_stages(
     n_stages = stages.shape[0]
     system = system_at(stages[0], x0)
     aux = system.refresh(x0, aux0)
-    f, info = system.forces(x0, aux)
+    f, info = system.forces(x0, aux, True)
     status = jnp.asarray(status0, jnp.int32) | system.failure(x0, x0, info, aux)
     dt0 = jnp.asarray(params.dt_start, dtype=jnp.result_type(params.dt_start))
     alpha0 = jnp.asarray(ALPHA_START, dt0.dtype)
@@ -274,7 +283,7 @@ def fire_stages(
         x = system.displace(c["x"], dx)
         x = keep(c["x"], x)
         aux = system.refresh(x, c["aux"])
-        f, info = system.forces(x, aux)
+        f, info = system.forces(x, aux, cond(c))
         status = c["status"] | system.failure(x, c["x_start"], info, aux)
         moved = jnp.where(fresh, 0, 1).astype(jnp.int32)
         stage_steps = c["stage_steps"] + moved

@@ -29,7 +29,7 @@ def test_forces_match_numpy_with_wall_and_gravity(slope):
     radii_now = packing.radii * 1.05
     system = lay._system(packing, params, radii_now, (moved.s, moved.images), config)
     aux = lay.allocate(moved, packing, config)
-    f, info = system.forces((moved.s, moved.images), aux)
+    f, info = system.forces((moved.s, moved.images), aux, True)
     r = np.asarray(lay.unwrapped(moved, packing))
     f_ref, _, _ = reference.slope_forces(
         r,

@@ -93,12 +93,13 @@ def available(dtype, index_dtype) -> bool:
     return key in _DTYPES and jax.default_backend() == "cpu" and _library() is not None
 
 
-def pairs(s, idx, box, radii, v0):
+def pairs(s, idx, box, radii, v0, live=True):
     """(U, dU/ds (N, 2), dU/dB (2, 2)) from the compiled kernel; see ``pairs.cc``.
 
     Args:
       s: (N, 2) fractional positions; idx: (2, M) OrderedSparse pairs (empty = N);
-      box: (2, 2) upper-triangular box; radii: (N,); v0: energy scale.
+      box: (2, 2) upper-triangular box; radii: (N,); v0: energy scale;
+      live: traced bool, False where the result is discarded (zeros come back).
 
     Under ``vmap`` one call serves the whole batch (``vmap_method="broadcast_all"``).
     It has no derivative: :func:`jaxcreep.disks.energy_and_gradients` supplies one.
@@ -111,7 +112,8 @@ def pairs(s, idx, box, radii, v0):
         jax.ShapeDtypeStruct((2, 2), s.dtype),
     )
     call = jax.ffi.ffi_call(name, out, vmap_method="broadcast_all")
-    return call(s, idx, box.astype(s.dtype), radii.astype(s.dtype), jnp.asarray(v0, s.dtype))
+    live = jnp.asarray(live).astype(jnp.int32)
+    return call(s, idx, box.astype(s.dtype), radii.astype(s.dtype), jnp.asarray(v0, s.dtype), live)
 
 
 def build(s, box, reach, idx, need=True):

@@ -6,6 +6,7 @@
 // box (2, 2) upper-triangular, radii (N,), v0 (). Outputs: U (), dU/ds (N, 2), dU/dB (2, 2).
 // A contact is "not apart" (!(d2 >= c^2)), so a NaN reaches the energy as in the XLA code.
 // Sums run over the slots in order: a list with more empty slots gives identical results.
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <vector>
@@ -62,10 +63,12 @@ static void pairs(const T* s, const I* idx, const T* box, const T* radii, T v0, 
 }
 
 // A batch of B replicas (vmap_method="broadcast_all": every input has the batch axes) runs
-// one after another in the same call.
+// one after another in the same call; a replica whose `live` is 0 (its result is discarded:
+// a finished replica of a vmapped loop) is skipped and gets zeros.
 template <ffi::DataType F, ffi::DataType I>
 static ffi::Error PairsImpl(ffi::Buffer<F> s, ffi::Buffer<I> idx, ffi::Buffer<F> box,
-                            ffi::Buffer<F> radii, ffi::Buffer<F> v0, ffi::ResultBuffer<F> u,
+                            ffi::Buffer<F> radii, ffi::Buffer<F> v0, ffi::Buffer<ffi::S32> live,
+                            ffi::ResultBuffer<F> u,
                             ffi::ResultBuffer<F> g_s, ffi::ResultBuffer<F> g_box) {
   const auto sd = s.dimensions();
   const auto id = idx.dimensions();
@@ -76,10 +79,17 @@ static ffi::Error PairsImpl(ffi::Buffer<F> s, ffi::Buffer<I> idx, ffi::Buffer<F>
   const int64_t n = sd[sd.size() - 2], m = id[id.size() - 1];
   const int64_t batch = v0.element_count();
   if (s.element_count() != batch * n * 2 || idx.element_count() != batch * 2 * m ||
-      radii.element_count() != batch * n || box.element_count() != batch * 4) {
+      radii.element_count() != batch * n || box.element_count() != batch * 4 ||
+      live.element_count() != batch) {
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "pairs: inconsistent batch axes");
   }
   for (int64_t r = 0; r < batch; ++r) {
+    if (!live.typed_data()[r]) {
+      u->typed_data()[r] = 0;
+      std::fill_n(g_s->typed_data() + r * 2 * n, 2 * n, 0);
+      std::fill_n(g_box->typed_data() + r * 4, 4, 0);
+      continue;
+    }
     pairs(s.typed_data() + r * 2 * n, idx.typed_data() + r * 2 * m, box.typed_data() + r * 4,
           radii.typed_data() + r * n, v0.typed_data()[r], n, m, u->typed_data() + r,
           g_s->typed_data() + r * 2 * n, g_box->typed_data() + r * 4);
@@ -95,6 +105,7 @@ static ffi::Error PairsImpl(ffi::Buffer<F> s, ffi::Buffer<I> idx, ffi::Buffer<F>
                                     .Arg<ffi::Buffer<F>>()                                \
                                     .Arg<ffi::Buffer<F>>()                                \
                                     .Arg<ffi::Buffer<F>>()                                \
+                                    .Arg<ffi::Buffer<ffi::S32>>()                         \
                                     .Ret<ffi::Buffer<F>>()                                \
                                     .Ret<ffi::Buffer<F>>()                                \
                                     .Ret<ffi::Buffer<F>>());

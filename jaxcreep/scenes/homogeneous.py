@@ -191,10 +191,10 @@ def _system(packing: Packing, params: Params, scale, shift0, config: Homogeneous
     def box_of(x):
         return boxes.box_matrix(lengths, x[1], stretch)
 
-    def forces(x, aux):
+    def forces(x, aux, live):
         s, shift = x
         box = box_of(x)
-        u, g_s, g_box = disks.energy_and_gradients(s, aux.nbrs, box, radii, params.v0)
+        u, g_s, g_box = disks.energy_and_gradients(s, aux.nbrs, box, radii, params.v0, live)
         f = -g_s @ boxes.inverse(box)
         sigma_m = boxes.shear_stress(g_box, box)
         f_shift = work_factor * (params.sigma - sigma_m)

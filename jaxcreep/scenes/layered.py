@@ -233,9 +233,9 @@ def _system(packing: Packing, params: Params, radii_now, x_start, config: Layere
         r = unwrapped(SlopeState(s, images), packing)
         return jnp.sum(external_energy(r, radii_now, packing, params))
 
-    def forces(x, aux):
+    def forces(x, aux, live):
         s, images = x
-        pair, g_pair, _ = disks.energy_and_gradients(s, aux.nbrs, box, radii_now, params.v0)
+        pair, g_pair, _ = disks.energy_and_gradients(s, aux.nbrs, box, radii_now, params.v0, live)
         u_ext, g_ext = jax.value_and_grad(external)(s, images)
         u, g_s = pair + u_ext, g_pair + g_ext
         f = jnp.where(mobile[:, None], -g_s / packing.lengths, 0.0)
