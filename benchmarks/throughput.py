@@ -25,9 +25,11 @@ batch: one seed's relaxed packing of N disks, B replicas at B stresses in
 replicas one after another through one compiled single-replica program.
 Batched: the sweep's program (vmap inside shard_map) on 1 device, then on as
 many CPU devices as cores (``--xla_force_host_platform_device_count``, in a
-child process). Throughput is replica-cycles per second; the batch waits at
-the end of the cycle for its slowest replica. The replicas are checked to
-follow the same trajectories both ways (equal step counts).
+child process). Walls are the best of two runs; the ratios are FIRE steps per
+second against the sequential run's (a batch's few-ulp differences can send
+a chaotic replica along another path: column "steps" says "same" when the
+step counts agree). The batch waits at the end of the cycle for its slowest
+replica.
 """
 
 import argparse
@@ -252,8 +254,8 @@ def _replicas(n, b, increments):
     return config, packing, states, nbs, params
 
 
-def batch_run(n, b, increments):
-    """Batched cycle of b replicas on all local devices; returns a dict."""
+def batch_run(n, b, increments, repeats=2):
+    """Batched cycle of b replicas on all local devices (best of ``repeats``); returns a dict."""
     config, packing, states, nbs, params = _replicas(n, b, increments)
     devices = jax.device_count()
     mesh = sweep._mesh()
@@ -265,9 +267,11 @@ def batch_run(n, b, increments):
     t0 = time.perf_counter()
     fn = sweep.run_batch.lower(*args, status, active, config, 1, mesh).compile()
     t_compile = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(fn(*args, status, active))
-    wall = time.perf_counter() - t0
+    wall = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(fn(*args, status, active))
+        wall = min(wall, time.perf_counter() - t0)
     steps = np.asarray(out[3].steps)[:, 0]
     return dict(
         devices=devices,
@@ -281,24 +285,33 @@ def batch_run(n, b, increments):
     )
 
 
-def sequential_run(n, b, increments):
+def sequential_run(n, b, increments, repeats=2):
     config, packing, states, nbs, params = _replicas(n, b, increments)
     fn = hom.run_cycles.lower(states[0], nbs[0], packing, params[0], config, 1).compile()
-    t0 = time.perf_counter()
-    steps = []
-    for st, nb, p in zip(states, nbs, params, strict=True):
-        out = jax.block_until_ready(fn(st, nb, packing, p))
-        steps.append(int(out[3].steps[0]))
-    wall = time.perf_counter() - t0
+    wall = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        steps = []
+        for st, nb, p in zip(states, nbs, params, strict=True):
+            out = jax.block_until_ready(fn(st, nb, packing, p))
+            steps.append(int(out[3].steps[0]))
+        wall = min(wall, time.perf_counter() - t0)
     return dict(
         wall_s=round(wall, 2), replica_cycles_per_s=round(b / wall, 3), steps_sum=sum(steps)
     )
 
 
 def batch_table(n, batches, increments):
+    """Walls (best of two) and throughput ratios in FIRE steps per second.
+
+    A batch computes its reductions in other orders than a replica alone (a
+    few ulp), which chaotic trajectories can amplify into other step counts;
+    the ratio of steps per second compares the same work either way (it is
+    the wall ratio when the step counts agree, column "steps").
+    """
     cores = os.cpu_count() or 1
     print(f"N = {n}, one cycle of 2 x {increments} increments, Delta = 0.06, {cores} cores")
-    head = f"{'B':>4} {'sequential s':>13} {'1-device s':>11} {'x':>6}"
+    head = f"{'B':>4} {'sequential s':>13} {'steps':>12} {'1-device s':>11} {'x':>6}"
     head += f" {f'{cores}-device s':>11} {'x':>6} {'compile s':>10} {'peak MiB':>9}"
     print(head)
     for b in batches:
@@ -312,11 +325,12 @@ def batch_table(n, batches, increments):
             if res.returncode:
                 raise RuntimeError(res.stderr[-2000:])
             many = json.loads(res.stdout.strip().splitlines()[-1])
-        assert one["steps_sum"] == seq["steps_sum"], "batched replicas took other paths"
-        line = f"{b:>4} {seq['wall_s']:>13.2f} {one['wall_s']:>11.2f}"
-        line += f" {seq['wall_s'] / one['wall_s']:>6.2f}"
+        rate = seq["steps_sum"] / seq["wall_s"]
+        same = "same" if one["steps_sum"] == seq["steps_sum"] else f"{one['steps_sum']}"
+        line = f"{b:>4} {seq['wall_s']:>13.2f} {seq['steps_sum']:>6} {same:>5}"
+        line += f" {one['wall_s']:>11.2f} {one['steps_sum'] / one['wall_s'] / rate:>6.2f}"
         if many:
-            line += f" {many['wall_s']:>11.2f} {seq['wall_s'] / many['wall_s']:>6.2f}"
+            line += f" {many['wall_s']:>11.2f} {many['steps_sum'] / many['wall_s'] / rate:>6.2f}"
         else:
             line += f" {'-':>11} {'-':>6}"
         line += f" {one['compile_s']:>10.2f} {one['peak_mib']:>9}"

@@ -9,7 +9,6 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
-#include <vector>
 
 #include "xla/ffi/api/ffi.h"
 
@@ -21,7 +20,9 @@ template <typename T, typename I>
 static void pairs(const T* s, const I* idx, const T* box, const T* radii, T v0, int64_t n,
                   int64_t m, T* u_out, T* g_s, T* g_box) {
   const T b00 = box[0], b01 = box[1], b11 = box[3];
-  std::vector<T> gr(2 * n, T(0));
+  // The real-space gradient accumulates in g_s, which the last loop turns into dU/ds.
+  T* gr = g_s;
+  std::fill_n(gr, 2 * n, T(0));
   T u = 0, g00 = 0, g01 = 0, g10 = 0, g11 = 0;
   const I* ii = idx;
   const I* jj = idx + m;
@@ -52,8 +53,9 @@ static void pairs(const T* s, const I* idx, const T* box, const T* radii, T v0, 
     u += overlap * overlap;
   }
   for (int64_t a = 0; a < n; ++a) {
-    g_s[2 * a] = b00 * gr[2 * a];
-    g_s[2 * a + 1] = b01 * gr[2 * a] + b11 * gr[2 * a + 1];
+    const T gx = gr[2 * a], gy = gr[2 * a + 1];
+    g_s[2 * a] = b00 * gx;
+    g_s[2 * a + 1] = b01 * gx + b11 * gy;
   }
   *u_out = v0 * u;
   g_box[0] = g00;
