@@ -127,12 +127,44 @@ def inverse(box):
     return jnp.stack([jnp.stack([1.0 / a, -b / (a * c)]), jnp.stack([zero, 1.0 / c])])
 
 
+def apply(m, v):
+    """``m @ v`` for every row vector of ``v`` (``v @ m.T``), m upper triangular (2, 2).
+
+    Written out element by element: under ``vmap`` XLA:CPU lowers the matrix
+    product to a batched dot that costs 3x these passes (measured at 16 x 500).
+
+    Args:
+      m: upper-triangular matrix, shape (2, 2).
+      v: vectors, shape (..., 2).
+
+    Returns:
+      Shape (..., 2).
+    """
+    return jnp.stack([m[0, 0] * v[..., 0] + m[0, 1] * v[..., 1], m[1, 1] * v[..., 1]], -1)
+
+
+def apply_transpose(m, v):
+    """``m.T @ v`` for every row vector of ``v`` (``v @ m``), m upper triangular (2, 2)."""
+    return jnp.stack([m[0, 0] * v[..., 0], m[0, 1] * v[..., 0] + m[1, 1] * v[..., 1]], -1)
+
+
+def product(a, b):
+    """``a @ b`` of two upper-triangular (2, 2) matrices, element by element (see :func:`apply`)."""
+    zero = jnp.zeros_like(a[0, 0])
+    return jnp.stack(
+        [
+            jnp.stack([a[0, 0] * b[0, 0], a[0, 0] * b[0, 1] + a[0, 1] * b[1, 1]]),
+            jnp.stack([zero, a[1, 1] * b[1, 1]]),
+        ]
+    )
+
+
 def cartesian(s, box):
     """Real positions r = B s, shape (N, 2)."""
-    return s @ box.T
+    return apply(box, s)
 
 
 def fractional(r, box):
     """Fractional positions s = B^{-1} r wrapped into [0, 1), shape (N, 2)."""
-    s = r @ inverse(box).T
+    s = apply(inverse(box), r)
     return s - jnp.floor(s)

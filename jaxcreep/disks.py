@@ -331,9 +331,9 @@ def needs_rebuild(s, s_ref, box, box_ref, r_int, cutoff) -> jax.Array:
     """
     ds = s - s_ref
     ds = ds - jnp.round(ds)
-    u = ds @ box.T
+    u = boxes.apply(box, ds)
     u_max = jnp.sqrt(jnp.max(jnp.sum(u * u, axis=-1)))
-    e = jnp.linalg.norm((box - box_ref) @ boxes.inverse(box_ref))
+    e = jnp.linalg.norm(boxes.product(box - box_ref, boxes.inverse(box_ref)))
     return r_int + 2.0 * u_max >= (1.0 - e) * cutoff
 
 

@@ -263,3 +263,32 @@ def test_jax_md_lists_reach_the_same_equilibrium(small, monkeypatch):
     # Both converged to max|F| < 1e-8: equal states to far better than a contact's overlap.
     np.testing.assert_allclose(fallback[0].s, native_out[0].s, rtol=0, atol=1e-8)
     np.testing.assert_allclose(float(fallback[0].shift), float(native_out[0].shift), atol=1e-6)
+
+
+def test_box_products_equal_matrix_products():
+    """boxes.apply, apply_transpose and product (written out for the solver) against numpy's
+    matrix products, for tilted, deformed boxes and their inverses, batched too."""
+    rng = np.random.default_rng(5)
+    v = rng.normal(size=(3, 7, 2))
+    for shift in (0.0, 7.3, -12.0):
+        a = np.asarray(
+            boxes.box_matrix(
+                jnp.array([20.0, 25.0]), jnp.asarray(shift), jnp.asarray((0.9, 1 / 0.9))
+            )
+        )
+        b = np.asarray(boxes.inverse(jnp.asarray(a)))
+        for m in (a, b):
+            np.testing.assert_allclose(
+                boxes.apply(jnp.asarray(m), v), v @ m.T, rtol=1e-15, atol=1e-15
+            )
+            np.testing.assert_allclose(
+                boxes.apply_transpose(jnp.asarray(m), v), v @ m, rtol=1e-15, atol=1e-15
+            )
+        np.testing.assert_allclose(
+            boxes.product(jnp.asarray(a - 0.1 * np.triu(a)), jnp.asarray(b)),
+            (a - 0.1 * np.triu(a)) @ b,
+            rtol=1e-15,
+            atol=1e-15,
+        )
+        batched = jax.vmap(boxes.apply, (None, 0))(jnp.asarray(a), v)
+        np.testing.assert_allclose(batched, v @ a.T, rtol=1e-15, atol=1e-15)

@@ -195,7 +195,7 @@ def _system(packing: Packing, params: Params, scale, shift0, config: Homogeneous
         s, shift = x
         box = box_of(x)
         u, g_s, g_box = disks.energy_and_gradients(s, aux.nbrs, box, radii, params.v0, live)
-        f = -g_s @ boxes.inverse(box)
+        f = -boxes.apply_transpose(boxes.inverse(box), g_s)
         sigma_m = boxes.shear_stress(g_box, box)
         f_shift = work_factor * (params.sigma - sigma_m)
         max_force = jnp.sqrt(jnp.max(jnp.sum(f * f, axis=-1)))
@@ -204,7 +204,7 @@ def _system(packing: Packing, params: Params, scale, shift0, config: Homogeneous
 
     def displace(x, dx):
         s, shift = x
-        s = s + dx[0] @ boxes.inverse(box_of(x)).T
+        s = s + boxes.apply(boxes.inverse(box_of(x)), dx[0])
         return (s - jnp.floor(s), shift + dx[1])
 
     def refresh(x, aux):
