@@ -394,13 +394,13 @@ def build(s, nbrs, box, reach, need=True):
       box: box matrix, shape (2, 2).
       reach: per-disk reach, shape (N,) (native build only).
       need: traced bool; the native build skips the work where it is False
-        (jax-md's update runs under a ``lax.cond``).
+        (jax-md's update runs under a ``lax.cond``, per replica under ``vmap``).
 
     Returns:
       The ``NeighborList``; overflow is flagged in its error code.
     """
     if not _native_build(nbrs):
-        return jax.lax.cond(need, lambda n: n.update(s, box=box), lambda n: n, nbrs)
+        return _rebuild_if(jnp.asarray(need), s, nbrs, box)
     idx, count = native.build(s, box, reach, nbrs.idx, need)
     error = nbrs.error.update(
         partition.PartitionErrorCode.NEIGHBOR_LIST_OVERFLOW, count > nbrs.max_occupancy
@@ -411,7 +411,7 @@ def build(s, nbrs, box, reach, need=True):
 
 @jax.custom_batching.custom_vmap
 def _rebuild_if(need, s, nbrs, box):
-    return build(s, nbrs, box, None, need)
+    return jax.lax.cond(need, lambda n: n.update(s, box=box), lambda n: n, nbrs)
 
 
 @_rebuild_if.def_vmap
@@ -447,10 +447,7 @@ def refresh(s, nb: Neighbors, box, r_int, cutoff) -> Neighbors:
     """
     s, box = jax.lax.stop_gradient(s), jax.lax.stop_gradient(box)
     rebuild = needs_rebuild(s, nb.nbrs.reference_position, box, nb.box_ref, r_int, cutoff)
-    if _native_build(nb.nbrs):  # batched natively, building only where needed
-        nbrs = build(s, nb.nbrs, box, nb.reach, rebuild)
-    else:
-        nbrs = _rebuild_if(rebuild, s, nb.nbrs, box)
+    nbrs = build(s, nb.nbrs, box, nb.reach, rebuild)
     return Neighbors(nbrs, jnp.where(rebuild, box, nb.box_ref), nb.reach)
 
 

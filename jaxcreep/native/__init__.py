@@ -8,8 +8,9 @@ compiled on first use with the system C++ compiler (``$CXX``, default
 the sources, the jaxlib headers and the flags, and registered with
 ``jax.ffi``. Without a compiler, on another backend, or with
 ``JAXCREEP_NATIVE=0``, :func:`available` is False and :mod:`jaxcreep.disks`
-uses its XLA pair sums and jax-md's cell-list build, which give the same
-numbers (tested to round-off) and the same pairs (tested).
+uses its XLA pair sums (the same numbers, tested to round-off) and jax-md's
+cell-list build (a uniform cutoff; with a uniform reach the native build lists
+exactly jax-md's pairs, tested).
 """
 
 from __future__ import annotations
