@@ -209,24 +209,25 @@ def profile(n):
         ),
     }
 
-    def count_builds(st):
-        def step(c):
-            x, v, f, aux, dt, alpha, n_pos, k, builds = c
-            dx, v, dt, alpha, n_pos = relax._fire_update(f, v, dt, alpha, n_pos, fire)
-            x = system.displace(x, dx)
-            new = system.refresh(x, aux)
-            built = jnp.any(new.box_ref != aux.box_ref) | jnp.any(
-                new.nbrs.reference_position != aux.nbrs.reference_position
+    def counting(system):
+        """The scene's system with a build counter riding on its neighbors."""
+
+        def refresh(x, aux):
+            old, builds = aux
+            new = system.refresh(x, old)
+            built = jnp.any(new.box_ref != old.box_ref) | jnp.any(
+                new.nbrs.reference_position != old.nbrs.reference_position
             )
-            f, _ = system.forces(x, new, True)
-            return x, v, f, new, dt, alpha, n_pos, k + 1, builds + built
+            return new, builds + built
 
-        x0 = (st.s, st.shift)
-        c = (x0, system.velocity_like(x0), system.forces(x0, nb, True)[0], nb, fire.dt_start)
-        c = (*c, jnp.asarray(relax.ALPHA_START), 0, 0, 0)
-        return jax.lax.while_loop(lambda c: c[7] < 1000, step, c)[8]
+        return system._replace(
+            forces=lambda x, aux, live: system.forces(x, aux[0], live),
+            refresh=refresh,
+            failure=lambda x, x0, info, aux: system.failure(x, x0, info, aux[0]),
+        )
 
-    builds = int(jax.jit(count_builds)(state))
+    counted = jax.jit(lambda: relax.fire_relax(counting(system), x, (nb, 0), fire, 1000))()
+    builds = int(counted.aux[1])
     fn = hom.relax_jit.lower(state, nb, packing, params, scale, config).compile()
     jax.block_until_ready(fn(state, nb, packing, params, scale))
     best = np.inf

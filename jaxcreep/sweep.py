@@ -375,6 +375,7 @@ def run(
     batch_params = _stack([params[i] for i in pad])
     mesh = _mesh()
     packing_d = _shard(_take(packing, pad), mesh)
+    reach = hom.neighbor_reach(_take(packing, pad), config)  # each point lists with its radii
     params_d = _shard(batch_params, mesh)
     state_d = _shard(_take(state, pad), mesh)
 
@@ -415,8 +416,7 @@ def run(
         """``fn(nb)`` on the shared layout, doubled and rerun while any point overflows."""
 
         def run(layout):
-            nb = _broadcast_nb(template, layout, hom.neighbor_reach(_take(packing, pad), config))
-            result = fn(_shard(nb, mesh))
+            result = fn(_shard(_broadcast_nb(template, layout, reach), mesh))
             codes = _host(status_of(result))
             return np.bitwise_or.reduce(codes), (result, codes)
 
