@@ -15,10 +15,11 @@ step time is the best of three runs. float32 rows show speed only (float32
 cannot reach the default tolerances). For N <= 2000 also the wall time of one
 quasistatic cycle at the defaults.
 
-profile: where a FIRE step of the steps table spends its time: each part
-run 1000 times inside one compiled loop (pair sums, the scene's forces, the
-rebuild test, FIRE's update and displacement), one neighbor-list build, the
-number of builds in the 1000 steps, and the whole step.
+profile: where a FIRE step of the steps table spends its time: the pair
+sums and one neighbor-list build (each run many times inside one compiled
+loop), the parts of the XLA loop (the scene's forces, the rebuild test,
+FIRE's update and displacement), and the whole step with its number of
+builds in 1000 steps, for the XLA loop and for the compiled relaxation.
 
 batch: one seed's relaxed packing of N disks, B replicas at B stresses in
 [0.002, 0.006], Delta = 0.06, one quasistatic cycle. Sequential: the B
@@ -171,7 +172,13 @@ def _loop_us(fn, *args, reps=1000):
 
 
 def profile(n):
-    """Cost of the parts of one FIRE step at the steps table's setting; prints a table."""
+    """Cost of the parts of one FIRE step at the steps table's setting; prints a table.
+
+    Two loops: the compiled relaxation (``native/shear_fire.cc``, what
+    ``relax_at`` and the cycles run) as a whole, and the XLA loop
+    (``relax.fire_relax`` on the scene's System: the reference and the
+    differentiable path) part by part.
+    """
     from jaxcreep import boxes, relax
 
     packing, state, nb = _packing(n)
@@ -186,13 +193,27 @@ def profile(n):
     def update(x, f):
         return relax._fire_update(f, system.velocity_like(x), fire.dt_start, 0.1, 0, fire)[0]
 
+    def best_of_three(fn):
+        jax.block_until_ready(fn())
+        best = np.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            out = jax.block_until_ready(fn())
+            best = min(best, time.perf_counter() - t0)
+        return best, out
+
     f, _ = system.forces(x, nb, True)
-    rows = {
+    parts = {
         "pair sums (energy_and_gradients)": _loop_us(
             lambda s: disks.energy_and_gradients(s, nb.nbrs, box, packing.radii), state.s
         ),
-        "scene forces (pairs, stress, checks)": _loop_us(lambda x: system.forces(x, nb, True), x),
-        "rebuild test (needs_rebuild)": _loop_us(
+        "one neighbor-list build": _loop_us(
+            lambda s: disks.rebuild(s, nb, box).nbrs.idx, state.s, reps=20
+        ),
+        "XLA loop: scene forces (pairs, stress, checks)": _loop_us(
+            lambda x: system.forces(x, nb, True), x
+        ),
+        "XLA loop: rebuild test (needs_rebuild)": _loop_us(
             lambda s: disks.needs_rebuild(
                 s,
                 nb.nbrs.reference_position,
@@ -203,9 +224,8 @@ def profile(n):
             ),
             state.s,
         ),
-        "FIRE update + displacement": _loop_us(lambda x, f: system.displace(x, update(x, f)), x, f),
-        "one neighbor-list build": _loop_us(
-            lambda s: disks.rebuild(s, nb, box).nbrs.idx, state.s, reps=20
+        "XLA loop: FIRE update + displacement": _loop_us(
+            lambda x, f: system.displace(x, update(x, f)), x, f
         ),
     }
 
@@ -226,20 +246,21 @@ def profile(n):
             failure=lambda x, x0, info, aux: system.failure(x, x0, info, aux[0]),
         )
 
-    counted = jax.jit(lambda: relax.fire_relax(counting(system), x, (nb, 0), fire, 1000))()
-    builds = int(counted.aux[1])
-    fn = hom.relax_jit.lower(state, nb, packing, params, scale, config).compile()
-    jax.block_until_ready(fn(state, nb, packing, params, scale))
-    best = np.inf
-    for _ in range(3):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(state, nb, packing, params, scale))
-        best = min(best, time.perf_counter() - t0)
+    xla_loop = jax.jit(lambda: relax.fire_relax(counting(system), x, (nb, 0), fire, 1000))
+    t_xla, out = best_of_three(xla_loop)
+    xla_builds = int(out.aux[1])
+    kernel = jax.jit(lambda: hom._relax_native(x, nb, packing, params, scale, config, 0))
+    t_kernel, (out, builds) = best_of_three(kernel)
+    assert int(out.steps) == 1000
     print(f"N = {n}, {int(nb.nbrs.idx.shape[-1])} pair slots, float64, {jax.default_backend()}")
-    for name, us in rows.items():
-        print(f"{name:>40}: {us:9.1f} us")
-    print(f"{'neighbor-list builds in 1000 steps':>40}: {builds:9d}")
-    print(f"{'whole FIRE step (relax_at, 1000 steps)':>40}: {best / 1000 * 1e6:9.1f} us")
+    for name, us in parts.items():
+        print(f"{name:>48}: {us:9.1f} us")
+    print(f"{'XLA loop: builds in 1000 steps':>48}: {xla_builds:9d}")
+    print(f"{'XLA loop: whole FIRE step (fire_relax)':>48}: {t_xla / 1000 * 1e6:9.1f} us")
+    print(f"{'compiled relaxation: builds in 1000 steps':>48}: {int(builds):9d}")
+    print(
+        f"{'compiled relaxation: whole FIRE step (relax_at)':>48}: {t_kernel / 1000 * 1e6:9.1f} us"
+    )
 
 
 def _replicas(n, b, increments):

@@ -302,7 +302,7 @@ def allocate_neighbors(
     key = (float(cutoff), fmt, float(capacity_multiplier), s.shape, cell_size)
     canonical = _CANONICAL_CELL_FNS.setdefault(key, (nbrs.cell_list_fn, nbrs.cell_size))
     nbrs = dataclasses.replace(nbrs, cell_list_fn=canonical[0], cell_size=canonical[1])
-    if reach is None or not _native_build(nbrs):
+    if reach is None or not native_lists(nbrs):
         return nbrs
     _, count = native.build(s, box, reach, jnp.zeros((2, 0), nbrs.idx.dtype))
     capacity = int(int(count) * capacity_multiplier) + s.shape[0] * extra_capacity
@@ -373,13 +373,15 @@ def listing_area(nb: Neighbors, cutoff: float) -> float:
     cutoff^2`` for jax-md's; N(N - 1)/2 times it over the box area is the
     expected list length of uniformly placed disks.
     """
-    if not _native_build(nb.nbrs):
+    if not native_lists(nb.nbrs):
         return math.pi * cutoff**2
     r = np.asarray(nb.reach, np.float64)
     return math.pi * (2.0 * np.mean(r**2) + 2.0 * np.mean(r) ** 2)
 
 
-def _native_build(nbrs) -> bool:
+def native_lists(nbrs) -> bool:
+    """Whether ``nbrs`` is built (and may be relaxed) by the compiled kernels of
+    :mod:`jaxcreep.native`: an ``OrderedSparse`` list of dtypes they serve on the CPU."""
     return nbrs.format == partition.OrderedSparse and native.available(
         nbrs.reference_position.dtype, nbrs.idx.dtype
     )
@@ -399,14 +401,18 @@ def build(s, nbrs, box, reach, need=True):
     Returns:
       The ``NeighborList``; overflow is flagged in its error code.
     """
-    if not _native_build(nbrs):
+    if not native_lists(nbrs):
         return _rebuild_if(jnp.asarray(need), s, nbrs, box)
     idx, count = native.build(s, box, reach, nbrs.idx, need)
-    error = nbrs.error.update(
-        partition.PartitionErrorCode.NEIGHBOR_LIST_OVERFLOW, count > nbrs.max_occupancy
-    )
     ref = jnp.where(need, s, nbrs.reference_position)
-    return dataclasses.replace(nbrs, idx=idx, reference_position=ref, error=error)
+    return with_pairs(nbrs, idx, ref, count > nbrs.max_occupancy)
+
+
+def with_pairs(nbrs, idx, reference_position, overflow):
+    """The ``NeighborList`` holding pairs ``idx`` (2, M) built elsewhere at ``reference_position``
+    (N, 2) (the native kernels); a traced ``overflow`` sets its overflow error."""
+    error = nbrs.error.update(partition.PartitionErrorCode.NEIGHBOR_LIST_OVERFLOW, overflow)
+    return dataclasses.replace(nbrs, idx=idx, reference_position=reference_position, error=error)
 
 
 @jax.custom_batching.custom_vmap

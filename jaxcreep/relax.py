@@ -5,6 +5,8 @@ The minimiser knows nothing about disks or boxes. A scene supplies a
 neighbor pytree ``aux``; FIRE moves ``x`` by real-space steps and stops when
 the scene says the state is converged, when it reports a failure bit
 (:mod:`jaxcreep.status`), or after ``max_steps`` force evaluations.
+:func:`relax_stages` strings together relaxations that run to their end in one
+call (a compiled kernel, :mod:`jaxcreep.native`) instead.
 
 Reference: J. Guenole et al., "Assessment and optimization of the fast
 inertial relaxation engine (FIRE) for energy minimization in atomistic
@@ -28,6 +30,10 @@ F_INC = 1.1
 F_DEC = 0.5
 ALPHA_START = 0.1
 F_ALPHA = 0.99
+#: The constants above by the names a compiled FIRE takes them (:mod:`jaxcreep.native`).
+FIRE_CONSTANTS = dict(
+    n_delay=N_DELAY, f_inc=F_INC, f_dec=F_DEC, alpha_start=ALPHA_START, f_alpha=F_ALPHA
+)
 
 
 class System(NamedTuple):
@@ -139,11 +145,16 @@ def _fire_step(system: System, params: FireParams, x0, running=None):
     return body
 
 
+def final_status(status, converged):
+    """A relaxation's status bits with ``NOT_CONVERGED`` where it stopped unconverged and
+    without another failure (the step cap)."""
+    hit_cap = (status == 0) & ~converged
+    return status | jnp.where(hit_cap, Status.NOT_CONVERGED.value, 0).astype(jnp.int32)
+
+
 def _fire_result(system: System, c) -> Relaxed:
     x, _, _, info, aux, _, _, _, steps, status = c
-    hit_cap = (status == 0) & ~system.converged(info)
-    status = status | jnp.where(hit_cap, Status.NOT_CONVERGED.value, 0).astype(jnp.int32)
-    return Relaxed(x, aux, info, steps, status)
+    return Relaxed(x, aux, info, steps, final_status(status, system.converged(info)))
 
 
 def fire_relax(system: System, x0, aux0, params: FireParams, max_steps: int, status0=0) -> Relaxed:
@@ -321,6 +332,44 @@ def fire_stages(
     failed = jnp.where(c["status"] != 0, c["k"], -1).astype(jnp.int32)
     x, aux, extra = finish(c["x"], c["aux"], c["extra"])
     return Staged(x, aux, extra, c["info"], c["steps"], c["status"], failed)
+
+
+def relax_stages(relax_one: Callable, finish: Callable, x0, aux0, extra0, stages, status0=0):
+    """Relax through every stage of a schedule, one whole relaxation per stage (a ``lax.scan``).
+
+    What :func:`fire_stages` computes, for a relaxation that runs to the end in
+    one call (a compiled kernel, :mod:`jaxcreep.native`): each stage starts
+    from rest at the previous stage's end, ``finish`` follows every stage, and
+    after a failure the remaining stages are skipped. Under ``vmap`` such a
+    kernel relaxes each replica to its own end, so nothing waits for the
+    slowest replica.
+
+    Args:
+      relax_one: ``(stage, x, aux, status_in) -> Relaxed`` for one entry of
+        ``stages`` from ``x`` (a nonzero ``status_in`` takes no step).
+      finish, x0, aux0, extra0, stages, status0: as :func:`fire_stages`.
+
+    Returns:
+      :class:`Staged`; ``info`` is that of the last stage run.
+    """
+    blank = jax.eval_shape(lambda: relax_one(stages[0], x0, aux0, status0).info)
+    info0 = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), blank)
+
+    def stage(c, k_stage):
+        x, aux, extra, info, steps, status, failed = c
+        k, value = k_stage
+        out = relax_one(value, x, aux, status)
+        x, aux, extra = finish(out.x, out.aux, extra)
+        ran = status == 0
+        info = jax.tree.map(lambda new, old: jnp.where(ran, new, old), out.info, info)
+        failed = jnp.where(ran & (out.status != 0), k, failed)
+        return (x, aux, extra, info, steps + out.steps, out.status, failed), None
+
+    zero = jnp.zeros((), jnp.int32)
+    init = (x0, aux0, extra0, info0, zero, jnp.asarray(status0, jnp.int32), zero - 1)
+    ks = jnp.arange(stages.shape[0], dtype=jnp.int32)
+    (x, aux, extra, info, steps, status, failed), _ = jax.lax.scan(stage, init, (ks, stages))
+    return Staged(x, aux, extra, info, steps, status, failed)
 
 
 #: Status bit meaning "do nothing" (a cycle past a chunk's active length); never reported.

@@ -256,7 +256,7 @@ def test_jax_md_lists_reach_the_same_equilibrium(small, monkeypatch):
         return fn(state, nb)
 
     native_out = relax(nb)
-    monkeypatch.setattr(disks, "_native_build", lambda nbrs: False)
+    monkeypatch.setattr(disks, "native_lists", lambda nbrs: False)
     fallback = relax(hom.allocate(state, packing, config))
     assert fallback[1].nbrs.idx.shape[1] > 1.3 * nb.nbrs.idx.shape[1]  # a uniform cutoff
     assert int(native_out[4]) == int(fallback[4]) == 0

@@ -1,8 +1,13 @@
 """Compiled CPU kernels, called from XLA as FFI custom calls.
 
-Two kernels: the pair sums (``pairs.cc``: U, dU/ds and dU/dB on an
-``OrderedSparse`` list in one pass over the slots) and the neighbor-list
-build (``neighbors.cc``: one binning pass in the Lees-Edwards box). They are
+Three kernels: the pair sums (``pairs.cc``: U, dU/ds and dU/dB on an
+``OrderedSparse`` list in one pass over the slots), the neighbor-list build
+(``neighbors.cc``: one binning pass in the Lees-Edwards box), and one whole
+FIRE relaxation of the homogeneous scene (``shear_fire.cc``: the steps of
+:func:`jaxcreep.relax.fire_relax` on that scene's System, pair sums, rebuild
+test and builds included, in one call; the XLA loop stays the reference, the
+differentiable path and the fallback). The loops they share are the headers
+``pair_terms.h`` and ``cell_list.h``. They are
 compiled on first use with the system C++ compiler (``$CXX``, default
 ``g++``) into ``$JAXCREEP_CACHE`` (default ``~/.cache/jaxcreep``), keyed by
 the sources, the jaxlib headers and the flags, and registered with
@@ -10,7 +15,7 @@ the sources, the jaxlib headers and the flags, and registered with
 ``JAXCREEP_NATIVE=0``, :func:`available` is False and :mod:`jaxcreep.disks`
 uses its XLA pair sums (the same numbers, tested to round-off) and jax-md's
 cell-list build (a uniform cutoff; with a uniform reach the native build lists
-exactly jax-md's pairs, tested).
+exactly jax-md's pairs, tested), and the scene relaxes in the XLA loop.
 """
 
 from __future__ import annotations
@@ -28,12 +33,22 @@ import jax
 import jax.numpy as jnp
 
 _HERE = Path(__file__).parent
-_SOURCES = (_HERE / "pairs.cc", _HERE / "neighbors.cc")
-_HEADERS = (_HERE / "round_even.h",)
-_FLAGS = ("-O3", "-std=c++17", "-shared", "-fPIC", "-ffp-contract=off", "-fno-math-errno")
+_SOURCES = (_HERE / "pairs.cc", _HERE / "neighbors.cc", _HERE / "shear_fire.cc")
+_HEADERS = tuple(
+    _HERE / h for h in ("round_even.h", "pair_terms.h", "cell_list.h", "list_shapes.h")
+)
+_FLAGS = (
+    "-O3",
+    "-std=c++17",
+    "-shared",
+    "-fPIC",
+    "-ffp-contract=off",
+    "-fno-math-errno",
+    "-fno-trapping-math",
+)
 _DTYPES = {("float64", "int32"): "F64I32", ("float64", "int64"): "F64I64"}
 _DTYPES |= {("float32", "int32"): "F32I32", ("float32", "int64"): "F32I64"}
-_KERNELS = ("Pairs", "Build")
+_KERNELS = ("Pairs", "Build", "ShearFire")
 
 
 @functools.cache
@@ -140,3 +155,41 @@ def build(s, box, reach, idx, need=True):
     call = jax.ffi.ffi_call(name, out, vmap_method="broadcast_all", input_output_aliases={4: 0})
     need = jnp.asarray(need).astype(jnp.int32)
     return call(s, box.astype(s.dtype), reach.astype(s.dtype), need, idx)
+
+
+def shear_fire(x, idx, ref, box_ref, reach, radii, lengths, stretch, p, status0, **attrs):
+    """One FIRE relaxation of the homogeneous scene in the compiled kernel; see ``shear_fire.cc``.
+
+    Args:
+      x: (s (N, 2), shift ()) fractional positions and Lees-Edwards shift.
+      idx, ref, box_ref: the neighbor list (2, M), its reference positions (N, 2) and box
+        (2, 2); the kernel rebuilds them in place when the rebuild test asks.
+      reach, radii: (N,) each; lengths, stretch: (2,) each (the box is
+        ``[[a_x l_x0, a_x shift], [0, a_y l_y0]]``).
+      p: (8,) sigma, V0, force_tol, stress_tol, flow_strain, dt_start, dt_max, shift0.
+      status0: int32; nonzero evaluates the start and takes no step.
+      attrs: static ``max_steps``, ``r_int``, ``cutoff``, FIRE's constants ``n_delay``,
+        ``f_inc``, ``f_dec``, ``alpha_start``, ``f_alpha`` and the status bits
+        ``nan_bit``, ``flowing_bit``, ``overflow_bit``.
+
+    Returns:
+      (s, shift, idx, ref, box_ref, info (4,) = (U, sigma_m, max|F|, finite as 0/1),
+      steps, status, builds). Under ``vmap`` one call serves the batch, its replicas
+      spread over XLA's intra-op threads. It has no derivative.
+    """
+    _loaded()
+    s, shift = x
+    dtype = s.dtype
+    name = "ShearFire" + _DTYPES[(dtype.name, idx.dtype.name)]
+    like = (s, shift, idx, ref, box_ref)
+    out = tuple(jax.ShapeDtypeStruct(a.shape, a.dtype) for a in like)
+    out += (jax.ShapeDtypeStruct((4,), dtype),)
+    out += tuple(jax.ShapeDtypeStruct((), jnp.int32) for _ in range(3))
+    aliases = {k: k for k in range(5)}
+    call = jax.ffi.ffi_call(name, out, vmap_method="broadcast_all", input_output_aliases=aliases)
+    floats = (shift, ref, box_ref, reach, radii, lengths, stretch, p)
+    shift, ref, box_ref, reach, radii, lengths, stretch, p = (
+        jnp.asarray(a).astype(dtype) for a in floats
+    )
+    status0 = jnp.asarray(status0).astype(jnp.int32)
+    return call(s, shift, idx, ref, box_ref, reach, radii, lengths, stretch, p, status0, **attrs)

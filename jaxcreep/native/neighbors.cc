@@ -15,109 +15,10 @@
 
 #include "xla/ffi/api/ffi.h"
 
-#include "round_even.h"
+#include "list_shapes.h"
+#include "cell_list.h"
 
 namespace ffi = xla::ffi;
-
-// Cells per side and the cell offsets to search on one axis: at least one reach per cell;
-// `span` cells each side, or every cell once when the window covers the axis. Two points
-// less than `window` apart (fractional) have cell indices at most ceil(window * cells) apart.
-struct Axis {
-  int64_t cells, lo, hi;
-};
-
-// Cell `c + offset` of an axis, periodic (|offset| < cells: no integer division).
-static inline int64_t wrap(int64_t c, int64_t offset, const Axis& ax) {
-  if (ax.lo == 0) return offset;  // every cell once
-  const int64_t k = c + offset;
-  return k < 0 ? k + ax.cells : (k >= ax.cells ? k - ax.cells : k);
-}
-
-static Axis axis(double side, double pair_reach, double window) {
-  int64_t cells = std::max<int64_t>(1, static_cast<int64_t>(std::floor(side / pair_reach)));
-  int64_t span = static_cast<int64_t>(std::ceil(window * cells));
-  if (2 * span + 1 >= cells) return {cells, 0, cells - 1};
-  return {cells, -span, span};
-}
-
-template <typename T>
-static int64_t cell_of(T x, int64_t cells) {
-  if (!std::isfinite(x)) return 0;
-  int64_t k = static_cast<int64_t>(std::floor(x * cells));
-  return std::min<int64_t>(std::max<int64_t>(k, 0), cells - 1);
-}
-
-template <typename T, typename I>
-static int64_t build(const T* s, const T* box, const T* reach, int64_t n, int64_t m, I* idx) {
-  const T a = box[0], b = box[1], c = box[3];
-  T reach_max = 0;
-  for (int64_t i = 0; i < n; ++i) reach_max = std::max(reach_max, reach[i]);
-  const double pair_reach = 2.0 * static_cast<double>(reach_max);
-  // |c dsy| < r bounds dsy; then |a dsx + b dsy| < r bounds dsx.
-  const double wy = std::min(pair_reach / c, 0.5);
-  const Axis ay = axis(c, pair_reach, wy);
-  const Axis ax = axis(a, pair_reach, (pair_reach + std::abs(b) * wy) / a);
-
-  std::vector<int64_t> cell(n), start(ax.cells * ay.cells + 1, 0), order(n);
-  std::vector<int64_t> cx(n), cy(n);
-  for (int64_t i = 0; i < n; ++i) {
-    cx[i] = cell_of(s[2 * i], ax.cells);
-    cy[i] = cell_of(s[2 * i + 1], ay.cells);
-    cell[i] = cy[i] * ax.cells + cx[i];
-    ++start[cell[i] + 1];
-  }
-  for (size_t k = 1; k < start.size(); ++k) start[k] += start[k - 1];
-  std::vector<int64_t> fill(start.begin(), start.end() - 1);
-  for (int64_t i = 0; i < n; ++i) order[fill[cell[i]]++] = i;
-
-  // Candidates are tested without branches (a partner is stored, then kept by advancing the
-  // count or not): the outcomes are unpredictable, and mispredictions cost more than the
-  // arithmetic of the candidates j < i that this also computes.
-  I* out_i = idx;
-  I* out_j = idx + m;
-  std::vector<int64_t> found(n);
-  int64_t count = 0;
-  for (int64_t i = 0; i < n; ++i) {
-    int64_t kept = 0;
-    // The disks of cells k0..k1 of a row are contiguous in `order`: one loop per run of cells.
-    auto scan = [&](int64_t k0, int64_t k1) {
-      for (int64_t p = start[k0]; p < start[k1 + 1]; ++p) {
-        const int64_t j = order[p];
-        T dsx = s[2 * i] - s[2 * j];
-        dsx -= round_even(dsx);
-        T dsy = s[2 * i + 1] - s[2 * j + 1];
-        dsy -= round_even(dsy);
-        const T drx = a * dsx + b * dsy, dry = c * dsy;
-        const T r = reach[i] + reach[j];
-        found[kept] = j;
-        kept += (j > i) & !(drx * drx + dry * dry >= r * r);
-      }
-    };
-    for (int64_t dy = ay.lo; dy <= ay.hi; ++dy) {
-      const int64_t row = wrap(cy[i], dy, ay) * ax.cells;
-      const int64_t x0 = cx[i] + ax.lo, x1 = cx[i] + ax.hi;
-      if (ax.lo == 0) {
-        scan(row, row + ax.cells - 1);
-      } else if (x0 < 0) {
-        scan(row + x0 + ax.cells, row + ax.cells - 1);
-        scan(row, row + x1);
-      } else if (x1 >= ax.cells) {
-        scan(row + x0, row + ax.cells - 1);
-        scan(row, row + x1 - ax.cells);
-      } else {
-        scan(row + x0, row + x1);
-      }
-    }
-    for (int64_t q = 0; q < kept; ++q, ++count) {
-      if (count < m) {
-        out_i[count] = static_cast<I>(i);
-        out_j[count] = static_cast<I>(found[q]);
-      }
-    }
-  }
-  for (int64_t k = std::min(count, m); k < m; ++k) out_i[k] = out_j[k] = static_cast<I>(n);
-  return count;
-}
 
 // A batch of B replicas (vmap_method="broadcast_all": every input has the batch axes) runs
 // one after another; a replica whose `need` is 0 keeps its list (idx is aliased to the
@@ -126,13 +27,11 @@ template <ffi::DataType F, ffi::DataType I>
 static ffi::Error BuildImpl(ffi::Buffer<F> s, ffi::Buffer<F> box, ffi::Buffer<F> reach,
                             ffi::Buffer<ffi::S32> need, ffi::Buffer<I> idx_in,
                             ffi::ResultBuffer<I> idx, ffi::ResultBuffer<ffi::S32> count) {
-  const auto sd = s.dimensions();
-  const auto id = idx->dimensions();
-  if (sd.size() < 2 || sd[sd.size() - 1] != 2 || id.size() < 2 || id[id.size() - 2] != 2) {
+  int64_t n, m;
+  if (!list_shapes(s, *idx, n, m)) {
     return ffi::Error(ffi::ErrorCode::kInvalidArgument,
                       "build: s must be (..., N, 2), idx (..., 2, M)");
   }
-  const int64_t n = sd[sd.size() - 2], m = id[id.size() - 1];
   const int64_t batch = need.element_count();
   if (s.element_count() != batch * n * 2 || idx->element_count() != batch * 2 * m) {
     return ffi::Error(ffi::ErrorCode::kInvalidArgument, "build: inconsistent batch axes");

@@ -4,15 +4,14 @@
 //
 // Inputs: s (N, 2) fractional positions, idx (2, M) pair list (empty slots hold N),
 // box (2, 2) upper-triangular, radii (N,), v0 (). Outputs: U (), dU/ds (N, 2), dU/dB (2, 2).
-// A contact is "not apart" (!(d2 >= c^2)), so a NaN reaches the energy as in the XLA code.
-// Sums run over the slots in order: a list with more empty slots gives identical results.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
 
 #include "xla/ffi/api/ffi.h"
 
-#include "round_even.h"
+#include "list_shapes.h"
+#include "pair_terms.h"
 
 namespace ffi = xla::ffi;
 
@@ -21,47 +20,12 @@ static void pairs(const T* s, const I* idx, const T* box, const T* radii, T v0, 
                   int64_t m, T* u_out, T* g_s, T* g_box) {
   const T b00 = box[0], b01 = box[1], b11 = box[3];
   // The real-space gradient accumulates in g_s, which the last loop turns into dU/ds.
-  T* gr = g_s;
-  std::fill_n(gr, 2 * n, T(0));
-  T u = 0, g00 = 0, g01 = 0, g10 = 0, g11 = 0;
-  const I* ii = idx;
-  const I* jj = idx + m;
-  for (int64_t k = 0; k < m; ++k) {
-    const int64_t i = ii[k], j = jj[k];
-    if (i >= n) continue;
-    T dsx = s[2 * i] - s[2 * j];
-    dsx -= round_even(dsx);
-    T dsy = s[2 * i + 1] - s[2 * j + 1];
-    dsy -= round_even(dsy);
-    const T drx = b00 * dsx + b01 * dsy;
-    const T dry = b11 * dsy;
-    const T d2 = drx * drx + dry * dry;
-    const T contact = radii[i] + radii[j];
-    if (d2 >= contact * contact) continue;
-    const T d = std::sqrt(d2);
-    const T overlap = d - contact;
-    const T coef = T(2) * v0 * overlap / d;
-    const T gx = coef * drx, gy = coef * dry;
-    gr[2 * i] += gx;
-    gr[2 * i + 1] += gy;
-    gr[2 * j] -= gx;
-    gr[2 * j + 1] -= gy;
-    g00 += gx * dsx;
-    g01 += gx * dsy;
-    g10 += gy * dsx;
-    g11 += gy * dsy;
-    u += overlap * overlap;
-  }
+  *u_out = pair_terms(s, idx, b00, b01, b11, radii, v0, n, m, g_s, g_box);
   for (int64_t a = 0; a < n; ++a) {
-    const T gx = gr[2 * a], gy = gr[2 * a + 1];
+    const T gx = g_s[2 * a], gy = g_s[2 * a + 1];
     g_s[2 * a] = b00 * gx;
     g_s[2 * a + 1] = b01 * gx + b11 * gy;
   }
-  *u_out = v0 * u;
-  g_box[0] = g00;
-  g_box[1] = g01;
-  g_box[2] = g10;
-  g_box[3] = g11;
 }
 
 // A batch of B replicas (vmap_method="broadcast_all": every input has the batch axes) runs
@@ -72,13 +36,11 @@ static ffi::Error PairsImpl(ffi::Buffer<F> s, ffi::Buffer<I> idx, ffi::Buffer<F>
                             ffi::Buffer<F> radii, ffi::Buffer<F> v0, ffi::Buffer<ffi::S32> live,
                             ffi::ResultBuffer<F> u,
                             ffi::ResultBuffer<F> g_s, ffi::ResultBuffer<F> g_box) {
-  const auto sd = s.dimensions();
-  const auto id = idx.dimensions();
-  if (sd.size() < 2 || sd[sd.size() - 1] != 2 || id.size() < 2 || id[id.size() - 2] != 2) {
+  int64_t n, m;
+  if (!list_shapes(s, idx, n, m)) {
     return ffi::Error(ffi::ErrorCode::kInvalidArgument,
                       "pairs: s must be (..., N, 2), idx (..., 2, M)");
   }
-  const int64_t n = sd[sd.size() - 2], m = id[id.size() - 1];
   const int64_t batch = v0.element_count();
   if (s.element_count() != batch * n * 2 || idx.element_count() != batch * 2 * m ||
       radii.element_count() != batch * n || box.element_count() != batch * 4 ||

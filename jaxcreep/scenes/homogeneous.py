@@ -7,6 +7,10 @@ wall: the downslope component of gravity is the applied shear stress sigma.
 At every stage of the schedule FIRE minimises ``H(s, shift) = U - sigma A eps``
 over the fractional positions ``s`` and the Lees-Edwards shift (unit mobility
 for both); its minima are the force-balanced states with ``sigma_m = sigma``.
+On the CPU each relaxation runs to its end in one compiled call
+(:func:`jaxcreep.native.shear_fire`, the same steps as :func:`relax.fire_relax`
+on :func:`_system`, tested); elsewhere, or with ``JAXCREEP_NATIVE=0``, in the
+XLA loop.
 
 Shapes: N disks; C cycles; n increments per half cycle.
 """
@@ -23,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax_md import partition
 
-from .. import _checks, boxes, disks, overdamped, relax, schedules
+from .. import _checks, boxes, disks, native, overdamped, relax, schedules
 from ..status import SimulationError, Status
 
 #: Largest breathing amplitude the neighbor cell list is always allocated for.
@@ -179,6 +183,13 @@ class CycleRecord(NamedTuple):
     shift: jax.Array
 
 
+def _converged(info: Info, params: Params):
+    """The relaxation's end: max|F| below force_tol and sigma_m within stress_tol of sigma."""
+    return (info.max_force < params.force_tol) & (
+        jnp.abs(info.sigma_m - params.sigma) < params.stress_tol
+    )
+
+
 def _system(packing: Packing, params: Params, scale, shift0, config: HomogeneousConfig):
     """The scene's :class:`relax.System` at breathing scale ``scale`` (1 + Delta(t)).
 
@@ -211,9 +222,7 @@ def _system(packing: Packing, params: Params, scale, shift0, config: Homogeneous
         return disks.refresh(x[0], aux, box_of(x), config.interaction_range, config.cutoff)
 
     def converged(info):
-        return (info.max_force < params.force_tol) & (
-            jnp.abs(info.sigma_m - params.sigma) < params.stress_tol
-        )
+        return _converged(info, params)
 
     def failure(x, x_start, info, aux):
         flowing = jnp.abs(x[1] - shift0) > params.flow_strain * lengths[1]
@@ -247,14 +256,61 @@ def relax_at(
     Returns:
       (state, nb, info, steps, status) with the shift remapped.
     """
-    system = _system(packing, params, scale, state.shift, config)
-    fire = relax.fire_params(params.dt_max, params.v0)
-    out = relax.fire_relax(system, (state.s, state.shift), nb, fire, config.max_steps, status0)
+    x = (state.s, state.shift)
+    if disks.native_lists(nb.nbrs):
+        out, _ = _relax_native(x, nb, packing, params, scale, config, status0)
+    else:
+        system = _system(packing, params, scale, state.shift, config)
+        fire = relax.fire_params(params.dt_max, params.v0)
+        out = relax.fire_relax(system, x, nb, fire, config.max_steps, status0)
     (s, shift), nb, wraps = _finish(packing)(out.x, out.aux, state.wraps)
     return ShearState(s, shift, wraps), nb, out.info, out.steps, out.status
 
 
 relax_jit = jax.jit(relax_at, static_argnames=("config",))
+
+
+def _relax_native(x, nb: Neighbors, packing: Packing, params: Params, scale, config, status0):
+    """:func:`relax.fire_relax` on :func:`_system` from ``x = (s, shift)``, in the compiled
+    kernel (:func:`jaxcreep.native.shear_fire`): the same steps, one call to the end.
+
+    Returns:
+      (:class:`relax.Relaxed` with ``x = (s, shift)``, the number of list builds).
+    """
+    s, shift = x
+    fire = relax.fire_params(params.dt_max, params.v0)
+    p = (params.sigma, params.v0, params.force_tol, params.stress_tol, params.flow_strain)
+    p = jnp.stack([jnp.asarray(a, s.dtype) for a in (*p, fire.dt_start, fire.dt_max, shift)])
+    status0 = jnp.asarray(status0, jnp.int32) | disks.neighbor_status(nb.nbrs)
+    s, shift, idx, ref, box_ref, info, steps, status, builds = native.shear_fire(
+        x,
+        nb.nbrs.idx,
+        nb.nbrs.reference_position,
+        nb.box_ref,
+        nb.reach,
+        packing.radii,
+        packing.lengths,
+        boxes.deformation(scale, config.direction),
+        p,
+        status0,
+        max_steps=np.int64(config.max_steps),
+        r_int=np.float64(config.interaction_range),
+        cutoff=np.float64(config.cutoff),
+        nan_bit=np.int32(Status.NAN.value),
+        flowing_bit=np.int32(Status.FLOWING.value),
+        overflow_bit=np.int32(Status.NEIGHBOR_OVERFLOW.value),
+        **{
+            k: np.float64(v) if isinstance(v, float) else np.int64(v)
+            for k, v in relax.FIRE_CONSTANTS.items()
+        },
+    )
+    overflow = (status & Status.NEIGHBOR_OVERFLOW.value) != 0
+    nb = Neighbors(disks.with_pairs(nb.nbrs, idx, ref, overflow), box_ref, nb.reach)
+    info = Info(info[0], info[1], info[2], info[3] > 0)
+    out = relax.Relaxed(
+        (s, shift), nb, info, steps, relax.final_status(status, _converged(info, params))
+    )
+    return out, builds
 
 
 def _finish(packing: Packing):
@@ -296,17 +352,21 @@ def _cycle(carry, index, packing: Packing, params: Params, config: HomogeneousCo
         return _system(packing, params, scale, x_start[1], config)
 
     skip = jnp.where(index < active, 0, relax.SKIP).astype(jnp.int32)
-    out = relax.fire_stages(
-        system_at,
-        _finish(packing),
-        (state.s, state.shift),
-        nb,
-        state.wraps,
-        scales,
-        relax.fire_params(params.dt_max, params.v0),
-        config.max_steps,
-        status | skip,
-    )
+    x0 = (state.s, state.shift)
+    if disks.native_lists(nb.nbrs):
+
+        def relax_one(scale, x, nb, status):
+            return _relax_native(x, nb, packing, params, scale, config, status)[0]
+
+        out = relax.relax_stages(
+            relax_one, _finish(packing), x0, nb, state.wraps, scales, status | skip
+        )
+    else:
+        fire = relax.fire_params(params.dt_max, params.v0)
+        finish = _finish(packing)
+        out = relax.fire_stages(
+            system_at, finish, x0, nb, state.wraps, scales, fire, config.max_steps, status | skip
+        )
     new_status = out.status & ~relax.SKIP
     state = ShearState(out.x[0], out.x[1], out.extra)
     record = _record(state, packing, out.info, status, new_status, out.steps, out.failed_stage)
