@@ -61,16 +61,21 @@ static int64_t build(const T* s, const T* box, const T* reach, int64_t n, int64_
 
   // Candidates are tested without branches (a partner is stored, then kept by advancing the
   // count or not): the outcomes are unpredictable, and mispredictions cost more than the
-  // arithmetic of the candidates j < i that this also computes.
+  // arithmetic. When both axes have a window narrower than the box (any box but a small one),
+  // each pair is met once, from the disk whose cell comes first in a half window (the
+  // disks after it in its own cell, the cells to its right, the rows above), the disks taken
+  // in cell order; otherwise every disk scans the whole window and keeps the partners j > i.
+  const bool half = ax.lo != 0 && ay.lo != 0;
   I* out_i = idx;
   I* out_j = idx + m;
   std::vector<int64_t> found(n);
   int64_t count = 0;
-  for (int64_t i = 0; i < n; ++i) {
+  for (int64_t pi = 0; pi < n; ++pi) {
+    const int64_t i = half ? order[pi] : pi;
     int64_t kept = 0;
-    // The disks of cells k0..k1 of a row are contiguous in `order`: one loop per run of cells.
-    auto scan = [&](int64_t k0, int64_t k1) {
-      for (int64_t p = start[k0]; p < start[k1 + 1]; ++p) {
+    // The disks at positions p0..p1 - 1 of `order`.
+    auto scan = [&](int64_t p0, int64_t p1) {
+      for (int64_t p = p0; p < p1; ++p) {
         const int64_t j = order[p];
         T dsx = s[2 * i] - s[2 * j];
         dsx -= round_even(dsx);
@@ -79,28 +84,43 @@ static int64_t build(const T* s, const T* box, const T* reach, int64_t n, int64_
         const T drx = a * dsx + b * dsy, dry = c * dsy;
         const T r = reach[i] + reach[j];
         found[kept] = j;
-        kept += (j > i) & !(drx * drx + dry * dry >= r * r);
+        kept += (half | (j > i)) & !(drx * drx + dry * dry >= r * r);
       }
     };
-    for (int64_t dy = ay.lo; dy <= ay.hi; ++dy) {
-      const int64_t row = wrap(cy[i], dy, ay) * ax.cells;
-      const int64_t x0 = cx[i] + ax.lo, x1 = cx[i] + ax.hi;
-      if (ax.lo == 0) {
-        scan(row, row + ax.cells - 1);
-      } else if (x0 < 0) {
-        scan(row + x0 + ax.cells, row + ax.cells - 1);
-        scan(row, row + x1);
-      } else if (x1 >= ax.cells) {
-        scan(row + x0, row + ax.cells - 1);
-        scan(row, row + x1 - ax.cells);
+    // Cells x0..x1 (fewer than a row, periodic) of a row: the disks of contiguous cells are
+    // contiguous in `order`, so one loop per run of cells.
+    auto cells = [&](int64_t row, int64_t x0, int64_t x1) {
+      if (x1 < x0) return;
+      const int64_t k = x0 < 0 ? x0 + ax.cells : (x0 >= ax.cells ? x0 - ax.cells : x0);
+      const int64_t end = k + x1 - x0 + 1;
+      if (end <= ax.cells) {
+        scan(start[row + k], start[row + end]);
       } else {
-        scan(row + x0, row + x1);
+        scan(start[row + k], start[row + ax.cells]);
+        scan(start[row], start[row + end - ax.cells]);
+      }
+    };
+    if (half) {
+      const int64_t row = cy[i] * ax.cells;
+      scan(pi + 1, start[cell[i] + 1]);
+      cells(row, cx[i] + 1, cx[i] + ax.hi);
+      for (int64_t dy = 1; dy <= ay.hi; ++dy) {
+        cells(wrap(cy[i], dy, ay) * ax.cells, cx[i] + ax.lo, cx[i] + ax.hi);
+      }
+    } else {
+      for (int64_t dy = ay.lo; dy <= ay.hi; ++dy) {
+        const int64_t row = wrap(cy[i], dy, ay) * ax.cells;
+        if (ax.lo == 0) {
+          cells(row, 0, ax.cells - 1);
+        } else {
+          cells(row, cx[i] + ax.lo, cx[i] + ax.hi);
+        }
       }
     }
     for (int64_t q = 0; q < kept; ++q, ++count) {
       if (count < m) {
-        out_i[count] = static_cast<I>(i);
-        out_j[count] = static_cast<I>(found[q]);
+        out_i[count] = static_cast<I>(std::min(i, found[q]));
+        out_j[count] = static_cast<I>(std::max(i, found[q]));
       }
     }
   }

@@ -5,9 +5,11 @@
 // reach (N,) per-disk reach. Outputs: idx (2, M) with the pairs i < j whose minimum-image
 // distance |B wrap(s_i - s_j)| (wrap: round each component, as the pair kernel) is below
 // reach_i + reach_j, empty slots holding N; count () the number of such pairs (> M means
-// the list overflowed and holds the first M). Pairs are written in order of i, then of the
-// cells around i, then of j: the same list whatever M. A pair with a non-finite distance is
-// written (a NaN position reaches the energy, where the solver detects it).
+// the list overflowed and holds the first M). Pairs are written as (min, max) in the order the
+// disks are met (cell by cell, or by index in a box too small for a half window; see
+// cell_list.h), then of the cells around each, then of the disks in a cell: the same list
+// whatever M. A pair with a non-finite distance is written (a NaN position reaches the
+// energy, where the solver detects it).
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
