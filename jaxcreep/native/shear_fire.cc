@@ -14,6 +14,7 @@
 // Attributes: max_steps, r_int, cutoff, FIRE's constants, and the status bits to set.
 // The replicas of a batch are spread over XLA's intra-op thread pool (each one's result
 // does not depend on the thread that ran it).
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <condition_variable>
@@ -51,12 +52,6 @@ struct Replica {
   int32_t *steps, *status, *builds;
 };
 
-// Loop-carried maxima as MAXSD (std::max compiles to a compare and a branch here).
-template <typename T>
-static inline T larger(T a, T b) {
-  return b > a ? b : a;
-}
-
 // x - floor(x), the same number (+0 for -0 too), without floor's library call for the usual
 // -1 <= x < 2.
 template <typename T>
@@ -93,11 +88,10 @@ static void relax(const Replica<T, I>& r, int64_t n, int64_t m, const Constants&
     const T e = std::sqrt(p00 * p00 + p01 * p01 + p11 * p11);
     return ((T(1) - e) * T(k.cutoff) - T(k.r_int)) / T(2);
   };
-  // The test itself is a pass over the disks, run only when `reach`, a bound on the largest
+  // The test itself is a pass over the disks, run only when `u_bound`, a bound on the largest
   // |u| kept up step by step, says that a disk may be that far: so the decisions are the
-  // test's at every step. Returns whether the list was rebuilt; `reach` becomes the exact
-  // largest |u| (0 after a build).
-  T reach = 0;
+  // test's at every step. After the test `u_bound` is the exact largest |u| (0 after a build).
+  T u_bound = 0;
   // An ulp of a fractional coordinate in real units: a + |b| + c <= 3 (a + c) in any box here.
   const T eps = std::numeric_limits<T>::epsilon(), slack = T(32) * eps * (a + c);
   auto refresh = [&](T b) {
@@ -110,10 +104,10 @@ static void relax(const Replica<T, I>& r, int64_t n, int64_t m, const Constants&
       T dsy = s[q + 1] - r.ref[q + 1];
       dsy -= round_even(dsy);
       const T ux = a * dsx + b * dsy, uy = c * dsy;
-      u2 = larger(u2, ux * ux + uy * uy);
+      u2 = std::max(u2, ux * ux + uy * uy);
     }
     far |= std::sqrt(u2) >= limit;
-    reach = std::sqrt(u2);
+    u_bound = std::sqrt(u2);
     if (!far) return;
     const T box[4] = {a, b, T(0), c};
     const int64_t count = build(s, box, r.reach, n, m, r.idx);
@@ -121,7 +115,7 @@ static void relax(const Replica<T, I>& r, int64_t n, int64_t m, const Constants&
     used = std::min(count, m);
     std::memcpy(r.ref, s, sizeof(T) * 2 * n);
     std::memcpy(r.box_ref, box, sizeof(box));
-    reach = 0;
+    u_bound = 0;
     ++builds;
   };
   // The steps need the forces and the stress, not the energy: that is summed once, at the end.
@@ -138,7 +132,7 @@ static void relax(const Replica<T, I>& r, int64_t n, int64_t m, const Constants&
       f[q] = fx;
       f[q + 1] = fy;
       finite &= std::isfinite(fx) & std::isfinite(fy);
-      f2 = larger(f2, fx * fx + fy * fy);
+      f2 = std::max(f2, fx * fx + fy * fy);
       fvx += fx * v[q];
       fvy += fy * v[q + 1];
       ffx += fx * fx;
@@ -211,7 +205,7 @@ static void relax(const Replica<T, I>& r, int64_t n, int64_t m, const Constants&
       v[q] = vx;
       v[q + 1] = vy;
       const T ex = (up ? T(0) : back[q]) + dt * vx, ey = (up ? T(0) : back[q + 1]) + dt * vy;
-      dx2 = larger(dx2, ex * ex + ey * ey);
+      dx2 = std::max(dx2, ex * ex + ey * ey);
       s[q] = wrap_unit(s[q] + (i00 * ex + i01 * ey));
       s[q + 1] = wrap_unit(s[q + 1] + i11 * ey);
     }
@@ -219,8 +213,8 @@ static void relax(const Replica<T, I>& r, int64_t n, int64_t m, const Constants&
     // [0, 0]] maps the old displacements and the step into the new box; the margin covers
     // the rounding of the positions (an ulp of a fractional coordinate, times the box).
     const T d = std::abs(ax * d_shift) / c;
-    reach = (T(1) + d) * (reach + std::sqrt(dx2)) * (T(1) + T(8) * eps) + slack;
-    if (reach >= room(ax * shift)) refresh(ax * shift);
+    u_bound = (T(1) + d) * (u_bound + std::sqrt(dx2)) * (T(1) + T(8) * eps) + slack;
+    if (u_bound >= room(ax * shift)) refresh(ax * shift);
     forces(dt_if_up());
     ++steps;
   }
