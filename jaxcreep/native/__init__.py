@@ -31,6 +31,7 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 _HERE = Path(__file__).parent
 _SOURCES = (_HERE / "pairs.cc", _HERE / "neighbors.cc", _HERE / "shear_fire.cc")
@@ -168,9 +169,9 @@ def shear_fire(x, idx, ref, box_ref, reach, radii, lengths, stretch, p, status0,
         ``[[a_x l_x0, a_x shift], [0, a_y l_y0]]``).
       p: (8,) sigma, V0, force_tol, stress_tol, flow_strain, dt_start, dt_max, shift0.
       status0: int32; nonzero evaluates the start and takes no step.
-      attrs: static ``max_steps``, ``r_int``, ``cutoff``, FIRE's constants ``n_delay``,
-        ``f_inc``, ``f_dec``, ``alpha_start``, ``f_alpha`` and the status bits
-        ``nan_bit``, ``flowing_bit``, ``overflow_bit``.
+      attrs: static Python numbers: ``max_steps``, ``r_int``, ``cutoff``, FIRE's constants
+        ``n_delay``, ``f_inc``, ``f_dec``, ``alpha_start``, ``f_alpha`` and the status bits
+        ``nan_bit``, ``flowing_bit``, ``overflow_bit`` (ints as int64, the rest float64).
 
     Returns:
       (s, shift, idx, ref, box_ref, info (4,) = (U, sigma_m, max|F|, finite as 0/1),
@@ -192,4 +193,5 @@ def shear_fire(x, idx, ref, box_ref, reach, radii, lengths, stretch, p, status0,
         jnp.asarray(a).astype(dtype) for a in floats
     )
     status0 = jnp.asarray(status0).astype(jnp.int32)
+    attrs = {k: np.int64(v) if isinstance(v, int) else np.float64(v) for k, v in attrs.items()}
     return call(s, shift, idx, ref, box_ref, reach, radii, lengths, stretch, p, status0, **attrs)

@@ -36,7 +36,7 @@ namespace ffi = xla::ffi;
 struct Constants {
   int64_t max_steps, n_delay;
   double r_int, cutoff, f_inc, f_dec, alpha_start, f_alpha;
-  int32_t nan_bit, flowing_bit, overflow_bit;
+  int64_t nan_bit, flowing_bit, overflow_bit;
 };
 
 template <typename T, typename I>
@@ -146,8 +146,8 @@ static void relax(const Replica<T, I>& r, int64_t n, int64_t m, const Constants&
     ff = ffx + ffy;
     vv = vvx + vvy;
     const bool flowing = std::abs(shift - shift0) > flow_strain * ly;
-    status |= finite ? (flowing ? k.flowing_bit : 0) : k.nan_bit;
-    status |= overflow ? k.overflow_bit : 0;
+    status |= static_cast<int32_t>(finite ? (flowing ? k.flowing_bit : 0) : k.nan_bit);
+    status |= static_cast<int32_t>(overflow ? k.overflow_bit : 0);
   };
   auto converged = [&]() {
     return max_force < force_tol && std::abs(sigma_m - sigma) < stress_tol;
@@ -272,7 +272,7 @@ static ffi::Error ShearFireImpl(
     ffi::ResultBuffer<F> info, ffi::ResultBuffer<ffi::S32> steps,
     ffi::ResultBuffer<ffi::S32> status, ffi::ResultBuffer<ffi::S32> builds, int64_t max_steps,
     double r_int, double cutoff, int64_t n_delay, double f_inc, double f_dec, double alpha_start,
-    double f_alpha, int32_t nan_bit, int32_t flowing_bit, int32_t overflow_bit) {
+    double f_alpha, int64_t nan_bit, int64_t flowing_bit, int64_t overflow_bit) {
   using T = ffi::NativeType<F>;
   using J = ffi::NativeType<I>;
   int64_t n, m;
@@ -342,9 +342,9 @@ static ffi::Error ShearFireImpl(
                                     .Attr<double>("f_dec") \
                                     .Attr<double>("alpha_start") \
                                     .Attr<double>("f_alpha") \
-                                    .Attr<int32_t>("nan_bit") \
-                                    .Attr<int32_t>("flowing_bit") \
-                                    .Attr<int32_t>("overflow_bit"));
+                                    .Attr<int64_t>("nan_bit") \
+                                    .Attr<int64_t>("flowing_bit") \
+                                    .Attr<int64_t>("overflow_bit"));
 
 JAXCREEP_SHEAR_FIRE(ShearFireF64I32, ffi::F64, ffi::S32)
 JAXCREEP_SHEAR_FIRE(ShearFireF64I64, ffi::F64, ffi::S64)

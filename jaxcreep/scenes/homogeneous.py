@@ -293,16 +293,13 @@ def _relax_native(x, nb: Neighbors, packing: Packing, params: Params, scale, con
         boxes.deformation(scale, config.direction),
         p,
         status0,
-        max_steps=np.int64(config.max_steps),
-        r_int=np.float64(config.interaction_range),
-        cutoff=np.float64(config.cutoff),
-        nan_bit=np.int32(Status.NAN.value),
-        flowing_bit=np.int32(Status.FLOWING.value),
-        overflow_bit=np.int32(Status.NEIGHBOR_OVERFLOW.value),
-        **{
-            k: np.float64(v) if isinstance(v, float) else np.int64(v)
-            for k, v in relax.FIRE_CONSTANTS.items()
-        },
+        max_steps=config.max_steps,
+        r_int=float(config.interaction_range),
+        cutoff=float(config.cutoff),
+        nan_bit=Status.NAN.value,
+        flowing_bit=Status.FLOWING.value,
+        overflow_bit=Status.NEIGHBOR_OVERFLOW.value,
+        **relax.FIRE_CONSTANTS,
     )
     overflow = (status & Status.NEIGHBOR_OVERFLOW.value) != 0
     nb = Neighbors(disks.with_pairs(nb.nbrs, idx, ref, overflow), box_ref, nb.reach)
