@@ -344,23 +344,20 @@ def _record(state, packing, info, status_in, status, steps, failed_at) -> CycleR
 def _cycle(carry, index, packing: Packing, params: Params, config: HomogeneousConfig, active):
     state, nb, status = carry
     scales = schedules.breathing_scales(params.delta, config.increments)
-
-    def system_at(scale, x_start):
-        return _system(packing, params, scale, x_start[1], config)
-
     skip = jnp.where(index < active, 0, relax.SKIP).astype(jnp.int32)
-    x0 = (state.s, state.shift)
+    x0, finish = (state.s, state.shift), _finish(packing)
     if disks.native_lists(nb.nbrs):
 
         def relax_one(scale, x, nb, status):
             return _relax_native(x, nb, packing, params, scale, config, status)[0]
 
-        out = relax.relax_stages(
-            relax_one, _finish(packing), x0, nb, state.wraps, scales, status | skip
-        )
+        out = relax.relax_stages(relax_one, finish, x0, nb, state.wraps, scales, status | skip)
     else:
+
+        def system_at(scale, x_start):
+            return _system(packing, params, scale, x_start[1], config)
+
         fire = relax.fire_params(params.dt_max, params.v0)
-        finish = _finish(packing)
         out = relax.fire_stages(
             system_at, finish, x0, nb, state.wraps, scales, fire, config.max_steps, status | skip
         )
