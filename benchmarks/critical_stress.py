@@ -26,8 +26,9 @@ def main():
     values = []
     for seed in a.seeds:
         t0 = time.perf_counter()
-        packing, state, nb, config = hom.prepare(seed, a.n, hom.HomogeneousConfig(n=a.n))
-        res = hom.critical_stress(packing, state, config, nb, a.sigma_start, a.sigma_step)
+        scene = hom.Homogeneous(n=a.n)
+        packing, state, nb, _ = scene.prepare(seed)
+        res = hom.critical_stress(scene, packing, state, nb, a.sigma_start, a.sigma_step)
         values.append(res.sigma_c)
         print(
             f"N={a.n} l={float(packing.lengths[0]):.1f} seed={seed}: sigma_c = {res.sigma_c:.5f} "

@@ -56,7 +56,7 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxcreep import boxes, overdamped  # noqa: E402
+from jaxcreep import boxes, overdamped, protocol  # noqa: E402
 from jaxcreep.scenes import homogeneous as hom  # noqa: E402
 from jaxcreep.scenes import layered as lay  # noqa: E402
 
@@ -150,8 +150,9 @@ _PREPARED = {}
 def _prepared(seed):
     """Stress-free packing of one seed, relaxed to 1e-10 (shared by every setting)."""
     if seed not in _PREPARED:
-        tight = hom.make_params(force_tol=REF_TOL, stress_tol=REF_TOL)
-        _PREPARED[seed] = hom.prepare(seed, N, hom.HomogeneousConfig(n=N), params=tight)[:3]
+        scene = hom.Homogeneous(n=N)
+        tight = scene.make_params(force_tol=REF_TOL, stress_tol=REF_TOL)
+        _PREPARED[seed] = scene.prepare(seed, tight)[:3]
     return _PREPARED[seed]
 
 
@@ -160,30 +161,33 @@ def _homogeneous_work(increments=20, tol=1e-8, dtype=jnp.float64, dynamics=None)
     of each seed, seconds, compile seconds."""
 
     def work():
-        config = hom.HomogeneousConfig(n=N, increments=increments)
+        scene = hom.Homogeneous(n=N, increments=increments)
         samples, first, seconds, compile_s = [], [], 0.0, 0.0
         for seed in SEEDS:
             packing, state, nb = _prepared(seed)
             if dtype != jnp.float64:
                 packing, state = _cast(packing, dtype), _cast(state, dtype)
                 nb = _cast(nb, dtype)
-            params = hom.make_params(dtype, sigma=SIGMA, delta=DELTA, force_tol=tol, stress_tol=tol)
+            params = scene.make_params(
+                dtype, sigma=SIGMA, delta=DELTA, force_tol=tol, stress_tol=tol
+            )
             if dynamics is None:
-                args = (packing, params, config, CYCLES)
-                run = hom.run_cycles
+                args = (packing, params, CYCLES)
+                run = protocol.run_cycles
             else:
-                args = (packing, params, dynamics, config, CYCLES)
-                run = hom.run_overdamped
+                args = (packing, params, dynamics, CYCLES)
+                run = protocol.run_overdamped
             t0 = time.perf_counter()
-            run(state, nb, *args, active=0)[3].strain.block_until_ready()  # compile only
+            run(scene, state, nb, *args, active=0)[3].strain.block_until_ready()  # compile only
             compile_s += time.perf_counter() - t0
             t0 = time.perf_counter()
-            st, nb_s, info, steps, status = hom.relax_state(state, packing, config, params, nb)
+            st, nb_s, info, steps, status = protocol.relax_state(scene, state, packing, params, nb)
             if status:
                 raise RuntimeError(f"seed {seed}: relaxation at sigma failed ({status})")
             if dynamics is not None:
-                overdamped.check_time_step(dynamics.dt, hom.euler_bound(st, nb_s, packing, params))
-            _, _, status, rec = run(st, nb_s, *args)
+                bound = scene.euler_bound(st, nb_s, packing, params)
+                overdamped.check_time_step(dynamics.dt, bound)
+            _, _, status, rec = run(scene, st, nb_s, *args)
             strain = np.asarray(rec.strain)
             seconds += time.perf_counter() - t0
             if int(status):
@@ -243,13 +247,12 @@ def part_overdamped(table):
 def _critical_work(step=0.0005, tol=1e-8):
     def work():
         values, seconds = [], 0.0
-        params = hom.make_params(force_tol=tol, stress_tol=tol)
+        scene = hom.Homogeneous(n=N)
+        params = scene.make_params(force_tol=tol, stress_tol=tol)
         for seed in SEEDS:
             packing, state, nb = _prepared(seed)
             t0 = time.perf_counter()
-            res = hom.critical_stress(
-                packing, state, hom.HomogeneousConfig(n=N), nb, 0.02, step, params
-            )
+            res = hom.critical_stress(scene, packing, state, nb, 0.02, step, params)
             seconds += time.perf_counter() - t0
             values.append(res.sigma_c)
         return values, values, seconds, 0.0
@@ -272,27 +275,28 @@ L_N, L_LX, L_SEEDS, L_CYCLES, L_TRANSIENT = 120, 14.0, tuple(range(6)), 8, 0
 
 def _layered_work(increments=20, tol=1e-8, dynamics=None):
     def work():
-        config = lay.LayeredConfig(n=L_N, increments=increments)
-        params = lay.make_params(gx=0.0008, delta0=0.1, y0=35.0, force_tol=tol)
+        scene = lay.Layered(n=L_N, increments=increments)
+        params = scene.make_params(gx=0.0008, delta0=0.1, y0=35.0, force_tol=tol)
         samples, first, seconds, compile_s = [], [], 0.0, 0.0
         for seed in L_SEEDS:
             tight = params._replace(force_tol=jnp.asarray(REF_TOL))
-            packing, state, nb, _ = lay.deposit(seed, L_N, L_LX, 10.0, config, tight)
-            state, nb, _, _, status, _ = lay.tilt(state, packing, config, tight, nb)
-            if status:
+            packing, state, nb, _ = scene.prepare(seed, tight, lay.Setup(lx=L_LX, yb=10.0))
+            loaded, _ = protocol.load(scene, state, nb, packing, tight)
+            state, nb = loaded.x, loaded.aux
+            if int(loaded.status):
                 raise RuntimeError(f"seed {seed}: the slope flowed while tilting")
             if dynamics is None:
-                run, args = lay.run_cycles, (packing, params, config, L_CYCLES)
+                run, args = protocol.run_cycles, (packing, params, L_CYCLES)
             else:
-                run, args = lay.run_overdamped, (packing, params, dynamics, config, L_CYCLES)
+                run, args = protocol.run_overdamped, (packing, params, dynamics, L_CYCLES)
             t0 = time.perf_counter()
-            run(state, nb, *args, active=0)[3].x.block_until_ready()
+            run(scene, state, nb, *args, active=0)[3].x.block_until_ready()
             compile_s += time.perf_counter() - t0
             t0 = time.perf_counter()
             if dynamics is not None:
-                bound = lay.euler_bound(state, nb, packing, params, config)
+                bound = scene.euler_bound(state, nb, packing, params)
                 overdamped.check_time_step(dynamics.dt, bound)
-            _, _, status, rec = run(state, nb, *args)
+            _, _, status, rec = run(scene, state, nb, *args)
             x = np.asarray(rec.x)
             seconds += time.perf_counter() - t0
             if int(status):
@@ -375,10 +379,14 @@ def plot(out):
                 floor = 2 * np.median([float(r["error_se"]) for g in groups.values() for r in g])
                 ax.axhspan(min(ax.get_ylim()[0], floor / 10), floor, color="0.9", zorder=0)
                 ax.text(
-                    0.02, 0.02, f"not resolved: below 2 s.e. = {floor:.2g}\n"
+                    0.02,
+                    0.02,
+                    f"not resolved: below 2 s.e. = {floor:.2g}\n"
                     f"reference: {ref['mean']} +- {ref['se']}, {float(ref['seconds']):.0f} s",
-                    transform=ax.transAxes, fontsize=7, color="0.3",
-                )  # fmt: skip
+                    transform=ax.transAxes,
+                    fontsize=7,
+                    color="0.3",
+                )
             ax.set(xscale="log", yscale="log", xlabel="wall seconds (after compile)")
             ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
             ax.set_ylabel("|mean - reference|" if row == 0 else seed_label[main], fontsize=8)

@@ -37,8 +37,9 @@ def main():
     out.mkdir(exist_ok=True)
     if not a.skip_rest_angle:
         t0 = time.perf_counter()
-        packing, state, nb, config = lay.deposit(0, 2000, 125.0, 10.0)
-        ra = lay.rest_angle(packing, state, config, nb, 0.01, 0.005)
+        scene = lay.Layered(n=2000)
+        packing, state, nb, _ = scene.prepare(0, setup=lay.Setup(lx=125.0, yb=10.0))
+        ra = lay.rest_angle(scene, packing, state, nb, 0.01, 0.005)
         print(
             f"rest angle N=2000 lx=125: gx_over_gy = {ra.gx_over_gy:.4f} "
             f"(theta = {np.degrees(np.arctan(ra.gx_over_gy)):.2f} deg; paper ~0.09, 5 deg) "
@@ -61,22 +62,21 @@ def main():
         path = out / f"layered_gx{gx:g}_y0{y0:g}.h5"
         t0 = time.perf_counter()
         try:
-            res = runner.layered(
+            res = runner.run(
+                lay.Layered(n=500),
                 path,
-                n=500,
-                lx=31.25,
                 gx=gx,
                 delta0=0.1,
                 y0=y0,
-                yb=10.0,
                 cycles=a.cycles,
                 transient=a.transient,
+                setup=lay.Setup(lx=31.25, yb=10.0),
                 progress=False,
             )
         except SimulationError as e:
             print(f"{gx:>8g} {y0:>5g}  failed: {e} ({time.perf_counter() - t0:.0f} s)", flush=True)
             continue
-        y, du, err = res["profile"]
+        y, du, err = (res["summary"][k] for k in ("y", "du", "du_err"))
         top = np.argmax(y)
         deep = du[y < y0].mean()
         print(

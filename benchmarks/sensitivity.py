@@ -50,7 +50,7 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
-from jaxcreep import sensitivity  # noqa: E402
+from jaxcreep import protocol, sensitivity  # noqa: E402
 from jaxcreep.scenes import homogeneous as hom  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
@@ -60,13 +60,13 @@ CYCLES, TRANSIENT, SEEDS = 6, 2, 24
 WIDTH = (0.0005, 0.015)  # smoothing widths in sigma and Delta
 
 
-def _rates(n, config, directory, seed_offset=0):
+def _rates(scene, directory, seed_offset=0):
     return sensitivity.homogeneous_rates(
-        directory, n, CYCLES, TRANSIENT, {}, seed_offset=seed_offset, config=config, progress=False
+        directory, scene, CYCLES, TRANSIENT, {}, seed_offset=seed_offset, progress=False
     )
 
 
-def _finite_difference(n, config, sigma, delta, h=(0.0005, 0.02)):
+def _finite_difference(scene, sigma, delta, h=(0.0005, 0.02)):
     """Central difference of the ensemble mean over independent seeds (each seed on both
     sides), with its s.e. over seeds; seeds where a side flowed are left out (counted)."""
     seeds = np.arange(SEEDS) + 1000
@@ -77,7 +77,7 @@ def _finite_difference(n, config, sigma, delta, h=(0.0005, 0.02)):
         (sigma, delta - h[1]),
     ]
     points = np.repeat(np.array(sides), SEEDS, axis=0)
-    v = _rates(n, config, RESULTS / "sweeps")(points, np.tile(seeds, 4)).reshape(4, SEEDS)
+    v = _rates(scene, RESULTS / "sweeps")(points, np.tile(seeds, 4)).reshape(4, SEEDS)
     d, e, flowed = [], [], 0
     for k, step in enumerate(h):
         per_seed = (v[2 * k] - v[2 * k + 1]) / (2 * step)
@@ -90,22 +90,22 @@ def _finite_difference(n, config, sigma, delta, h=(0.0005, 0.02)):
     return d, e
 
 
-def _per_seed(n, config, sigma, delta, estimator, seeds=range(4)):
+def _per_seed(scene, sigma, delta, estimator, seeds=range(4)):
     values = []
     for seed in seeds:
-        packing, state, nb, _ = hom.prepare(seed, n, config)
-        params = hom.make_params(sigma=sigma, delta=delta, force_tol=1e-10, stress_tol=1e-10)
-        state, nb, *_, status = hom.relax_state(state, packing, config, params, nb)
+        params = scene.make_params(sigma=sigma, delta=delta, force_tol=1e-10, stress_tol=1e-10)
+        packing, state, nb, _ = scene.prepare(seed, params)
+        state, nb, *_, status = protocol.relax_state(scene, state, packing, params, nb)
         if status:
             raise RuntimeError(f"seed {seed}: relaxation at sigma = {sigma} failed ({status})")
         if estimator == "pathwise":
-            values.append(sensitivity.pathwise(state, nb, packing, params, config, 2, 2000).value)
+            values.append(sensitivity.pathwise(scene, state, nb, packing, params, 2, 2000).value)
         else:
-            start = sensitivity.implicit(state, nb, packing, params, config).value
-            end, nb_end, status, _ = hom.run_cycles(state, nb, packing, params, config, CYCLES)
+            start = sensitivity.implicit(scene, state, nb, packing, params).value
+            end, nb_end, status, _ = protocol.run_cycles(scene, state, nb, packing, params, CYCLES)
             if int(status):
                 raise RuntimeError(f"seed {seed}: cycles failed ({int(status)})")
-            end = sensitivity.implicit(end, nb_end, packing, params, config).value
+            end = sensitivity.implicit(scene, end, nb_end, packing, params).value
             values.append((end - start) / CYCLES)
     v = np.array(values)
     return v.mean(axis=0), v.std(axis=0, ddof=1) / np.sqrt(len(v))
@@ -117,21 +117,21 @@ def bias(a):
     if BIAS.exists():
         with BIAS.open() as f:
             done = {(float(r["sigma"]), r["estimator"]) for r in csv.DictReader(f)}
-    config = hom.HomogeneousConfig(n=a.n)
+    scene = hom.Homogeneous(n=a.n)
     for sigma in a.sigmas:
         for name in ("fd", "smoothed", "pathwise", "implicit"):
             if (sigma, name) in done:
                 continue
             t0 = time.perf_counter()
             if name == "fd":
-                d, e = _finite_difference(a.n, config, sigma, a.delta)
+                d, e = _finite_difference(scene, sigma, a.delta)
             elif name == "smoothed":
                 g = sensitivity.smoothed(
-                    _rates(a.n, config, RESULTS / "sweeps"), [sigma, a.delta], WIDTH, SEEDS
+                    _rates(scene, RESULTS / "sweeps"), [sigma, a.delta], WIDTH, SEEDS
                 )
                 d, e = g.value, g.se
             else:
-                d, e = _per_seed(a.n, config, sigma, a.delta, name)
+                d, e = _per_seed(scene, sigma, a.delta, name)
             row = dict(
                 sigma=sigma,
                 delta=a.delta,
@@ -156,26 +156,26 @@ def bias(a):
 
 def _cost_child(kind, n, cycles):
     """One estimator (or the forward run) in this process; prints seconds and peak MiB."""
-    config = hom.HomogeneousConfig(n=n)
-    packing, state, nb, _ = hom.prepare(0, n, config)
-    params = hom.make_params(sigma=0.004, delta=0.06, force_tol=1e-10, stress_tol=1e-10)
-    state, nb, *_ = hom.relax_state(state, packing, config, params, nb)
+    scene = hom.Homogeneous(n=n)
+    params = scene.make_params(sigma=0.004, delta=0.06, force_tol=1e-10, stress_tol=1e-10)
+    packing, state, nb, _ = scene.prepare(0, params)
+    state, nb, *_ = protocol.relax_state(scene, state, packing, params, nb)
     base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     t0 = time.perf_counter()
     if kind == "forward":
-        out = hom.run_cycles(state, nb, packing, params, config, cycles)
+        out = protocol.run_cycles(scene, state, nb, packing, params, cycles)
         out[3].strain.block_until_ready()
         extra = dict(steps=int(np.sum(np.asarray(out[3].steps))))
     elif kind == "implicit":
-        g = sensitivity.implicit(state, nb, packing, params, config)
+        g = sensitivity.implicit(scene, state, nb, packing, params)
         extra = dict(iterations=g.info["iterations"])
     elif kind.startswith("pathwise"):
-        g = sensitivity.pathwise(state, nb, packing, params, config, cycles, 2000)
+        g = sensitivity.pathwise(scene, state, nb, packing, params, cycles, 2000)
         extra = dict(steps=g.info["steps"])
     else:
         pairs = 8
         evaluate = sensitivity.homogeneous_rates(
-            RESULTS / f"cost_{n}_{cycles}", n, cycles, 1, {}, config=config, progress=False
+            RESULTS / f"cost_{n}_{cycles}", scene, cycles, 1, {}, progress=False
         )
         g = sensitivity.smoothed(evaluate, [0.004, 0.06], [0.0005, 0.01], pairs)
         extra = dict(runs=2 * pairs)
@@ -202,11 +202,16 @@ def cost(a):
 
 
 def design(a):
-    config = hom.HomogeneousConfig(n=a.n)
+    scene = hom.Homogeneous(n=a.n)
     evaluate = sensitivity.homogeneous_rates(
-        RESULTS / "design", a.n, CYCLES, TRANSIENT, {"sigma": a.sigma}, names=("delta",),
-        config=config, progress=False,
-    )  # fmt: skip
+        RESULTS / "design",
+        scene,
+        CYCLES,
+        TRANSIENT,
+        {"sigma": a.sigma},
+        names=("delta",),
+        progress=False,
+    )
     t0 = time.perf_counter()
     d = sensitivity.find_delta(
         evaluate, a.target, a.delta0, width=0.015, pairs=16, iterations=a.iterations

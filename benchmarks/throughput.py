@@ -1,39 +1,45 @@
-"""Solver throughput: FIRE steps per second by N, and vmapped batches against sequential runs.
+"""Solver throughput: FIRE steps per second by scene and N, and vmapped batches against
+sequential runs.
 
 Usage:
-  python benchmarks/throughput.py steps [--sizes 500 2000 8000 32000] [--steps 1000]
+  python benchmarks/throughput.py steps [--scenes homogeneous layered] [--sizes 500 2000 8000]
+                                        [--steps 1000]
   python benchmarks/throughput.py batch [--n 500] [--batches 1 4 16 64] [--increments 5]
-  python benchmarks/throughput.py profile [--profile-n 2000]
+  python benchmarks/throughput.py profile [--profile-n 2000] [--scene homogeneous]
   python benchmarks/throughput.py            # steps and batch, with the defaults
 
-steps: each N runs in its own process (so that the peak resident memory is
-that N's): a relaxed packing (for N > 2000, k x k copies of the relaxed
-N = 2000 packing, itself an equilibrium of the larger periodic box), then
-one relaxation forced to take exactly ``--steps`` FIRE steps (tolerance 0) at
-sigma = 0.004 on a breathing stage 1.03. Compile time is reported apart; the
-step time is the best of three runs. float32 rows show speed only (float32
-cannot reach the default tolerances). For N <= 2000 also the wall time of one
-quasistatic cycle at the defaults.
+steps: each (scene, N) runs in its own process (so that the peak resident
+memory is that N's): a relaxed packing (homogeneous: for N > 2000, k x k
+copies of the relaxed N = 2000 packing, itself an equilibrium of the larger
+periodic box; layered: a deposit of N disks on l_x = N / 16 (the paper's
+depth), for N > 2000 k copies side by side of the N = 2000 deposit), then one
+relaxation forced to take exactly ``--steps`` FIRE steps (tolerance 0) on a
+breathing stage (homogeneous: sigma = 0.004, scale 1.03; layered: g_x =
+0.0001, Delta_0 = 0.1, y_0 = 45, phase 0.5). Compile time is reported apart;
+the step time is the best of three runs. float32 rows show speed only
+(float32 cannot reach the default tolerances). For N <= 2000 also the wall
+time of one quasistatic cycle at the defaults (homogeneous sigma = 0.005,
+Delta = 0.06; layered the stage's g_x, Delta_0, y_0).
 
 profile: where a FIRE step of the steps table spends its time: the pair
 sums and one neighbor-list build (each run many times inside one compiled
 loop), the parts of the XLA loop (the scene's forces, the rebuild test,
 FIRE's update and displacement), and the whole step with its number of
-builds in 1000 steps, for the XLA loop and for the compiled relaxation.
+builds in 1000 steps, for the XLA loop and for the compiled engine.
 
-batch: one seed's relaxed packing of N disks, B replicas at B stresses in
-[0.002, 0.006], Delta = 0.06, one quasistatic cycle. Sequential: the B
-replicas one after another through one compiled single-replica program.
-Batched: the sweep's program (vmap inside shard_map) on 1 device, then on as
-many CPU devices as cores (``--xla_force_host_platform_device_count``, in a
-child process). Walls are the best of two runs; the ratios are FIRE steps per
-second against the sequential run's (a batch's few-ulp differences can send
-a chaotic replica along another path: column "steps" says "same" when the
-step counts agree). The batch waits at the end of the cycle for its slowest
-replica.
+batch: one seed's relaxed packing of N disks (homogeneous), B replicas at B
+stresses in [0.002, 0.006], Delta = 0.06, one quasistatic cycle. Sequential:
+the B replicas one after another through one compiled single-replica
+program. Batched: the sweep's program (vmap inside shard_map) on 1 device,
+then on as many CPU devices as cores (``--xla_force_host_platform_device_count``,
+in a child process). Walls are the best of two runs; the ratios are FIRE steps
+per second against the sequential run's (a batch's few-ulp differences can
+send a chaotic replica along another path: column "steps" says "same" when
+the step counts agree).
 """
 
 import argparse
+import dataclasses
 import json
 import os
 import resource
@@ -48,8 +54,9 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxcreep import disks, sweep  # noqa: E402
+from jaxcreep import batch, disks, protocol, relax  # noqa: E402
 from jaxcreep.scenes import homogeneous as hom  # noqa: E402
+from jaxcreep.scenes import layered as lay  # noqa: E402
 
 
 def _cast(tree, dtype):
@@ -62,47 +69,83 @@ def _peak_mib():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _packing(n):
-    """A relaxed packing of n disks; above 2000, k x k copies of a relaxed 2000 (n = 2000 k^2)."""
-    if n <= 2000:
-        packing, state, nb, _ = hom.prepare(0, n, hom.HomogeneousConfig(n=n))
-        return packing, state, nb
+def _tiles(n):
     k = int(round((n / 2000) ** 0.5))
     if 2000 * k * k != n:
         raise SystemExit(f"N > 2000 must be 2000 k^2 (8000, 18000, 32000, ...); got {n}")
-    packing, state, _, _ = hom.prepare(0, 2000, hom.HomogeneousConfig(n=2000))
-    # Tiles of a periodic Lees-Edwards equilibrium are an equilibrium of the k x k box
-    # with k times the shift: in fractional coordinates s -> (s + (a, b)) / k.
-    offsets = jnp.array([(a, b) for b in range(k) for a in range(k)], state.s.dtype)
-    s = ((state.s[None] + offsets[:, None, :]) / k).reshape(n, 2)
-    packing = hom.Packing(jnp.tile(packing.radii, k * k), packing.lengths * k)
-    state = hom.ShearState(s, state.shift * k, state.wraps)
-    nb = hom.allocate(state, packing, hom.HomogeneousConfig(n=n))
-    return packing, state, nb
+    return k
 
 
-def one_size(n, steps):
-    """Step cost at one N, both dtypes; returns rows of dicts."""
-    packing, state, nb = _packing(n)
+def _homogeneous(n, steps):
+    """A relaxed packing; above 2000, k x k copies of a relaxed 2000 (n = 2000 k^2)."""
+    if n <= 2000:
+        scene = hom.Homogeneous(n=n, max_steps=steps)
+        packing, state, nb, _ = scene.prepare(0)
+    else:
+        k = _tiles(n)
+        packing, state, _, _ = hom.Homogeneous(n=2000).prepare(0)
+        # Tiles of a periodic Lees-Edwards equilibrium are an equilibrium of the k x k box
+        # with k times the shift: in fractional coordinates s -> (s + (a, b)) / k.
+        offsets = jnp.array([(a, b) for b in range(k) for a in range(k)], state.s.dtype)
+        s = ((state.s[None] + offsets[:, None, :]) / k).reshape(n, 2)
+        packing = hom.Packing(jnp.tile(packing.radii, k * k), packing.lengths * k)
+        state = hom.ShearState(s, state.shift * k, state.wraps)
+        scene = hom.Homogeneous(n=n, max_steps=steps)
+    params = dict(sigma=0.004, delta=0.03)
+    nb = scene.allocate(state, packing, scene.make_params(**params))
+    return scene, packing, state, nb, params, 1.0, dict(sigma=0.005, delta=0.06)
+
+
+def _layered(n, steps):
+    """A deposit on l_x = n / 16; above 2000, k copies side by side of the 2000 deposit."""
+    stage = dict(gx=0.0001, delta0=0.1, y0=45.0, flow_distance=1e9)
+    base = min(n, 2000)
+    scene = lay.Layered(n=base, max_steps=steps)
+    packing, state, _, _ = scene.prepare(0, setup=lay.Setup(lx=base / 16.0))
+    if n > 2000:
+        k = n // 2000
+        if 2000 * k != n:
+            raise SystemExit(f"layered N > 2000 must be 2000 k; got {n}")
+        offsets = jnp.arange(k, dtype=state.s.dtype)
+        sx = ((state.s[None, :, 0] + offsets[:, None]) / k).reshape(n)
+        s = jnp.stack([sx, jnp.tile(state.s[:, 1], k)], axis=1)
+        packing = lay.Packing(
+            jnp.tile(packing.radii, k),
+            packing.lengths * jnp.array([k, 1.0]),
+            jnp.tile(packing.frozen, k),
+        )
+        state = lay.SlopeState(s, jnp.zeros(n, jnp.int32))
+        scene = lay.Layered(n=n, max_steps=steps)
+    nb = scene.allocate(state, packing, scene.make_params(**stage))
+    return scene, packing, state, nb, stage, 0.5, stage
+
+
+CASES = dict(homogeneous=_homogeneous, layered=_layered)
+
+
+def one_size(name, n, steps):
+    """Step cost of one scene at one N, both dtypes; returns rows of dicts."""
+    scene, packing, state, nb, values, phase, cycle_values = CASES[name](n, steps)
     rows = []
     for dtype in (jnp.float64, jnp.float32):
-        config = hom.HomogeneousConfig(n=n, max_steps=steps)
-        pk, st = _cast(packing, dtype), _cast(state, dtype)
-        nbd = _cast(nb, dtype)
-        params = hom.make_params(dtype, sigma=0.004, force_tol=1e-30, stress_tol=1e-30)
-        scale = jnp.asarray(1.03, dtype)
+        pk, st, nbd = _cast(packing, dtype), _cast(state, dtype), _cast(nb, dtype)
+        params = scene.make_params(dtype, **values, force_tol=1e-30)
+        if name == "homogeneous":
+            params = params._replace(stress_tol=jnp.asarray(1e-30, dtype))
+        ph = jnp.asarray(phase, dtype)
         t0 = time.perf_counter()
-        fn = hom.relax_jit.lower(st, nbd, pk, params, scale, config).compile()
+        fn = protocol.relax_at.lower(scene, st, nbd, pk, params, ph).compile()
         t_compile = time.perf_counter() - t0
-        jax.block_until_ready(fn(st, nbd, pk, params, scale))
+        jax.block_until_ready(fn(st, nbd, pk, params, ph))
         best = np.inf
         for _ in range(3):
             t0 = time.perf_counter()
-            out = jax.block_until_ready(fn(st, nbd, pk, params, scale))
+            out = jax.block_until_ready(fn(st, nbd, pk, params, ph))
             best = min(best, time.perf_counter() - t0)
-        us = best / int(out[3]) * 1e6
+        us = best / int(out.steps) * 1e6
         rows.append(
             dict(
+                scene=name,
                 n=n,
                 dtype=jnp.dtype(dtype).name,
                 slots=int(nb.nbrs.idx.shape[-1]),
@@ -114,38 +157,43 @@ def one_size(n, steps):
             )
         )
     if n <= 2000:  # one quasistatic cycle at the defaults (20 increments per half cycle)
-        config = hom.HomogeneousConfig(n=n)
-        params = hom.make_params(sigma=0.005, delta=0.06)
-        st, nb_s, *_ = hom.relax_state(state, packing, config, params, nb)
-        fn = hom.run_cycles.lower(st, nb_s, packing, params, config, 1).compile()
+        scene = dataclasses.replace(scene, max_steps=100_000)
+        params = scene.make_params(**cycle_values)
+        loaded, _ = protocol.load(scene, state, nb, packing, params)
+        st, nb_s = loaded.x, loaded.aux
+        fn = protocol.run_cycles.lower(scene, st, nb_s, packing, params, 1).compile()
         t0 = time.perf_counter()
         out = jax.block_until_ready(fn(st, nb_s, packing, params))
         wall = time.perf_counter() - t0
         rows[0]["cycle_s"] = round(wall, 2)
         rows[0]["cycle_steps"] = int(out[3].steps[0])
+        rows[0]["cycle_status"] = int(out[2])
     return rows
 
 
-def steps_table(sizes, steps):
+def steps_table(scenes, sizes, steps):
+    """The steps table: scenes interleaved size by size, so that their rows are measured
+    back to back (the machine's speed drifts)."""
     print(f"backend: {jax.default_backend()}, devices: {jax.devices()}")
-    cols = ["n", "dtype", "slots", "compile_s", "us_per_step", "steps_per_s"]
+    cols = ["scene", "n", "dtype", "slots", "compile_s", "us_per_step", "steps_per_s"]
     cols += ["particle_steps_per_s", "peak_mib"]
-    print(" ".join(f"{c:>20}" for c in cols))
+    print(" ".join(f"{c:>14}" for c in cols))
     cycles = []
     for n in sizes:
-        cmd = [sys.executable, __file__, "_one", str(n), str(steps)]
-        res = subprocess.run(cmd, capture_output=True, text=True)
-        if res.returncode:
-            print(f"N={n} failed: {res.stderr[-1500:]}")
-            continue
-        for row in json.loads(res.stdout.strip().splitlines()[-1]):
-            print(" ".join(f"{row[c]!s:>20}" for c in cols), flush=True)
-            if "cycle_s" in row:
-                cycles.append(row)
+        for name in scenes:
+            cmd = [sys.executable, __file__, "_one", name, str(n), str(steps)]
+            res = subprocess.run(cmd, capture_output=True, text=True)
+            if res.returncode:
+                print(f"{name} N={n} failed: {res.stderr[-1500:]}")
+                continue
+            for row in json.loads(res.stdout.strip().splitlines()[-1]):
+                print(" ".join(f"{row[c]!s:>14}" for c in cols), flush=True)
+                if "cycle_s" in row:
+                    cycles.append(row)
     for row in cycles:
         print(
-            f"one quasistatic cycle, N={row['n']} (sigma 0.005, Delta 0.06, 2 x 20 increments): "
-            f"{row['cycle_s']} s, {row['cycle_steps']} FIRE steps"
+            f"one quasistatic cycle, {row['scene']} N={row['n']} (2 x 20 increments): "
+            f"{row['cycle_s']} s, {row['cycle_steps']} FIRE steps, status {row['cycle_status']}"
         )
 
 
@@ -171,27 +219,26 @@ def _loop_us(fn, *args, reps=1000):
     return best / reps * 1e6
 
 
-def profile(n):
+def profile(name, n):
     """Cost of the parts of one FIRE step at the steps table's setting; prints a table.
 
-    Two loops: the compiled relaxation (``native/shear_fire.cc``, what
-    ``relax_at`` and the cycles run) as a whole, and the XLA loop
-    (``relax.fire_relax`` on the scene's System: the reference and the
-    differentiable path) part by part.
+    Two loops: the compiled engine (``native/fire.h`` with the scene's terms, what
+    ``relax_at`` and the cycles run) as a whole, and the XLA loop (``relax.relax`` on
+    the scene's System: the reference and the differentiable path) part by part.
     """
-    from jaxcreep import boxes, relax
-
-    packing, state, nb = _packing(n)
-    config = hom.HomogeneousConfig(n=n, max_steps=1000)
-    params = hom.make_params(sigma=0.004, force_tol=1e-30, stress_tol=1e-30)
-    scale = jnp.asarray(1.03)
-    system = hom._system(packing, params, scale, state.shift, config)
-    box = boxes.box_matrix(packing.lengths, state.shift, boxes.deformation(scale))
-    x = (state.s, state.shift)
+    scene, packing, state, nb, values, phase, _ = CASES[name](n, 1000)
+    params = scene.make_params(**values, force_tol=1e-30)
+    if name == "homogeneous":
+        params = params._replace(stress_tol=jnp.asarray(1e-30))
+    phase = jnp.asarray(phase)
+    context = scene.context(state, packing, params)
+    system = scene.system(packing, params, context, phase, state, False)
+    engine = scene.system(packing, params, context, phase, state, True)
+    x = state
     fire = relax.fire_params(params.dt_max, params.v0)
-
-    def update(x, f):
-        return relax._fire_update(f, system.velocity_like(x), fire.dt_start, 0.1, 0, fire)[0]
+    f, _ = system.forces(x, nb, True)
+    box = scene.box(state, packing)  # the undeformed box: the same pairs, the same cost
+    c = relax.fire_init(system, x, nb, fire)
 
     def best_of_three(fn):
         jax.block_until_ready(fn())
@@ -202,30 +249,31 @@ def profile(n):
             best = min(best, time.perf_counter() - t0)
         return best, out
 
-    f, _ = system.forces(x, nb, True)
+    radii = packing.radii
     parts = {
         "pair sums (energy_and_gradients)": _loop_us(
-            lambda s: disks.energy_and_gradients(s, nb.nbrs, box, packing.radii), state.s
+            lambda s: disks.energy_and_gradients(s, nb.nbrs, box, radii), state.s
         ),
         "one neighbor-list build": _loop_us(
             lambda s: disks.rebuild(s, nb, box).nbrs.idx, state.s, reps=20
         ),
-        "XLA loop: scene forces (pairs, stress, checks)": _loop_us(
+        "XLA loop: scene forces (pairs, terms, checks)": _loop_us(
             lambda x: system.forces(x, nb, True), x
         ),
-        "XLA loop: rebuild test (needs_rebuild)": _loop_us(
-            lambda s: disks.needs_rebuild(
-                s,
-                nb.nbrs.reference_position,
-                box,
-                nb.box_ref,
-                config.interaction_range,
-                config.cutoff,
-            ),
-            state.s,
+        "XLA loop: rebuild test (refresh)": _loop_us(
+            lambda s: system.refresh(x._replace(s=s), nb).box_ref, state.s
         ),
         "XLA loop: FIRE update + displacement": _loop_us(
-            lambda x, f: system.displace(x, update(x, f)), x, f
+            lambda s: (
+                relax.fire_step(
+                    system._replace(
+                        refresh=lambda x, aux: aux, forces=lambda x, aux, live: (f, c.info)
+                    ),
+                    fire,
+                    c._replace(x=x._replace(s=s)),
+                ).x.s
+            ),
+            state.s,
         ),
     }
 
@@ -243,56 +291,58 @@ def profile(n):
         return system._replace(
             forces=lambda x, aux, live: system.forces(x, aux[0], live),
             refresh=refresh,
-            failure=lambda x, x0, info, aux: system.failure(x, x0, info, aux[0]),
+            failure=lambda x, info, aux: system.failure(x, info, aux[0]),
+            engine=None,
         )
 
-    xla_loop = jax.jit(lambda: relax.fire_relax(counting(system), x, (nb, 0), fire, 1000))
+    xla_loop = jax.jit(lambda: relax.relax(counting(system), x, (nb, 0), fire, 1000))
     t_xla, out = best_of_three(xla_loop)
     xla_builds = int(out.aux[1])
-    kernel = jax.jit(lambda: hom._relax_native(x, nb, packing, params, scale, config, 0))
-    t_kernel, (out, builds) = best_of_three(kernel)
+    kernel = jax.jit(lambda: engine.engine(x, nb, fire, 1000, 0))
+    t_kernel, out = best_of_three(kernel)
     assert int(out.steps) == 1000
-    print(f"N = {n}, {int(nb.nbrs.idx.shape[-1])} pair slots, float64, {jax.default_backend()}")
-    for name, us in parts.items():
-        print(f"{name:>48}: {us:9.1f} us")
-    print(f"{'XLA loop: builds in 1000 steps':>48}: {xla_builds:9d}")
-    print(f"{'XLA loop: whole FIRE step (fire_relax)':>48}: {t_xla / 1000 * 1e6:9.1f} us")
-    print(f"{'compiled relaxation: builds in 1000 steps':>48}: {int(builds):9d}")
+    builds = int(jnp.any(out.aux.nbrs.reference_position != nb.nbrs.reference_position))
     print(
-        f"{'compiled relaxation: whole FIRE step (relax_at)':>48}: {t_kernel / 1000 * 1e6:9.1f} us"
+        f"{name}, N = {n}, {int(nb.nbrs.idx.shape[-1])} pair slots, float64, "
+        f"{jax.default_backend()}"
     )
+    for label, us in parts.items():
+        print(f"{label:>50}: {us:9.1f} us")
+    print(f"{'XLA loop: builds in 1000 steps':>50}: {xla_builds:9d}")
+    print(f"{'XLA loop: whole FIRE step (relax.relax)':>50}: {t_xla / 1000 * 1e6:9.1f} us")
+    print(f"{'compiled engine: rebuilt at least once':>50}: {builds:9d}")
+    print(f"{'compiled engine: whole FIRE step (relax_at)':>50}: {t_kernel / 1000 * 1e6:9.1f} us")
 
 
 def _replicas(n, b, increments):
-    config = hom.HomogeneousConfig(n=n, increments=increments)
-    packing, state, nb, _ = hom.prepare(0, n, config)
+    scene = hom.Homogeneous(n=n, increments=increments)
+    packing, state, nb, _ = scene.prepare(0)
     sigmas = np.linspace(0.002, 0.006, b)
-    params = [hom.make_params(sigma=s, delta=0.06) for s in sigmas]
-    states, nbs = [], []
-    for p in params:
-        st, nb_p, *_ = hom.relax_state(state, packing, config, p, nb)
-        states.append(st)
-        nbs.append(disks.with_layout(nb_p, nb.nbrs.max_occupancy, nb.nbrs.cell_list_capacity))
-    return config, packing, states, nbs, params
+    params = [scene.make_params(sigma=s, delta=0.06) for s in sigmas]
+    states = [protocol.relax_state(scene, state, packing, p, nb)[0] for p in params]
+    return scene, packing, states, nb, params
+
+
+def _stack(trees):
+    return jax.tree.map(lambda *a: jnp.stack(a), *trees)
 
 
 def batch_run(n, b, increments, repeats=2):
     """Batched cycle of b replicas on all local devices (best of ``repeats``); returns a dict."""
-    config, packing, states, nbs, params = _replicas(n, b, increments)
+    scene, packing, states, nb, params = _replicas(n, b, increments)
     devices = jax.device_count()
-    mesh = sweep._mesh()
-    stack = sweep._stack
-    args = [stack(states), stack(nbs), stack([packing] * b), stack(params)]
-    args = [sweep._shard(a, mesh) for a in args]
-    status = sweep._shard(np.zeros(b, np.int32), mesh)
-    active = sweep._shard(np.ones(b, np.int32), mesh)
+    mesh = batch.make_mesh(b)
+    args = [_stack(states), _stack([nb] * b), _stack([packing] * b), _stack(params)]
+    args = [batch.shard(a, mesh) for a in args]
+    status = batch.shard(np.zeros(b, np.int32), mesh)
+    active = batch.shard(np.ones(b, np.int32), mesh)
     t0 = time.perf_counter()
-    fn = sweep.run_batch.lower(*args, status, active, config, 1, mesh).compile()
+    fn = batch.run.lower(scene, *args, None, status, active, 1, mesh).compile()
     t_compile = time.perf_counter() - t0
     wall = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
-        out = jax.block_until_ready(fn(*args, status, active))
+        out = jax.block_until_ready(fn(*args, None, status, active))
         wall = min(wall, time.perf_counter() - t0)
     steps = np.asarray(out[3].steps)[:, 0]
     return dict(
@@ -308,13 +358,13 @@ def batch_run(n, b, increments, repeats=2):
 
 
 def sequential_run(n, b, increments, repeats=2):
-    config, packing, states, nbs, params = _replicas(n, b, increments)
-    fn = hom.run_cycles.lower(states[0], nbs[0], packing, params[0], config, 1).compile()
+    scene, packing, states, nb, params = _replicas(n, b, increments)
+    fn = protocol.run_cycles.lower(scene, states[0], nb, packing, params[0], 1).compile()
     wall = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
         steps = []
-        for st, nb, p in zip(states, nbs, params, strict=True):
+        for st, p in zip(states, params, strict=True):
             out = jax.block_until_ready(fn(st, nb, packing, p))
             steps.append(int(out[3].steps[0]))
         wall = min(wall, time.perf_counter() - t0)
@@ -361,14 +411,16 @@ def batch_table(n, batches, increments):
 
 def main():
     if len(sys.argv) > 1 and sys.argv[1] == "_one":
-        print(json.dumps(one_size(int(sys.argv[2]), int(sys.argv[3]))))
+        print(json.dumps(one_size(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]))))
         return
     if len(sys.argv) > 1 and sys.argv[1] == "_batch":
         print(json.dumps(batch_run(*(int(v) for v in sys.argv[2:5]))))
         return
     p = argparse.ArgumentParser()
     p.add_argument("what", nargs="?", choices=("steps", "batch", "profile", "both"), default="both")
-    p.add_argument("--sizes", type=int, nargs="+", default=[500, 2000, 8000, 32000])
+    p.add_argument("--scenes", nargs="+", default=["homogeneous", "layered"], choices=list(CASES))
+    p.add_argument("--sizes", type=int, nargs="+", default=[500, 2000, 8000])
+    p.add_argument("--scene", default="homogeneous", choices=list(CASES), help="profile's scene")
     p.add_argument("--steps", type=int, default=1000)
     p.add_argument("--n", type=int, default=500)
     p.add_argument("--batches", type=int, nargs="+", default=[1, 4, 16, 64])
@@ -376,11 +428,11 @@ def main():
     p.add_argument("--profile-n", type=int, default=2000)
     a = p.parse_args()
     if a.what in ("steps", "both"):
-        steps_table(a.sizes, a.steps)
+        steps_table(a.scenes, a.sizes, a.steps)
     if a.what in ("batch", "both"):
         batch_table(a.n, a.batches, a.increments)
     if a.what == "profile":
-        profile(a.profile_n)
+        profile(a.scene, a.profile_n)
 
 
 if __name__ == "__main__":

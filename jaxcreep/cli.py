@@ -1,11 +1,30 @@
-"""The ``jaxcreep`` command line."""
+"""The ``jaxcreep`` command line.
+
+One subcommand per scene (a single run), ``sweep --scene S`` (a grid of
+points), the scene-specific measurements (``critical-stress``,
+``rest-angle``), ``sensitivity`` and ``plot``. The run and sweep options are
+made from the scene's own fields (its structure, Params and Setup, with the
+scene's help lines and defaults), so a new scene or a new parameter needs no
+change here. Every value is validated; a bad one exits with status 2 and a
+message naming it and its allowed range.
+"""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 import time
+
+# Structure fields that are not command-line options (no plain value).
+_HIDDEN = ("neighbor_format",)
+# Options every run and sweep has: name -> (type, help).
+_RUN = dict(
+    cycles=(int, "breathing cycles"),
+    chunk=(int, "cycles per checkpoint (and per compiled chunk)"),
+    transient=(int, "cycles left out of the summary"),
+)
 
 
 def _x64():
@@ -15,311 +34,315 @@ def _x64():
     jax.config.update("jax_enable_x64", True)
 
 
-def _tolerances(p: argparse.ArgumentParser, stress: bool = True):
-    p.add_argument("--force-tol", type=float, default=1e-8, help="max |F_i| at equilibrium")
-    p.add_argument("--max-steps", type=int, default=100_000, help="FIRE steps per relaxation")
-    if stress:
-        p.add_argument("--stress-tol", type=float, default=1e-8, help="max |sigma_m - sigma|")
-        p.add_argument(
-            "--flow-strain",
-            type=float,
-            default=0.5,
-            help="strain moved in one relaxation that counts as flowing",
-        )
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
 
 
-def _solver(p: argparse.ArgumentParser, eta: bool = True):
+def _scene_options(p, cls, defaults: dict, lists=()):
+    """Options for the scene's structure, Params and Setup fields (``lists``: as value lists)."""
+    for f in dataclasses.fields(cls):
+        if f.name in _HIDDEN:
+            continue
+        kind = int if f.default is dataclasses.MISSING else type(f.default)
+        default = defaults.get(f.name, f.default)
+        extra = dict(choices=("compress_x", "stretch_x")) if f.name == "direction" else {}
+        p.add_argument(_flag(f.name), type=kind, default=default, help=cls.HELP[f.name], **extra)
+    for name, value in cls.DEFAULTS.items():
+        default = defaults.get(name, value)
+        if name in lists:
+            p.add_argument(
+                _flag(name),
+                default=str(default),
+                help=cls.HELP[name] + ": a,b,c or start:stop:count",
+            )
+        else:
+            p.add_argument(_flag(name), type=float, default=default, help=cls.HELP[name])
+    for f in dataclasses.fields(cls.Setup):
+        default = defaults.get(f.name, f.default)
+        if f.type in ("bool", bool):
+            p.add_argument(_flag(f.name), action="store_true", help=cls.HELP[f.name])
+        else:
+            p.add_argument(
+                _flag(f.name), type=type(f.default), default=default, help=cls.HELP[f.name]
+            )
+
+
+def _run_options(p, cls, defaults: dict):
+    for name, (kind, text) in _RUN.items():
+        if name == "transient":
+            text += f" (default: {defaults[name]}, or cycles - 1 if fewer)"
+            p.add_argument(_flag(name), type=kind, default=None, help=text)
+        else:
+            p.add_argument(_flag(name), type=kind, default=defaults[name], help=text)
+    p.add_argument("--out", required=True, help="HDF5 file (resumed if it exists)")
     p.add_argument(
         "--solver",
         choices=("fire", "overdamped"),
         default="fire",
-        help="fire: quasistatic increments (default); overdamped: the paper's dynamics",
+        help="fire: quasistatic increments; overdamped: the paper's dynamics",
     )
-    if eta:
-        p.add_argument("--eta", type=float, default=0.03, help="overdamped: shift feedback rate")
-    p.add_argument("--dt", type=float, default=0.1, help="overdamped: Euler time step")
-    p.add_argument("--period", type=float, default=1e4, help="overdamped: cycle duration")
+    from .overdamped import DEFAULTS
+
+    texts = dict(eta="shift feedback rate", dt="Euler time step", period="cycle duration")
+    for name in cls.dynamics_fields:
+        p.add_argument(
+            _flag(name), type=float, default=DEFAULTS[name], help=f"overdamped: {texts[name]}"
+        )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def _cmd_homogeneous(a):
+def _scene_of(cls, a):
+    values = {f.name: getattr(a, f.name) for f in dataclasses.fields(cls) if f.name not in _HIDDEN}
+    return cls(**values)
+
+
+def _setup_of(cls, a):
+    return cls.Setup(**{f.name: getattr(a, f.name) for f in dataclasses.fields(cls.Setup)})
+
+
+def _solver_of(cls, a) -> dict:
+    return dict(solver=a.solver, **{k: getattr(a, k) for k in cls.dynamics_fields})
+
+
+def _transient(cls, a, kind: str) -> int:
+    """The ``--transient`` given, or the scene's default capped at cycles - 1."""
+    if a.transient is not None:
+        return a.transient
+    return max(0, min(cls.CLI_DEFAULTS[kind]["transient"], a.cycles - 1))
+
+
+def _cmd_run(cls, a):
     _x64()
     from . import runner
-    from .scenes.homogeneous import HomogeneousConfig
 
-    config = HomogeneousConfig(
-        n=a.n, increments=a.increments, max_steps=a.max_steps, direction=a.direction
-    )
+    scene = _scene_of(cls, a)
+    params = {k: getattr(a, k) for k in cls.DEFAULTS}
     t0 = time.perf_counter()
-    res = runner.homogeneous(
+    res = runner.run(
+        scene,
         a.out,
-        n=a.n,
-        sigma=a.sigma,
-        delta=a.delta,
-        cycles=a.cycles,
         seed=a.seed,
+        cycles=a.cycles,
         chunk=a.chunk,
-        packing_fraction=a.phi,
-        config=config,
+        transient=_transient(cls, a, "run"),
+        setup=_setup_of(cls, a),
         progress=not a.quiet,
-        force_tol=a.force_tol,
-        stress_tol=a.stress_tol,
-        flow_strain=a.flow_strain,
-        solver=a.solver,
-        eta=a.eta,
-        dt=a.dt,
-        period=a.period,
+        **_solver_of(cls, a),
+        **params,
     )
-    deps = res["deps"]
-    skip = min(a.transient, len(deps) - 1)
-    tail = deps[skip:]
     print(f"wrote {res['path']} in {time.perf_counter() - t0:.1f} s")
-    print(f"strain: {res['strain'][0]:.5f} -> {res['strain'][-1]:.5f} over {len(deps)} cycles")
-    print(
-        f"deps per cycle (after {skip} transient cycles) = {tail.mean():.5g} "
-        f"+- {tail.std(ddof=1) / len(tail) ** 0.5 if len(tail) > 1 else float('nan'):.2g}"
+    for line in scene.report(res):
+        print(line)
+
+
+def _cpu_devices(count):
+    """One CPU device per core (or ``count``), set before the XLA backend starts.
+
+    Raises:
+      ValueError: if ``XLA_FLAGS`` already sets another device count (it would win).
+    """
+    from ._checks import integer
+
+    cores = integer("cpu_devices", count, lo=0) or os.cpu_count() or 1
+    flags = os.environ.get("XLA_FLAGS", "")
+    key = "--xla_force_host_platform_device_count="
+    if key in flags:
+        given = int(flags.split(key)[1].split()[0])
+        if count and given != cores:
+            raise ValueError(
+                f"cpu_devices = {cores} conflicts with XLA_FLAGS, which sets {given} CPU "
+                "devices: unset that flag or drop --cpu-devices"
+            )
+        return
+    os.environ["XLA_FLAGS"] = f"{flags} {key}{cores}"
+
+
+def _before_backend(argv) -> None:
+    """What must happen before the XLA backend starts (importing jax-md starts it): the CPU
+    device count, and ``jax.distributed.initialize`` for several processes."""
+    if argv[:1] not in (["sweep"], ["sensitivity"]):
+        return
+    p = argparse.ArgumentParser(add_help=False)
+    p.add_argument("--cpu-devices", type=int, default=0)
+    p.add_argument("--distributed", action="store_true")
+    p.add_argument("--coordinator")
+    p.add_argument("--num-processes", type=int)
+    p.add_argument("--process-id", type=int)
+    a, _ = p.parse_known_args(argv[1:])
+    _cpu_devices(a.cpu_devices)
+    if a.coordinator or a.distributed:
+        import jax
+
+        jax.distributed.initialize(a.coordinator, a.num_processes, a.process_id)
+
+
+def _cmd_sweep(cls, a):
+    _x64()
+    from . import sweep
+    from .status import describe
+
+    scene = _scene_of(cls, a)
+    values = {k: getattr(a, k) for k in cls.DEFAULTS}
+    for k in cls.grid_names:
+        values[k] = sweep.parse_values(values[k], k)
+    t0 = time.perf_counter()
+    res = sweep.run(
+        scene,
+        a.out,
+        seeds=a.seeds,
+        cycles=a.cycles,
+        chunk=a.chunk,
+        transient=_transient(cls, a, "sweep"),
+        setup=_setup_of(cls, a),
+        progress=not a.quiet,
+        **_solver_of(cls, a),
+        **values,
     )
+    print(f"wrote {res['path']} in {time.perf_counter() - t0:.1f} s")
+    g = res["grid"]
+    scalars = [k for k, v in res["summary"].items() if v.ndim == 1 and v.shape[0] == len(g.seed)]
+    print(" ".join(f"{k:>10}" for k in ["seed", *cls.grid_names, *scalars]) + "  status")
+    for i in range(len(g.seed)):
+        code = int(res["status"][i])
+        text = "ok" if code == 0 else describe(code).split(" (")[0]
+        cells = [f"{int(g.seed[i]):>10d}", *(f"{g.params[k][i]:>10.5g}" for k in cls.grid_names)]
+        cells += [f"{res['summary'][k][i]:>10.4g}" for k in scalars]
+        print(" ".join(cells) + f"  {text}")
+    for name, v in res["seeds"].items():
+        print(f"{name} per seed: {', '.join(f'{x:.5g}' for x in v)}")
 
 
 def _cmd_critical(a):
     _x64()
     from .scenes import homogeneous as hom
+    from .status import describe
 
-    config = hom.HomogeneousConfig(n=a.n, max_steps=a.max_steps)
-    params = hom.make_params(
-        force_tol=a.force_tol,
-        stress_tol=a.stress_tol,
-        flow_strain=a.flow_strain,
-    )
+    scene = _scene_of(hom.Homogeneous, a)
+    params = scene.make_params(**{k: getattr(a, k) for k in hom.Homogeneous.DEFAULTS})
     t0 = time.perf_counter()
-    packing, state, nb, config = hom.prepare(a.seed, a.n, config, a.phi, params=params)
+    prep = scene.prepare(a.seed, params, hom.Setup(a.packing_fraction))
     print(
-        f"prepared N={a.n}, l={float(packing.lengths[0]):.2f} in {time.perf_counter() - t0:.1f} s"
+        f"prepared N={a.n}, l={float(prep.packing.lengths[0]):.2f} in "
+        f"{time.perf_counter() - t0:.1f} s"
     )
 
     def report(sigma, status, strain, steps):
-        from .status import describe
-
         state_txt = "arrested" if status == 0 else describe(status).split(" (")[0]
         print(f"  sigma={sigma:.5f}: {state_txt}, strain={strain:.4f}, steps={steps}", flush=True)
 
     res = hom.critical_stress(
-        packing, state, config, nb, a.sigma_start, a.sigma_step, params, progress=report
+        scene,
+        prep.packing,
+        prep.state,
+        prep.nb,
+        a.sigma_start,
+        a.sigma_step,
+        params,
+        progress=report,
     )
     print(f"time {time.perf_counter() - t0:.1f} s")
     print(f"sigma_c = {res.sigma_c:.6g}")
 
 
-def _cmd_plot(a):
-    from . import io, plots
+def _cmd_rest_angle(a):
+    _x64()
+    from .scenes import layered as lay
+    from .status import describe
 
-    runs = [io.read(f) for f in a.files]
-    scenes = {attrs.get("scene") for attrs, _ in runs}
-    if scenes == {"sweep"} and len(runs) == 1:
-        fig = plots.sweep_figure(*runs[0])
-    elif scenes == {"homogeneous"} and len(runs) == 1:
-        fig = plots.homogeneous_figure(*runs[0], cycle=a.cycle, scale=a.scale or 1.0)
-    elif scenes == {"layered"}:
-        fig = plots.layered_figure(runs, cycle=a.cycle, scale=a.scale or 10.0)
-    else:
-        raise ValueError(
-            "files must be one homogeneous or sweep file, or one or more layered files; "
-            f"got scenes {sorted(map(str, scenes))} in {len(runs)} file(s)"
-        )
-    fig.savefig(a.out, dpi=120)
-    print(f"wrote {a.out}")
+    scene = _scene_of(lay.Layered, a)
+    params = scene.make_params(**{k: getattr(a, k) for k in lay.Layered.DEFAULTS})
+    t0 = time.perf_counter()
+    prep = scene.prepare(a.seed, params, _setup_of(lay.Layered, a))
+    print(f"deposited N={a.n} on lx={a.lx} in {time.perf_counter() - t0:.1f} s")
 
+    def report(ratio, status, steps):
+        text = "stable" if status == 0 else describe(status).split(" (")[0]
+        print(f"  gx/gy={ratio:.4f}: {text}, steps={steps}", flush=True)
 
-def _cpu_devices(count):
-    """One CPU device per core (or ``count``), set before the XLA backend starts."""
-    from ._checks import integer
-
-    cores = integer("cpu_devices", count, lo=0) or os.cpu_count() or 1
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_force_host_platform_device_count" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={cores}"
+    res = lay.rest_angle(
+        scene, prep.packing, prep.state, prep.nb, a.gy, a.step, params=params, progress=report
+    )
+    print(f"time {time.perf_counter() - t0:.1f} s")
+    print(f"gx_over_gy = {res.gx_over_gy:.6g}")
 
 
 def _cmd_sensitivity(a):
-    _cpu_devices(a.cpu_devices)
     _x64()
-    from . import sensitivity
+    from . import protocol, sensitivity
     from .scenes import homogeneous as hom
 
-    config = hom.HomogeneousConfig(n=a.n, increments=a.increments, max_steps=a.max_steps)
+    scene = hom.Homogeneous(n=a.n, increments=a.increments, max_steps=a.max_steps)
     tol = dict(force_tol=a.force_tol, stress_tol=a.force_tol)
     t0 = time.perf_counter()
     if a.estimator == "smoothed":
         evaluate = sensitivity.homogeneous_rates(
-            a.out, a.n, a.cycles, a.transient, {}, config=config, progress=not a.quiet, **tol
+            a.out, scene, a.cycles, a.transient, {}, progress=not a.quiet, **tol
         )
         g = sensitivity.smoothed(
             evaluate, [a.sigma, a.delta], [a.width_sigma, a.width_delta], a.pairs, a.seed
         )
         print(f"smoothed mean delta eps = {g.info['mean']:.5g} +- {g.info['mean_se']:.2g}")
     else:
-        packing, state, nb, config = hom.prepare(a.seed, a.n, config)
-        params = hom.make_params(sigma=a.sigma, delta=a.delta, **tol)
-        state, nb, *_, status = hom.relax_state(state, packing, config, params, nb)
+        params = scene.make_params(sigma=a.sigma, delta=a.delta, **tol)
+        prep = scene.prepare(a.seed, params)
+        state, nb, *_, status = protocol.relax_state(
+            scene, prep.state, prep.packing, params, prep.nb
+        )
         if status:
             from .status import SimulationError
 
             raise SimulationError(status, f"relaxation at sigma = {a.sigma}")
         if a.estimator == "implicit":
-            g = sensitivity.implicit(state, nb, packing, params, config, phase=0.0)
+            g = sensitivity.implicit(scene, state, nb, prep.packing, params, phase=0.0)
         else:
-            g = sensitivity.pathwise(state, nb, packing, params, config, a.cycles, a.steps)
+            g = sensitivity.pathwise(scene, state, nb, prep.packing, params, a.cycles, a.steps)
     print(f"time {time.perf_counter() - t0:.1f} s")
     print(g)
 
 
-def _cmd_sweep(a):
-    _cpu_devices(a.cpu_devices)
-    _x64()
-    if a.coordinator or a.distributed:  # before jax-md is imported (it starts the backend)
-        import jax
+def _cmd_plot(a):
+    from . import io
+    from .scenes import from_attrs
 
-        jax.distributed.initialize(a.coordinator, a.num_processes, a.process_id)
-    from . import sweep
-    from .scenes.homogeneous import HomogeneousConfig
-    from .status import describe
-
-    config = HomogeneousConfig(
-        n=a.n, increments=a.increments, max_steps=a.max_steps, direction=a.direction
-    )
-    t0 = time.perf_counter()
-    res = sweep.run(
-        a.out,
-        n=a.n,
-        sigma=sweep.parse_values(a.sigma, "sigma"),
-        delta=sweep.parse_values(a.delta, "delta"),
-        seeds=a.seeds,
-        cycles=a.cycles,
-        chunk=a.chunk,
-        transient=a.transient,
-        packing_fraction=a.phi,
-        critical=a.critical,
-        config=config,
-        progress=not a.quiet,
-        force_tol=a.force_tol,
-        stress_tol=a.stress_tol,
-        flow_strain=a.flow_strain,
-    )
-    print(f"wrote {res['path']} in {time.perf_counter() - t0:.1f} s")
-    g = res["grid"]
-    print("  seed   delta     sigma    deps/cycle      s.e.  status")
-    for i in range(len(g.sigma)):
-        text = "ok" if res["status"][i] == 0 else describe(res["status"][i]).split(" (")[0]
-        print(
-            f"{g.seed[i]:6d} {g.delta[i]:7.4f} {g.sigma[i]:9.5f} {res['deps'][i]:13.5g} "
-            f"{res['deps_err'][i]:9.2g}  {text}"
+    runs = [io.read(f) for f in a.files]
+    scenes = {attrs.get("scene") for attrs, _ in runs}
+    if len(scenes) != 1:
+        raise ValueError(
+            f"files must hold runs of one scene; got scenes {sorted(map(str, scenes))}"
         )
-    if res["sigma_c"] is not None:
-        print(f"sigma_c per seed: {', '.join(f'{v:.5g}' for v in res['sigma_c'])}")
+    if a.scale is not None:
+        from ._checks import positive
+
+        positive("scale", a.scale)
+    fig = from_attrs(runs[0][0]).figure(runs, cycle=a.cycle, scale=a.scale)
+    fig.savefig(a.out, dpi=120)
+    print(f"wrote {a.out}")
 
 
-def _cmd_layered(a):
-    _x64()
-    from . import runner
-    from .scenes.layered import LayeredConfig
+def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
+    """The parser; ``sweep_scene`` chooses the options of ``sweep`` (its ``--scene``)."""
+    from .scenes import SCENES
 
-    config = LayeredConfig(n=a.n, increments=a.increments, max_steps=a.max_steps)
-    t0 = time.perf_counter()
-    res = runner.layered(
-        a.out,
-        n=a.n,
-        lx=a.lx,
-        gx=a.gx,
-        gy=a.gy,
-        delta0=a.delta0,
-        y0=a.y0,
-        yb=a.yb,
-        cycles=a.cycles,
-        seed=a.seed,
-        chunk=a.chunk,
-        transient=a.transient,
-        bin_width=a.bin_width,
-        config=config,
-        progress=not a.quiet,
-        force_tol=a.force_tol,
-        flow_distance=a.flow_distance,
-        solver=a.solver,
-        dt=a.dt,
-        period=a.period,
-    )
-    print(f"wrote {res['path']} in {time.perf_counter() - t0:.1f} s")
-    if res["profile"] is not None:
-        y, du, err = res["profile"]
-        print("height   du/cycle   s.e.")
-        for yi, d, e in zip(y, du, err, strict=True):
-            print(f"{yi:6.1f} {d:10.5f} {e:8.5f}")
-
-
-def _cmd_rest_angle(a):
-    _x64()
-    from .scenes import layered as lay
-
-    config = lay.LayeredConfig(n=a.n, max_steps=a.max_steps)
-    params = lay.make_params(gy=a.gy, force_tol=a.force_tol, flow_distance=a.flow_distance)
-    t0 = time.perf_counter()
-    packing, state, nb, config = lay.deposit(a.seed, a.n, a.lx, a.yb, config, params)
-    print(f"deposited N={a.n} on lx={a.lx} in {time.perf_counter() - t0:.1f} s")
-
-    def report(ratio, status, steps):
-        from .status import describe
-
-        text = "stable" if status == 0 else describe(status).split(" (")[0]
-        print(f"  gx/gy={ratio:.4f}: {text}, steps={steps}", flush=True)
-
-    res = lay.rest_angle(packing, state, config, nb, a.gy, a.step, params=params, progress=report)
-    print(f"time {time.perf_counter() - t0:.1f} s")
-    print(f"gx_over_gy = {res.gx_over_gy:.6g}")
-
-
-def build_parser() -> argparse.ArgumentParser:
-    from .paper import PAPER_PACKING_FRACTION
-
-    p = argparse.ArgumentParser(prog="jaxcreep", description=__doc__)
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+    p = argparse.ArgumentParser(prog="jaxcreep", description=__doc__, formatter_class=fmt)
     sub = p.add_subparsers(dest="command", required=True)
+    for name, cls in SCENES.items():
+        s = sub.add_parser(name, help=cls.__doc__.splitlines()[0], formatter_class=fmt)
+        _scene_options(s, cls, cls.CLI_DEFAULTS["run"])
+        s.add_argument("--seed", type=int, default=0, help="seed of the packing")
+        _run_options(s, cls, cls.CLI_DEFAULTS["run"])
+        s.set_defaults(func=lambda a, cls=cls: _cmd_run(cls, a))
 
-    h = sub.add_parser("homogeneous", help="breathing cycles in a Lees-Edwards box at fixed sigma")
-    h.add_argument("--n", type=int, default=500, help="number of disks")
-    h.add_argument("--sigma", type=float, default=0.007, help="applied shear stress")
-    h.add_argument("--delta", type=float, default=0.06, help="breathing amplitude Delta")
-    h.add_argument("--cycles", type=int, default=12)
-    h.add_argument("--seed", type=int, default=0)
-    h.add_argument("--out", required=True, help="HDF5 file (resumed if it exists)")
-    h.add_argument("--increments", type=int, default=20, help="increments per half cycle")
-    h.add_argument("--direction", choices=("compress_x", "stretch_x"), default="compress_x")
-    h.add_argument("--chunk", type=int, default=4, help="cycles per checkpoint")
-    h.add_argument("--transient", type=int, default=2, help="cycles left out of the mean")
-    h.add_argument("--phi", type=float, default=PAPER_PACKING_FRACTION, help="packing fraction")
-    h.add_argument("--quiet", action="store_true")
-    _solver(h)
-    _tolerances(h)
-    h.set_defaults(func=_cmd_homogeneous)
-
-    c = sub.add_parser("critical-stress", help="sigma_c from above (descending stress)")
-    c.add_argument("--n", type=int, default=500)
-    c.add_argument("--seed", type=int, default=0)
-    c.add_argument("--sigma-start", type=float, default=0.02)
-    c.add_argument("--sigma-step", type=float, default=0.0005)
-    c.add_argument("--phi", type=float, default=PAPER_PACKING_FRACTION)
-    _tolerances(c)
-    c.set_defaults(func=_cmd_critical)
-
-    w = sub.add_parser("sweep", help="a (sigma, Delta, seed) grid as one vmapped, sharded batch")
-    w.add_argument("--n", type=int, default=200, help="disks per point")
-    w.add_argument("--sigma", default="0.002:0.008:4", help="stresses: a,b,c or start:stop:count")
-    w.add_argument("--delta", default="0.03,0.06", help="amplitudes: a,b,c or start:stop:count")
-    w.add_argument("--seeds", type=int, default=1, help="seeds 0 .. K-1 per (sigma, Delta)")
-    w.add_argument("--cycles", type=int, default=6)
-    w.add_argument("--out", required=True, help="HDF5 file (resumed if it exists)")
-    w.add_argument("--increments", type=int, default=20, help="increments per half cycle")
-    w.add_argument("--direction", choices=("compress_x", "stretch_x"), default="compress_x")
-    w.add_argument("--chunk", type=int, default=2, help="cycles per checkpoint")
-    w.add_argument("--transient", type=int, default=2, help="cycles left out of the mean")
-    w.add_argument("--phi", type=float, default=PAPER_PACKING_FRACTION, help="packing fraction")
-    w.add_argument("--critical", action="store_true", help="also measure sigma_c of every seed")
+    cls = SCENES[sweep_scene]
+    w = sub.add_parser(
+        "sweep",
+        help="a grid of points as one vmapped, sharded batch (--scene S --help: its options)",
+        formatter_class=fmt,
+    )
+    w.add_argument("--scene", choices=sorted(SCENES), default="homogeneous", help="the scene")
+    _scene_options(w, cls, cls.CLI_DEFAULTS["sweep"], lists=cls.grid_names)
+    w.add_argument("--seeds", type=int, default=1, help="seeds 0 .. K-1 per point")
+    _run_options(w, cls, cls.CLI_DEFAULTS["sweep"])
     w.add_argument(
         "--distributed",
         action="store_true",
@@ -332,14 +355,31 @@ def build_parser() -> argparse.ArgumentParser:
         "--cpu-devices",
         type=int,
         default=0,
-        help="CPU devices to shard the points over (default: one per core; ignored on GPU)",
+        help="CPU devices to shard the points over (0: one per core)",
     )
-    w.add_argument("--quiet", action="store_true")
-    _tolerances(w)
-    w.set_defaults(func=_cmd_sweep)
+    w.set_defaults(func=lambda a, cls=cls: _cmd_sweep(cls, a))
+
+    c = sub.add_parser(
+        "critical-stress", help="sigma_c from above (descending stress)", formatter_class=fmt
+    )
+    _scene_options(c, SCENES["homogeneous"], dict(n=500))
+    c.add_argument("--seed", type=int, default=0, help="seed of the packing")
+    c.add_argument("--sigma-start", type=float, default=0.02, help="first (flowing) stress")
+    c.add_argument("--sigma-step", type=float, default=0.0005, help="stress decrement")
+    c.set_defaults(func=_cmd_critical)
+
+    r = sub.add_parser(
+        "rest-angle", help="largest stable gx/gy of a deposited slope", formatter_class=fmt
+    )
+    _scene_options(r, SCENES["layered"], dict(n=500))
+    r.add_argument("--seed", type=int, default=0, help="seed of the deposit")
+    r.add_argument("--step", type=float, default=0.005, help="increment of gx/gy")
+    r.set_defaults(func=_cmd_rest_angle)
 
     g = sub.add_parser(
-        "sensitivity", help="d(delta eps)/d(sigma, Delta) by one of three estimators"
+        "sensitivity",
+        help="d(delta eps)/d(sigma, Delta) by one of three estimators",
+        formatter_class=fmt,
     )
     g.add_argument("--estimator", choices=("smoothed", "implicit", "pathwise"), required=True)
     g.add_argument("--n", type=int, default=200, help="number of disks")
@@ -357,53 +397,11 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--cpu-devices", type=int, default=0, help="smoothed: CPU devices (0: cores)")
     g.add_argument("--force-tol", type=float, default=1e-8, help="force and stress tolerance")
     g.add_argument("--max-steps", type=int, default=100_000, help="FIRE steps per relaxation")
-    g.add_argument("--quiet", action="store_true")
+    g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.set_defaults(func=_cmd_sensitivity)
 
-    s = sub.add_parser("layered", help="breathing cycles of a slope on a wall under gravity")
-    s.add_argument("--n", type=int, default=500, help="number of disks")
-    s.add_argument("--lx", type=float, default=31.25, help="width of the periodic strip")
-    s.add_argument("--gx", type=float, default=0.0008, help="downslope gravity")
-    s.add_argument("--gy", type=float, default=0.01, help="vertical gravity")
-    s.add_argument("--delta0", type=float, default=0.1, help="breathing amplitude at the surface")
-    s.add_argument("--y0", type=float, default=45.0, help="height where breathing stops")
-    s.add_argument("--yb", type=float, default=10.0, help="height of the frozen buffer")
-    s.add_argument("--cycles", type=int, default=10)
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--out", required=True, help="HDF5 file (resumed if it exists)")
-    s.add_argument("--increments", type=int, default=20, help="increments per half cycle")
-    s.add_argument("--chunk", type=int, default=2, help="cycles per checkpoint")
-    s.add_argument("--transient", type=int, default=2, help="cycles left out of the profile")
-    s.add_argument("--bin-width", type=float, default=5.0, help="height bins of the profile")
-    s.add_argument(
-        "--flow-distance",
-        type=float,
-        default=50.0,
-        help="mean distance moved in one relaxation that counts as flowing",
-    )
-    s.add_argument("--quiet", action="store_true")
-    _solver(s, eta=False)
-    _tolerances(s, stress=False)
-    s.set_defaults(func=_cmd_layered)
-
-    r = sub.add_parser("rest-angle", help="largest stable gx/gy of a deposited slope")
-    r.add_argument("--n", type=int, default=500)
-    r.add_argument("--lx", type=float, default=31.25)
-    r.add_argument("--gy", type=float, default=0.01)
-    r.add_argument("--yb", type=float, default=10.0)
-    r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--step", type=float, default=0.005, help="increment of gx/gy")
-    r.add_argument(
-        "--flow-distance",
-        type=float,
-        default=50.0,
-        help="mean distance moved in one relaxation that counts as flowing",
-    )
-    _tolerances(r, stress=False)
-    r.set_defaults(func=_cmd_rest_angle)
-
-    q = sub.add_parser("plot", help="figure from result files")
-    q.add_argument("files", nargs="+", help="one homogeneous file, or layered files to overlay")
+    q = sub.add_parser("plot", help="figure from result files", formatter_class=fmt)
+    q.add_argument("files", nargs="+", help="one run or sweep file, or layered runs to overlay")
     q.add_argument("--out", required=True, help="PNG path")
     q.add_argument("--cycle", type=int, default=None, help="cycle of the displacement field")
     q.add_argument(
@@ -416,9 +414,28 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _sweep_scene(argv) -> str:
+    """The ``--scene`` of a ``sweep`` command line (its options depend on it)."""
+    for i, arg in enumerate(argv):
+        if arg == "--scene" and i + 1 < len(argv):
+            return argv[i + 1]
+        if arg.startswith("--scene="):
+            return arg.split("=", 1)[1]
+    return "homogeneous"
+
+
 def main(argv=None) -> int:
     """Entry point of the ``jaxcreep`` console script."""
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        _before_backend(argv)
+    except ValueError as e:
+        print(f"jaxcreep {argv[0]}: error: {e}", file=sys.stderr)
+        return 2
+    from .scenes import SCENES
+
+    scene = _sweep_scene(argv) if argv[:1] == ["sweep"] else "homogeneous"
+    args = build_parser(scene if scene in SCENES else "homogeneous").parse_args(argv)
     try:
         args.func(args)
     except ValueError as e:

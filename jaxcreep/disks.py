@@ -487,6 +487,14 @@ def with_layout(nb: Neighbors, max_occupancy: int, cell_capacity) -> Neighbors:
     return nb._replace(nbrs=nbrs)
 
 
+def grown(nb: Neighbors) -> Neighbors:
+    """The same list with twice the pair capacity and half again the cell capacity: what a
+    run does after an overflow (the list must be rebuilt before use, :func:`with_layout`)."""
+    cap = nb.nbrs.cell_list_capacity
+    cells = None if cap is None else cap + max(2, cap // 2)
+    return with_layout(nb, 2 * nb.nbrs.max_occupancy, cells)
+
+
 def with_reallocation(run, grow, nb, where: str, tries: int = 8):
     """Host loop: run, and on neighbor overflow reallocate with ``grow`` and run again.
 

@@ -87,13 +87,12 @@ def _same(a, b) -> bool:
     return a == b
 
 
-def check_compatible(path, scene: str, run_attrs: dict) -> dict:
-    """Check that an existing file holds a run of the same scene and parameters.
+def check_compatible(path, run_attrs: dict) -> dict:
+    """Check that an existing file holds a run of the same scene, kind and parameters.
 
     Args:
       path: existing file.
-      scene: expected ``scene`` attribute.
-      run_attrs: the parameters of the run asked for.
+      run_attrs: the attributes of the run asked for (``scene`` and ``kind`` first).
 
     Returns:
       The file's attributes.
@@ -103,10 +102,12 @@ def check_compatible(path, scene: str, run_attrs: dict) -> dict:
         overwritten).
     """
     attrs, _ = read(path)
-    if attrs.get("scene") != scene:
-        raise ValueError(
-            f"{str(path)!r} holds a {attrs.get('scene')!r} run, not {scene!r}; choose another --out"
-        )
+    for key in ("scene", "kind"):
+        if attrs.get(key) != run_attrs[key]:
+            raise ValueError(
+                f"{str(path)!r} holds a {attrs.get('scene')!r} {attrs.get('kind')!r}, not a "
+                f"{run_attrs['scene']!r} {run_attrs['kind']!r}; choose another --out"
+            )
     diff = [
         f"{k}: file has {attrs.get(k)!r}, asked {v!r}"
         for k, v in run_attrs.items()
@@ -118,3 +119,22 @@ def check_compatible(path, scene: str, run_attrs: dict) -> dict:
             "it is not overwritten: choose another --out or the same parameters to resume"
         )
     return attrs
+
+
+def resume(path, run_attrs: dict):
+    """(file attributes, datasets) of a compatible existing file to resume, or None.
+
+    Raises:
+      ValueError: an incompatible file (:func:`check_compatible`).
+      SimulationError: the file records a failure (a failed run is not resumed).
+    """
+    from .status import SimulationError
+
+    path = Path(path)
+    if not path.exists():
+        return None
+    check_compatible(path, run_attrs)
+    attrs, data = read(path)
+    if attrs.get("failure"):
+        raise SimulationError(int(attrs["failure_status"]), attrs["failure"])
+    return attrs, data

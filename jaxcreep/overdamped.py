@@ -172,7 +172,7 @@ def cycle(
             r = rate(f, info)
             x = system.displace(x, jax.tree.map(lambda v: dynamics.dt * v, r))
             run = jnp.where(_overshoots(r, r_prev), run + 1, 0)
-            st = st | system.failure(x, x0, info, aux)
+            st = st | system.failure(x, info, aux)
             st = st | jnp.where(run >= UNSTABLE_RUN, Status.UNSTABLE.value, 0).astype(jnp.int32)
             return k + 1, x, aux, st, info, r, run
 

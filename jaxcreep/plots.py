@@ -37,6 +37,22 @@ def nonaffine_displacements(pos0, pos1, strain0, strain1, shift1, lengths):
     return d
 
 
+def checked_cycle(attrs: dict, cycle: int | None) -> int:
+    """The 1-based cycle to draw: ``cycle``, or the last completed one by default.
+
+    Raises:
+      ValueError: for a cycle outside 1 .. completed cycles (naming the range).
+    """
+    done = int(attrs["completed_cycles"])
+    if cycle is None:
+        return done
+    if not 1 <= int(cycle) <= done:
+        raise ValueError(
+            f"cycle must be an integer in [1, {done}] (the completed cycles); got {cycle}"
+        )
+    return int(cycle)
+
+
 def homogeneous_figure(attrs: dict, data: dict, cycle: int | None = None, scale: float = 1.0):
     """Strain against cycle and the non-affine displacement field of one cycle.
 
@@ -50,7 +66,7 @@ def homogeneous_figure(attrs: dict, data: dict, cycle: int | None = None, scale:
     """
     done = int(attrs["completed_cycles"])
     strain = data["cycles/strain"][: done + 1]
-    lx, ly, _ = data["state/box"]
+    lx, ly = data["packing/lengths"]
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 4.8))
     ax0.plot(np.arange(done + 1), strain, "o-", ms=3)
     ax0.set_xlabel("cycle")
@@ -60,8 +76,8 @@ def homogeneous_figure(attrs: dict, data: dict, cycle: int | None = None, scale:
         rf"$\langle\delta\varepsilon\rangle$={np.mean(np.diff(strain)) if done else np.nan:.4g}"
     )
     ax0.grid(alpha=0.3)
-    c = done if cycle is None else int(cycle)
-    if done >= 1 and 1 <= c <= done:
+    c = checked_cycle(attrs, cycle) if done else 0
+    if c >= 1:
         p0, p1 = data["cycles/positions"][c - 1].copy(), data["cycles/positions"][c]
         shift1 = data["cycles/shift"][c]
         d = nonaffine_displacements(p0, p1, strain[c - 1], strain[c], shift1, (lx, ly))
@@ -125,10 +141,9 @@ def layered_breathing(axes, attrs: dict, data: dict, cycle: int | None = None, s
     """
     from .schedules import depth_profile
 
-    done = int(attrs["completed_cycles"])
-    c = done if cycle is None else int(cycle)
-    lx = float(data["state/box"][0])
-    radii, frozen = data["state/radii"], data["state/frozen"]
+    c = checked_cycle(attrs, cycle)
+    lx = float(data["packing/lengths"][0])
+    radii, frozen = data["packing/radii"], data["packing/frozen"]
     x, y = data["cycles/x"], data["cycles/y"]
     start = np.c_[x[c - 1], y[c - 1]]
     expanded = np.c_[data["cycles/x_max"][c], data["cycles/y_max"][c]]
@@ -153,8 +168,25 @@ def layered_breathing(axes, attrs: dict, data: dict, cycle: int | None = None, s
         ax.axhline(attrs["yb"], color="0.3", lw=0.8, ls=":")
 
 
-def _label(attrs):
-    return f"gx={attrs['gx']:g}, y0={attrs['y0']:g}, D0={attrs['delta0']:g}"
+def _profiles(attrs, data):
+    """(label, y, du, du_err, delta) of every point of a layered run or sweep file."""
+    if "summary/du" not in data:
+        return []
+    y = data["summary/y"]
+    du, err, delta = (np.atleast_2d(data[f"summary/{k}"]) for k in ("du", "du_err", "delta"))
+    if "points" in attrs:
+        values = [
+            {k: data[f"points/{k}"][i] for k in ("gx", "y0", "delta0", "seed")}
+            for i in range(du.shape[0])
+        ]
+    else:
+        values = [dict(attrs)]
+    out = []
+    for i, v in enumerate(values):
+        label = f"gx={v['gx']:g}, y0={v['y0']:g}, D0={v['delta0']:g}, seed {int(v['seed'])}"
+        keep = np.isfinite(du[i])
+        out.append((label, y[keep], du[i][keep], err[i][keep], delta[i][keep]))
+    return out
 
 
 def layered_profiles(axes, runs):
@@ -162,18 +194,15 @@ def layered_profiles(axes, runs):
 
     Args:
       axes: three Axes: du(y) with error bars; Delta(y); d(du)/dy against local Delta.
-      runs: list of (attrs, data) of layered files with a ``profile`` group.
+      runs: list of (attrs, data) of layered run or sweep files (every point drawn).
     """
     for attrs, data in runs:
-        if "profile/y" not in data:
-            continue
-        y, du, err = data["profile/y"], data["profile/du"], data["profile/du_err"]
-        delta = data["profile/delta"]
-        (line,) = axes[0].plot(du, y, "o-", ms=3, label=_label(attrs))
-        axes[0].errorbar(du, y, xerr=err, fmt="none", ecolor=line.get_color(), alpha=0.6)
-        axes[1].plot(delta, y, "-", color=line.get_color())
-        if len(y) > 2:
-            axes[2].plot(delta, np.gradient(du, y), "o", ms=3, color=line.get_color())
+        for label, y, du, err, delta in _profiles(attrs, data):
+            (line,) = axes[0].plot(du, y, "o-", ms=3, label=label)
+            axes[0].errorbar(du, y, xerr=err, fmt="none", ecolor=line.get_color(), alpha=0.6)
+            axes[1].plot(delta, y, "-", color=line.get_color())
+            if len(y) > 2:
+                axes[2].plot(delta, np.gradient(du, y), "o", ms=3, color=line.get_color())
     axes[0].set_xlabel(r"$\delta u$ per cycle")
     axes[0].set_ylabel("height y")
     axes[0].axvline(0, color="0.5", lw=0.5)
@@ -186,12 +215,15 @@ def layered_profiles(axes, runs):
 
 
 def layered_figure(runs, cycle: int | None = None, scale: float = 10.0):
-    """Breathing of the first run (top row) and the profiles of all runs (bottom row)."""
-    fig, axes = plt.subplots(2, 3, figsize=(13, 9))
+    """Breathing of the first run (top row) and the profiles of every run and sweep point
+    overlaid (bottom row); a sweep alone draws the profiles only."""
     attrs, data = runs[0]
-    if int(attrs["completed_cycles"]) >= 1:
+    breathing = "points" not in attrs and int(attrs["completed_cycles"]) >= 1
+    fig, axes = plt.subplots(2 if breathing else 1, 3, figsize=(13, 9 if breathing else 4.5))
+    axes = np.atleast_2d(axes)
+    if breathing:
         layered_breathing(axes[0], attrs, data, cycle, scale)
-    layered_profiles(axes[1], runs)
+    layered_profiles(axes[-1], runs)
     fig.tight_layout()
     return fig
 
@@ -206,8 +238,9 @@ def sweep_points(attrs: dict, data: dict):
     Returns:
       ``{delta: (sigma, mean, err, arrested)}``, arrays sorted by sigma.
     """
-    sig, dl = data["grid/sigma"], data["grid/delta"]
-    deps, err, status = data["grid/deps"], data["grid/deps_err"], data["grid/status"]
+    sig, dl = data["points/sigma"], data["points/delta"]
+    deps, err = data["summary/deps"], data["summary/deps_err"]
+    status = data["points/status"]
     out = {}
     for d in np.unique(dl):
         rows = []
@@ -271,7 +304,7 @@ def sweep_figure(attrs: dict, data: dict):
     axes[0].legend(fontsize=8)
     axes[0].set_title(
         f"N={attrs['n']}, {attrs['cycles']} cycles (first {attrs['transient']} left out), "
-        f"{len(np.unique(data['grid/seed']))} seed(s); triangles: flowing",
+        f"{len(np.unique(data['points/seed']))} seed(s); triangles: flowing",
         fontsize=9,
     )
     fig.tight_layout()

@@ -1,12 +1,21 @@
-"""Quasistatic relaxation: FIRE 2.0 on generalized coordinates, as one ``while_loop``.
+"""Quasistatic relaxation: one FIRE 2.0 loop on a scene's generalized coordinates.
 
 The minimiser knows nothing about disks or boxes. A scene supplies a
-:class:`System` of pure functions over its own coordinate pytree ``x`` and a
-neighbor pytree ``aux``; FIRE moves ``x`` by real-space steps and stops when
-the scene says the state is converged, when it reports a failure bit
-(:mod:`jaxcreep.status`), or after ``max_steps`` force evaluations.
-:func:`relax_stages` strings together relaxations that run to their end in one
-call (a compiled kernel, :mod:`jaxcreep.native`) instead.
+:class:`System` of pure functions over its own coordinate pytree ``x`` (the
+scene's state) and a neighbor pytree ``aux``; FIRE moves ``x`` by real-space
+steps and stops when the scene says the state is converged, when it reports
+a failure bit (:mod:`jaxcreep.status`), or after ``max_steps`` force
+evaluations.
+
+One step (:func:`fire_step` on the named :class:`FireState`) serves three
+drivers, all returning :class:`Relaxed`:
+
+- :func:`relax`: one relaxation, a ``while_loop`` (or the scene's compiled
+  engine, :attr:`System.engine`, which runs the same steps in one call);
+- :func:`relax_fixed`: exactly ``steps`` steps as a rematerialised
+  ``lax.scan``, the relaxation reverse-mode autodiff goes through;
+- :func:`relax_stages`: the stages of a breathing cycle, each relaxed from
+  rest at the previous one's end.
 
 Reference: J. Guenole et al., "Assessment and optimization of the fast
 inertial relaxation engine (FIRE) for energy minimization in atomistic
@@ -30,10 +39,50 @@ F_INC = 1.1
 F_DEC = 0.5
 ALPHA_START = 0.1
 F_ALPHA = 0.99
-#: The constants above by the names a compiled FIRE takes them (:mod:`jaxcreep.native`).
+#: The constants above by the names the compiled engine takes them (:mod:`jaxcreep.native`).
 FIRE_CONSTANTS = dict(
     n_delay=N_DELAY, f_inc=F_INC, f_dec=F_DEC, alpha_start=ALPHA_START, f_alpha=F_ALPHA
 )
+
+#: Status bit meaning "do nothing" (a cycle past a chunk's active length); never reported.
+SKIP = 1 << 30
+
+
+class Fire(NamedTuple):
+    """Traced FIRE step sizes (time units of the overdamped model, mass 1)."""
+
+    dt_start: Any
+    dt_max: Any
+
+
+def fire_params(dt_max, v0) -> Fire:
+    """FIRE steps for contact stiffness ~V0: dt_max V0^-1/2, starting at a quarter of it."""
+    dt = dt_max / jnp.sqrt(v0)
+    return Fire(0.25 * dt, dt)
+
+
+class Relaxed(NamedTuple):
+    """Outcome of a relaxation (one stage or the stages of a cycle).
+
+    Attributes:
+      x: the scene's coordinates at the end.
+      aux: neighbors at the end.
+      info: the scene's info at the last equilibrium (or where it failed).
+      steps: FIRE steps taken (int32), summed over the stages.
+      status: status bits (0: every stage converged).
+      failed_stage: the stage in which a failure appeared (0 for a single
+        relaxation), -1 if none.
+      marked: the coordinates at the end of the marked stage
+        (:func:`relax_stages`); the end coordinates for a single relaxation.
+    """
+
+    x: Any
+    aux: Any
+    info: Any
+    steps: jax.Array
+    status: jax.Array
+    failed_stage: jax.Array
+    marked: Any
 
 
 class System(NamedTuple):
@@ -48,8 +97,14 @@ class System(NamedTuple):
       displace: ``(x, dx) -> x``: apply a real-space step ``dx``.
       refresh: ``(x, aux) -> aux``: rebuild the neighbor list if needed.
       converged: ``info -> bool``.
-      failure: ``(x, x0, info, aux) -> int32`` status bits (0 = fine).
+      failure: ``(x, info, aux) -> int32`` status bits (0 = fine).
       velocity_like: ``x -> zeros`` shaped like the forces.
+      energy: ``(x, aux) -> scalar``, the function the forces are minus the
+        gradient of (in the real-space coordinates ``displace`` steps along), for
+        autodiff (Hessian-vector products); or None.
+      engine: ``(x, aux, fire, max_steps, status0) -> Relaxed``: the same
+        relaxation as :func:`relax`'s loop run to its end in one compiled call,
+        or None (then the XLA loop runs).
     """
 
     forces: Callable
@@ -58,27 +113,31 @@ class System(NamedTuple):
     converged: Callable
     failure: Callable
     velocity_like: Callable
+    energy: Callable | None = None
+    engine: Callable | None = None
 
 
-class FireParams(NamedTuple):
-    """Traced FIRE step sizes (time units of the overdamped model, mass 1)."""
+class FireState(NamedTuple):
+    """FIRE's loop state.
 
-    dt_start: Any
-    dt_max: Any
-
-
-def fire_params(dt_max, v0) -> FireParams:
-    """FIRE steps for contact stiffness ~V0: dt_max V0^-1/2, starting at a quarter of it."""
-    dt = dt_max / jnp.sqrt(v0)
-    return FireParams(0.25 * dt, dt)
-
-
-class Relaxed(NamedTuple):
-    """Outcome of one relaxation: final coordinates, neighbors, info, cost, status."""
+    Attributes:
+      x, aux: coordinates and neighbors.
+      v, f: velocity and forces (pytrees shaped like the forces).
+      info: the scene's info at ``x``.
+      dt, alpha: current step and mixing.
+      n_pos: steps since the power was last non-positive (int32).
+      steps: steps taken (int32).
+      status: status bits (int32).
+    """
 
     x: Any
-    aux: Any
+    v: Any
+    f: Any
     info: Any
+    aux: Any
+    dt: jax.Array
+    alpha: jax.Array
+    n_pos: jax.Array
     steps: jax.Array
     status: jax.Array
 
@@ -92,7 +151,11 @@ def _axpy(alpha, x, y):
     return jax.tree.map(lambda u, w: alpha * u + w, x, y)
 
 
-def _fire_update(f, v, dt, alpha, n_pos, params: FireParams):
+def _where(pred, new, old):
+    return jax.tree.map(lambda a, b: jnp.where(pred, a, b), new, old)
+
+
+def _fire_update(f, v, dt, alpha, n_pos, fire: Fire):
     """One FIRE 2.0 velocity update; returns the displacement and the new (v, dt, alpha, n_pos).
 
     On P <= 0 it steps half a step back and stops (FIRE 2.0); the step back and
@@ -102,7 +165,7 @@ def _fire_update(f, v, dt, alpha, n_pos, params: FireParams):
     up = power > 0
     n_pos = jnp.where(up, n_pos + 1, 0)
     grow = up & (n_pos > N_DELAY)
-    dt_new = jnp.where(grow, jnp.minimum(dt * F_INC, params.dt_max), jnp.where(up, dt, dt * F_DEC))
+    dt_new = jnp.where(grow, jnp.minimum(dt * F_INC, fire.dt_max), jnp.where(up, dt, dt * F_DEC))
     alpha = jnp.where(grow, alpha * F_ALPHA, jnp.where(up, alpha, ALPHA_START))
     back = jax.tree.map(lambda u: jnp.where(up, 0.0, -0.5 * dt) * u, v)
     v = jax.tree.map(lambda u: jnp.where(up, u, 0.0), v)
@@ -116,33 +179,42 @@ def _fire_update(f, v, dt, alpha, n_pos, params: FireParams):
     return dx, v, dt, alpha, n_pos
 
 
-def _fire_start(system: System, x0, aux0, params: FireParams, status0):
-    aux = system.refresh(x0, aux0)
-    f, info = system.forces(x0, aux, True)
-    status = jnp.asarray(status0, jnp.int32) | system.failure(x0, x0, info, aux)
-    v = system.velocity_like(x0)
-    dt0 = jnp.asarray(params.dt_start, dtype=jnp.result_type(params.dt_start))
-    return (x0, v, f, info, aux, dt0, jnp.asarray(ALPHA_START, dt0.dtype), 0, 0, status)
+def fire_init(system: System, x, aux, fire: Fire, status0=0) -> FireState:
+    """FIRE at rest at ``x``: the list refreshed, the forces evaluated, the failures checked."""
+    aux = system.refresh(x, aux)
+    f, info = system.forces(x, aux, True)
+    status = jnp.asarray(status0, jnp.int32) | system.failure(x, info, aux)
+    dt = jnp.asarray(fire.dt_start, dtype=jnp.result_type(fire.dt_start))
+    zero = jnp.zeros((), jnp.int32)
+    alpha = jnp.asarray(ALPHA_START, dt.dtype)
+    return FireState(x, system.velocity_like(x), f, info, aux, dt, alpha, zero, zero, status)
 
 
-def _fire_step(system: System, params: FireParams, x0, running=None):
-    """One FIRE step on the carry (x, v, f, info, aux, dt, alpha, n_pos, steps, status).
+def fire_step(system: System, fire: Fire, c: FireState, live=True, move=True) -> FireState:
+    """One FIRE step: update the velocity, move, refresh the list, evaluate the forces.
 
-    ``running`` (the loop's condition on the carry) tells the forces where the
-    step is discarded; without it every step is live.
+    Args:
+      system, fire: the scene and the step sizes.
+      c: the loop state.
+      live: traced bool passed to the forces (False: the step is discarded).
+      move: traced bool; where False the step only evaluates the forces at
+        ``c.x`` (the first iteration of a new stage) and counts no step.
+
+    Returns:
+      The next :class:`FireState`.
     """
-
-    def body(c):
-        live = True if running is None else running(c)
-        x, v, f, info, aux, dt, alpha, n_pos, steps, status = c
-        dx, v, dt, alpha, n_pos = _fire_update(f, v, dt, alpha, n_pos, params)
-        x = system.displace(x, dx)
-        aux = system.refresh(x, aux)
-        f, info = system.forces(x, aux, live)
-        status = status | system.failure(x, x0, info, aux)
-        return (x, v, f, info, aux, dt, alpha, n_pos, steps + 1, status)
-
-    return body
+    dx, v, dt, alpha, n_pos = _fire_update(c.f, c.v, c.dt, c.alpha, c.n_pos, fire)
+    if move is True:
+        x = system.displace(c.x, dx)
+    else:
+        zero = jax.tree.map(jnp.zeros_like, dx)
+        x = _where(move, system.displace(c.x, _where(move, dx, zero)), c.x)
+        v, dt, alpha, n_pos = _where(move, (v, dt, alpha, n_pos), (c.v, c.dt, c.alpha, c.n_pos))
+    aux = system.refresh(x, c.aux)
+    f, info = system.forces(x, aux, live)
+    status = c.status | system.failure(x, info, aux)
+    steps = c.steps + jnp.asarray(move, jnp.int32)
+    return FireState(x, v, f, info, aux, dt, alpha, n_pos, steps, status)
 
 
 def final_status(status, converged):
@@ -152,39 +224,42 @@ def final_status(status, converged):
     return status | jnp.where(hit_cap, Status.NOT_CONVERGED.value, 0).astype(jnp.int32)
 
 
-def _fire_result(system: System, c) -> Relaxed:
-    x, _, _, info, aux, _, _, _, steps, status = c
-    return Relaxed(x, aux, info, steps, final_status(status, system.converged(info)))
+def _relaxed(system: System, c: FireState) -> Relaxed:
+    status = final_status(c.status, system.converged(c.info))
+    failed = jnp.where(status != 0, 0, -1).astype(jnp.int32)
+    return Relaxed(c.x, c.aux, c.info, c.steps, status, failed, c.x)
 
 
-def fire_relax(system: System, x0, aux0, params: FireParams, max_steps: int, status0=0) -> Relaxed:
-    """Relax ``x0`` with FIRE until converged, failed, or ``max_steps`` steps.
+def relax(system: System, x, aux, fire: Fire, max_steps: int, status0=0) -> Relaxed:
+    """Relax ``x`` with FIRE until converged, failed, or ``max_steps`` steps.
 
-    A nonzero ``status0`` skips the relaxation (a protocol that already failed
-    keeps its state).
+    With :attr:`System.engine` set, the engine runs the relaxation in one call;
+    otherwise a ``while_loop`` of :func:`fire_step`. A nonzero ``status0``
+    skips the relaxation (a protocol that already failed keeps its state).
 
     Args:
       system: the scene's functions.
-      x0: initial coordinates pytree.
-      aux0: neighbor pytree.
-      params: traced step sizes.
+      x: initial coordinates pytree.
+      aux: neighbor pytree.
+      fire: traced step sizes.
       max_steps: static cap on force evaluations.
       status0: incoming status bits.
 
     Returns:
       :class:`Relaxed`; ``status`` has ``NOT_CONVERGED`` if the cap was hit.
     """
+    if system.engine is not None:
+        return system.engine(x, aux, fire, max_steps, status0)
 
     def cond(c):
-        info, steps, status = c[3], c[8], c[9]
-        return (steps < max_steps) & (status == 0) & ~system.converged(info)
+        return (c.steps < max_steps) & (c.status == 0) & ~system.converged(c.info)
 
-    carry = _fire_start(system, x0, aux0, params, status0)
-    body = _fire_step(system, params, x0, cond)
-    return _fire_result(system, jax.lax.while_loop(cond, body, carry))
+    c = fire_init(system, x, aux, fire, status0)
+    c = jax.lax.while_loop(cond, lambda c: fire_step(system, fire, c, live=cond(c)), c)
+    return _relaxed(system, c)
 
 
-def fire_scan(system: System, x0, aux0, params: FireParams, steps: int, status0=0) -> Relaxed:
+def relax_fixed(system: System, x, aux, fire: Fire, steps: int, status0=0) -> Relaxed:
     """Exactly ``steps`` FIRE steps as a ``lax.scan``: the relaxation reverse-mode autodiff
     can go through (a ``while_loop`` cannot).
 
@@ -193,187 +268,149 @@ def fire_scan(system: System, x0, aux0, params: FireParams, steps: int, status0=
     after convergence go on (they only move the state by less than the
     tolerance); ``status`` gets ``NOT_CONVERGED`` if the last one is not
     converged, so a truncated relaxation is reported, not differentiated
-    silently.
+    silently. The XLA loop always (never the engine).
 
     Args:
-      system, x0, aux0, params, status0: as :func:`fire_relax`.
+      system, x, aux, fire, status0: as :func:`relax`.
       steps: static number of steps.
 
     Returns:
       :class:`Relaxed` with ``steps`` steps.
     """
-    body = jax.checkpoint(_fire_step(system, params, x0))
-    carry = _fire_start(system, x0, aux0, params, status0)
-    carry, _ = jax.lax.scan(lambda c, _: (body(c), None), carry, length=steps)
-    return _fire_result(system, carry)
+    body = jax.checkpoint(lambda c: fire_step(system, fire, c))
+    c = fire_init(system, x, aux, fire, status0)
+    c, _ = jax.lax.scan(lambda c, _: (body(c), None), c, length=steps)
+    return _relaxed(system, c)
 
 
-class Staged(NamedTuple):
-    """Outcome of :func:`fire_stages`: the state after the last stage and what it cost.
-
-    Attributes:
-      x, aux, extra: coordinates, neighbors and the scene's extra state at the end.
-      info: the scene's info at the final equilibrium (last stage).
-      steps: FIRE steps summed over the stages.
-      status: status bits (0: every stage converged).
-      failed_stage: the stage that failed, or -1.
-    """
-
-    x: Any
-    aux: Any
-    extra: Any
-    info: Any
-    steps: jax.Array
-    status: jax.Array
-    failed_stage: jax.Array
-
-
-def fire_stages(
+def relax_stages(
     system_at: Callable,
     finish: Callable,
     x0,
     aux0,
-    extra0,
     stages,
-    params: FireParams,
+    fire: Fire,
     max_steps: int,
     status0=0,
-) -> Staged:
-    """Relax through every stage of a schedule in one ``while_loop`` of FIRE steps.
+    mark: int | None = None,
+    fixed_steps: int | None = None,
+) -> Relaxed:
+    """Relax through every stage of a schedule, each stage from rest at the previous one's end.
 
-    The same trajectory as one :func:`fire_relax` per stage, written as a
-    single loop in which a stage that converges hands over to the next one
-    (its first iteration only evaluates the forces in the new stage, as
-    :func:`fire_relax` does before its loop). Under ``vmap`` the replicas
-    then advance through their stages independently, and a batch waits once
-    for its slowest replica instead of once per stage.
+    The trajectory is that of one :func:`relax` per stage with ``finish``
+    (e.g. a remap) after each; after a failure the remaining stages are
+    skipped. Three ways to run it:
+
+    - the scene's compiled engine (``system_at(...).engine`` set): a
+      ``lax.scan`` of one engine call per stage; under ``vmap`` the engine
+      relaxes each replica to its own end;
+    - ``fixed_steps``: a ``lax.scan`` of :func:`relax_fixed` per stage, each
+      stage rematerialised (for ``jax.grad``);
+    - otherwise one ``while_loop`` of :func:`fire_step` in which a converged
+      stage hands over to the next (its first iteration only evaluates the
+      forces in the new stage): under ``vmap`` the replicas advance through
+      their stages independently and a batch waits once for its slowest
+      replica instead of once per stage.
 
     Args:
       system_at: ``(stage, x_start) -> System`` for one entry of ``stages``
         (``x_start``: coordinates at the start of that stage).
-      finish: ``(x, aux, extra) -> (x, aux, extra)`` applied after each stage
-        (e.g. a remap), also after a failed one.
-      x0, aux0, extra0: start of the first stage.
+      finish: ``(x, aux) -> (x, aux)`` after each stage, also after a failed one.
+      x0, aux0: start of the first stage.
       stages: per-stage schedule values, shape (S,).
-      params: traced FIRE step sizes.
+      fire: traced FIRE step sizes.
       max_steps: static cap on FIRE steps per stage.
       status0: incoming status; nonzero skips everything.
+      mark: static stage index whose end (after ``finish``) is returned as
+        ``marked`` (default: the last stage).
+      fixed_steps: static steps per stage for the differentiable scan.
 
     Returns:
-      :class:`Staged`.
+      :class:`Relaxed`: steps summed over the stages, ``failed_stage`` the stage
+      in which a failure appeared.
     """
     n_stages = stages.shape[0]
-    system = system_at(stages[0], x0)
-    aux = system.refresh(x0, aux0)
-    f, info = system.forces(x0, aux, True)
-    status = jnp.asarray(status0, jnp.int32) | system.failure(x0, x0, info, aux)
-    dt0 = jnp.asarray(params.dt_start, dtype=jnp.result_type(params.dt_start))
-    alpha0 = jnp.asarray(ALPHA_START, dt0.dtype)
-    zero = jnp.zeros((), jnp.int32)
-    v0 = system.velocity_like(x0)
-    carry = dict(
-        k=zero, x=x0, v=v0, f=f, info=info, aux=aux, extra=extra0, dt=dt0, alpha=alpha0,
-        n_pos=zero, stage_steps=zero, steps=zero, status=status, x_start=x0,
-        fresh=jnp.ones((), bool), done=jnp.zeros((), bool),
-    )  # fmt: skip
+    mark = n_stages - 1 if mark is None else mark
+    first = system_at(stages[0], x0)
+    if first.engine is not None or fixed_steps is not None:
+        return _stage_scan(
+            system_at, finish, x0, aux0, stages, fire, max_steps, status0, mark, fixed_steps
+        )
+    c = fire_init(first, x0, aux0, fire, status0)
+    dt0, alpha0, zero = c.dt, c.alpha, c.n_pos
     # The first iteration, like every stage's first, evaluates without moving (the
     # forces above only give the carry its structure and catch a bad start).
+    carry = (c, zero, zero, x0, x0, jnp.ones((), bool), jnp.zeros((), bool))
 
-    def cond(c):
-        return (c["status"] == 0) & ~c["done"]
+    def cond(carry):
+        c, *_, done = carry
+        return (c.status == 0) & ~done
 
-    def body(c):
-        system = system_at(stages[c["k"]], c["x_start"])
-        fresh = c["fresh"]
-        dx, v, dt, alpha, n_pos = _fire_update(
-            c["f"], c["v"], c["dt"], c["alpha"], c["n_pos"], params
+    def body(carry):
+        c, k, stage_start, x_start, marked, fresh, _ = carry
+        system = system_at(stages[k], x_start)
+        c = fire_step(system, fire, c, live=cond(carry), move=~fresh)
+        converged = system.converged(c.info) & (c.status == 0)
+        capped = (c.status == 0) & ~converged & (c.steps - stage_start >= max_steps)
+        c = c._replace(
+            status=c.status | jnp.where(capped, Status.NOT_CONVERGED.value, 0).astype(jnp.int32)
         )
-        keep = lambda old, new: jax.tree.map(lambda a, b: jnp.where(fresh, a, b), old, new)  # noqa: E731
-        dx = keep(jax.tree.map(jnp.zeros_like, dx), dx)
-        v, dt, alpha, n_pos = keep((c["v"], c["dt"], c["alpha"], c["n_pos"]), (v, dt, alpha, n_pos))
-        x = system.displace(c["x"], dx)
-        x = keep(c["x"], x)
-        aux = system.refresh(x, c["aux"])
-        f, info = system.forces(x, aux, cond(c))
-        status = c["status"] | system.failure(x, c["x_start"], info, aux)
-        moved = jnp.where(fresh, 0, 1).astype(jnp.int32)
-        stage_steps = c["stage_steps"] + moved
-        converged = system.converged(info) & (status == 0)
-        capped = (status == 0) & ~converged & (stage_steps >= max_steps)
-        status = status | jnp.where(capped, Status.NOT_CONVERGED.value, 0).astype(jnp.int32)
-        last = c["k"] == n_stages - 1
         # A converged stage hands over: finish it, start the next from rest. (The
         # cond spares a single run the remap at every step; under vmap it is a select.)
-        advance = converged & ~last
-        x, aux, extra = jax.lax.cond(
-            advance, lambda t: finish(*t), lambda t: t, (x, aux, c["extra"])
-        )
-        pick = lambda old, new: jax.tree.map(lambda a, b: jnp.where(advance, b, a), old, new)  # noqa: E731
-        return dict(
-            k=c["k"] + advance.astype(jnp.int32),
-            x=x,
-            v=pick(v, system.velocity_like(x)),
-            f=f,
-            info=info,
-            aux=aux,
-            extra=extra,
-            dt=pick(dt, dt0),
-            alpha=pick(alpha, alpha0),
-            n_pos=pick(n_pos, zero),
-            stage_steps=pick(stage_steps, zero),
-            steps=c["steps"] + moved,
-            status=status,
-            x_start=pick(c["x_start"], x),
-            fresh=advance,
-            done=converged & last,
+        advance = converged & (k < n_stages - 1)
+        x, aux = jax.lax.cond(advance, lambda t: finish(*t), lambda t: t, (c.x, c.aux))
+        marked = _where(advance & (k == mark), x, marked)
+        c = c._replace(x=x, aux=aux)
+        rest = c._replace(v=system.velocity_like(x), dt=dt0, alpha=alpha0, n_pos=zero)
+        return (
+            _where(advance, rest, c),
+            k + advance.astype(jnp.int32),
+            jnp.where(advance, c.steps, stage_start),
+            _where(advance, x, x_start),
+            marked,
+            advance,
+            converged & (k == n_stages - 1),
         )
 
-    c = jax.lax.while_loop(cond, body, carry)
-    failed = jnp.where(c["status"] != 0, c["k"], -1).astype(jnp.int32)
-    x, aux, extra = finish(c["x"], c["aux"], c["extra"])
-    return Staged(x, aux, extra, c["info"], c["steps"], c["status"], failed)
+    c, k, _, _, marked, _, _ = jax.lax.while_loop(cond, body, carry)
+    failed = jnp.where(c.status != 0, k, -1).astype(jnp.int32)
+    x, aux = finish(c.x, c.aux)
+    if mark == n_stages - 1:
+        marked = x
+    return Relaxed(x, aux, c.info, c.steps, c.status, failed, marked)
 
 
-def relax_stages(relax_one: Callable, finish: Callable, x0, aux0, extra0, stages, status0=0):
-    """Relax through every stage of a schedule, one whole relaxation per stage (a ``lax.scan``).
+def _stage_scan(system_at, finish, x0, aux0, stages, fire, max_steps, status0, mark, fixed_steps):
+    """:func:`relax_stages` as a ``lax.scan`` of one whole relaxation per stage (the engine's,
+    or ``fixed_steps`` steps of :func:`relax_fixed`, each stage rematerialised)."""
 
-    What :func:`fire_stages` computes, for a relaxation that runs to the end in
-    one call (a compiled kernel, :mod:`jaxcreep.native`): each stage starts
-    from rest at the previous stage's end, ``finish`` follows every stage, and
-    after a failure the remaining stages are skipped. Under ``vmap`` such a
-    kernel relaxes each replica to its own end, so nothing waits for the
-    slowest replica.
+    def relax_one(stage, x, aux, status):
+        system = system_at(stage, x)
+        if fixed_steps is None:
+            return system.engine(x, aux, fire, max_steps, status)
+        return relax_fixed(system, x, aux, fire, fixed_steps, status)
 
-    Args:
-      relax_one: ``(stage, x, aux, status_in) -> Relaxed`` for one entry of
-        ``stages`` from ``x`` (a nonzero ``status_in`` takes no step).
-      finish, x0, aux0, extra0, stages, status0: as :func:`fire_stages`.
-
-    Returns:
-      :class:`Staged`; ``info`` is that of the last stage run.
-    """
     blank = jax.eval_shape(lambda: relax_one(stages[0], x0, aux0, status0).info)
     info0 = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), blank)
 
     def stage(c, k_stage):
-        x, aux, extra, info, steps, status, failed = c
+        x, aux, info, steps, status, failed, marked = c
         k, value = k_stage
         out = relax_one(value, x, aux, status)
-        x, aux, extra = finish(out.x, out.aux, extra)
+        x, aux = finish(out.x, out.aux)
         ran = status == 0
-        info = jax.tree.map(lambda new, old: jnp.where(ran, new, old), out.info, info)
+        info = _where(ran, out.info, info)
         failed = jnp.where(ran & (out.status != 0), k, failed)
-        return (x, aux, extra, info, steps + out.steps, out.status, failed), None
+        marked = _where(k == mark, x, marked)
+        return (x, aux, info, steps + out.steps, out.status, failed, marked), None
 
+    if fixed_steps is not None:
+        stage = jax.checkpoint(stage)
     zero = jnp.zeros((), jnp.int32)
-    init = (x0, aux0, extra0, info0, zero, jnp.asarray(status0, jnp.int32), zero - 1)
+    init = (x0, aux0, info0, zero, jnp.asarray(status0, jnp.int32), zero - 1, x0)
     ks = jnp.arange(stages.shape[0], dtype=jnp.int32)
-    (x, aux, extra, info, steps, status, failed), _ = jax.lax.scan(stage, init, (ks, stages))
-    return Staged(x, aux, extra, info, steps, status, failed)
-
-
-#: Status bit meaning "do nothing" (a cycle past a chunk's active length); never reported.
-SKIP = 1 << 30
+    (x, aux, info, steps, status, failed, marked), _ = jax.lax.scan(stage, init, (ks, stages))
+    return Relaxed(x, aux, info, steps, status, failed, marked)
 
 
 def scan_cycles(cycle: Callable, state, aux, status, cycles: int):
@@ -386,55 +423,3 @@ def scan_cycles(cycle: Callable, state, aux, status, cycles: int):
     carry = (state, aux, jnp.asarray(status, jnp.int32))
     (state, aux, status), records = jax.lax.scan(cycle, carry, jnp.arange(cycles))
     return state, aux, status, records
-
-
-class Stages(NamedTuple):
-    """Outcome of one cycle of quasistatic stages.
-
-    Attributes:
-      state, aux: after the last stage.
-      status: OR of the stages' status bits.
-      steps: FIRE steps summed over the stages.
-      failed_stage: first stage with a nonzero status, or -1.
-      per_stage: what ``relax_stage`` reported for each stage (leading axis).
-    """
-
-    state: Any
-    aux: Any
-    status: jax.Array
-    steps: jax.Array
-    failed_stage: jax.Array
-    per_stage: Any
-
-
-def run_stages(relax_stage: Callable, state, aux, stages, status, active) -> Stages:
-    """Relax through the stages of one cycle (a ``lax.scan``), tracking failures.
-
-    Args:
-      relax_stage: ``(state, aux, stage, status_in) -> (state, aux, report,
-        steps, status)``; a nonzero ``status_in`` must skip the work.
-      state, aux: at the start of the cycle.
-      stages: per-stage schedule values, leading axis = stages.
-      status: incoming status (nonzero: the protocol already failed).
-      active: whether this cycle runs at all (False: a padding cycle of a
-        chunk, skipped with the internal SKIP bit).
-
-    Returns:
-      :class:`Stages`.
-    """
-    skip = jnp.where(active, 0, SKIP).astype(jnp.int32)
-
-    def body(c, k_stage):
-        state, aux, status, steps, failed_at = c
-        k, stage = k_stage
-        state, aux, report, n_steps, new_status = relax_stage(state, aux, stage, status | skip)
-        new_status = new_status & ~SKIP
-        failed_at = jnp.where((failed_at < 0) & (new_status != 0) & (status == 0), k, failed_at)
-        return (state, aux, new_status, steps + n_steps, failed_at), report
-
-    n = jax.tree.leaves(stages)[0].shape[0]
-    init = (state, aux, status, jnp.zeros((), jnp.int32), jnp.full((), -1, jnp.int32))
-    (state, aux, status, steps, failed_at), per_stage = jax.lax.scan(
-        body, init, (jnp.arange(n, dtype=jnp.int32), stages)
-    )
-    return Stages(state, aux, status, steps, failed_at, per_stage)

@@ -1,554 +1,486 @@
-"""Checkpointed runs: the host loop over compiled chunks, writing one HDF5 file per run.
+"""Checkpointed runs and sweeps: one host loop over compiled chunks, one HDF5 file per run.
 
-The only host work between chunks is progress, the atomic checkpoint, and
-neighbor-list reallocation (after which the chunk is rerun from its start).
-Each scene supplies its preparation, its compiled chunk, and what it stores;
-the loop, the resume logic and the file handling are shared.
+Written once against the scene interface (:mod:`jaxcreep.scene`). A run is a
+batch of P points, each a (parameters, seed) pair: every point is prepared
+from its seed's packing, loaded (:meth:`Scene.load`) and cycled, all P as one
+vmapped, sharded batch (:mod:`jaxcreep.batch`). A single run is one point,
+stored without the point axis. The only host work between chunks is
+progress, the atomic checkpoint, and neighbor-list reallocation (after which
+the chunk is rerun from its start, which changes nothing but the capacity).
+
+Each point carries its own status: in a sweep a point that flows or fails
+stops (its state is kept) and the others go on; a single run stops at its
+failure, writes everything done before it and raises. Started again with the
+same arguments, a run resumes from its last checkpoint; a file from other
+parameters is refused, never overwritten.
+
+File layout (P points; a single run drops the P axis): root attributes (the
+scene's structure, every parameter, the setup, the run's settings,
+``completed_cycles``); ``cycles/<record field>`` (P, C + 1, ...);
+``points/<parameter>``, ``points/seed``, ``points/status``,
+``points/failed_cycle``, ``points/failed_increment`` (sweeps);
+``state/<field>``, ``packing/<field>`` and ``state/positions`` (the last
+checkpoint); ``summary/<name>`` (the scene's observables);
+``seeds/<name>`` (per-seed measurements); ``neighbors/*`` (the list layout).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+import hashlib
+import time
 from pathlib import Path
+from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _checks, boxes, disks, io, overdamped, schedules
-from .scenes import homogeneous as hom
-from .scenes import layered as lay
-from .status import STATUS_CODES, SimulationError, first_failure
-
-
-def _layout(nb: disks.Neighbors) -> dict:
-    cap = nb.nbrs.cell_list_capacity
-    return {
-        "neighbors/max_occupancy": np.asarray(nb.nbrs.max_occupancy),
-        "neighbors/cell_capacity": np.asarray(-1 if cap is None else cap),
-    }
-
-
-def _restored(nb: disks.Neighbors, data: dict) -> disks.Neighbors:
-    cell = int(data["neighbors/cell_capacity"])
-    return disks.with_layout(nb, int(data["neighbors/max_occupancy"]), None if cell < 0 else cell)
-
-
-class _Rows:
-    """Host copy of a scene's per-cycle record: C + 1 rows, NaN (or -1) until filled."""
-
-    def __init__(self, names, rows: dict):
-        self.names, self.rows = tuple(names), rows
-
-    @classmethod
-    def start(cls, first_row, cycles: int) -> _Rows:
-        """Rows for ``cycles`` cycles, row 0 set to ``first_row`` (a record NamedTuple)."""
-        rows = {}
-        for k, v in zip(first_row._fields, first_row, strict=True):
-            v = np.asarray(v)
-            floating = np.issubdtype(v.dtype, np.floating)
-            rows[k] = np.full(
-                (cycles + 1, *v.shape),
-                np.nan if floating else -1,
-                dtype=v.dtype if floating else np.int64,
-            )
-        self = cls(first_row._fields, rows)
-        self.set(0, first_row)
-        return self
-
-    @classmethod
-    def load(cls, names, data: dict) -> _Rows:
-        """Rows read back from a checkpoint."""
-        return cls(names, {k: np.array(data[f"cycles/{k}"]) for k in names})
-
-    def set(self, i: int, rec, j: int | None = None):
-        for k, v in zip(self.names, rec, strict=True):
-            v = np.asarray(v)
-            self.rows[k][i] = v if j is None else v[j]
-
-    def datasets(self) -> dict:
-        return {f"cycles/{k}": v for k, v in self.rows.items()}
-
-
-def _save(out, attrs, rows: _Rows, state_data: dict, done, failure_status=0, failure=""):
-    a = dict(
-        attrs,
-        completed_cycles=int(done),
-        failure=failure,
-        failure_status=int(failure_status),
-        status_codes=STATUS_CODES,
-    )
-    io.write_atomic(out, a, {**rows.datasets(), **state_data})
-
-
-def _drive(
-    out,
-    attrs,
-    rows: _Rows,
-    state,
-    nb,
-    done: int,
-    cycles: int,
-    chunk: int,
-    run_chunk: Callable,
-    grow: Callable,
-    state_data: Callable,
-    progress: bool,
-    label: str,
-    postfix: Callable,
-):
-    """Run chunks until ``cycles`` are done, checkpointing after each one.
-
-    Args:
-      run_chunk: ``(state, nb, active) -> (state, nb, status, records)``.
-      grow: ``(nb, state) -> nb`` with more capacity.
-      state_data: ``(state, nb, rows, done) -> {dataset: array}`` for the checkpoint.
-      postfix: ``rows -> str`` for the progress bar.
-
-    Raises:
-      SimulationError: with the cycle and increment of the first failure,
-        after writing everything done before it.
-    """
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=cycles, initial=done, unit="cycle", desc=label)
-    try:
-        while done < cycles:
-            active = min(chunk, cycles - done)
-
-            def run(nb, state=state, active=active):
-                out = run_chunk(state, nb, active)
-                return out[2], out
-
-            status, (new_state, new_nb, _, recs), nb = disks.with_reallocation(
-                run,
-                lambda nb, state=state: grow(nb, state),
-                nb,
-                f"cycles {done + 1}-{done + active}",
-            )
-            codes = np.asarray(recs.status)[:active]
-            bad = first_failure(codes)
-            last = active if bad is None else bad + 1
-            for j in range(last):
-                rows.set(done + 1 + j, recs, j)
-            state, nb = new_state, new_nb
-            done += last
-            if bad is not None:
-                where = f"cycle {done}, increment {int(np.asarray(recs.failed_increment)[bad])}"
-                _save(
-                    out,
-                    attrs,
-                    rows,
-                    state_data(state, nb, rows, done),
-                    done,
-                    int(codes[bad]),
-                    where,
-                )
-                raise SimulationError(int(codes[bad]), where)
-            _save(out, attrs, rows, state_data(state, nb, rows, done), done)
-            if bar is not None:
-                bar.update(last)
-                bar.set_postfix_str(postfix(rows, done))
-    finally:
-        if bar is not None:
-            bar.close()
-    return rows
-
-
-def _resume(out, scene, attrs):
-    """(file attrs, data, completed cycles) of a compatible existing file, or None."""
-    if not out.exists():
-        return None
-    io.check_compatible(out, scene, attrs)
-    file_attrs, data = io.read(out)
-    if file_attrs.get("failure"):
-        raise SimulationError(int(file_attrs["failure_status"]), file_attrs["failure"])
-    return file_attrs, data, int(file_attrs["completed_cycles"])
-
-
-# ----------------------------------------------------------------------------- homogeneous
-
+from . import _checks, batch, disks, io, overdamped
+from .status import STATUS_CODES, SimulationError
 
 SOLVERS = ("fire", "overdamped")
 
 
-def run_attrs(scene: str, params, config, dynamics=None, **extra) -> dict:
-    """Root attributes of a run file: every traced parameter, every static setting, ``extra``.
+class Grid(NamedTuple):
+    """The points of a run: parameter values and seeds, one entry each (shape (P,)).
+
+    Attributes:
+      params: ``{name: values (P,)}`` for the parameters that vary by point.
+      seed: the seed of each point's packing, shape (P,) int.
+    """
+
+    params: dict
+    seed: np.ndarray
+
+
+def dynamics_for(solver: str, scene, eta=None, dt=None, period=None):
+    """Validated :class:`jaxcreep.overdamped.Dynamics` for ``solver = "overdamped"``, None
+    for ``"fire"`` (the quasistatic solver). Unset values take the defaults."""
+    _checks.choice("solver", solver, SOLVERS)
+    if solver == "fire":
+        return None
+    given = dict(eta=eta, dt=dt, period=period)
+    values = {k: v for k, v in given.items() if v is not None and k in scene.dynamics_fields}
+    return overdamped.make_dynamics(**values)
+
+
+def run_attrs(scene, params, dynamics, setup, **extra) -> dict:
+    """Root attributes of a run file: the scene, every traced parameter and static setting.
 
     Args:
-      scene: ``"homogeneous"`` or ``"layered"``.
-      params: the scene's Params (traced scalars).
-      config: the scene's static config dataclass.
-      dynamics: :class:`jaxcreep.overdamped.Dynamics` of an overdamped run
-        (``solver = "overdamped"`` and its eta, dt, period; no eta in the
-        layered scene, which has no shift), or None for the quasistatic FIRE
-        solver (``solver = "fire"``).
-      **extra: run arguments that are neither (seed, cycles, chunk, ...).
+      scene: the scene (its structure becomes attributes).
+      params: the Params shared by every point (varying ones are left out by the caller).
+      dynamics: the overdamped solver's Dynamics, or None (``solver = "fire"``).
+      setup: the scene's Setup.
+      **extra: the run's settings (seed, cycles, chunk, ...).
     """
-    solver = "fire" if dynamics is None else "overdamped"
-    attrs = dict(scene=scene, solver=solver, dtype=str(jnp.result_type(params[0])))
+    attrs = dict(scene=scene.name, solver="fire" if dynamics is None else "overdamped")
+    attrs["dtype"] = str(jnp.result_type(params[0]))
     attrs.update({k: float(v) for k, v in params._asdict().items()})
     if dynamics is not None:
-        attrs.update({k: float(v) for k, v in dynamics._asdict().items()})
-        if scene == "layered":
-            del attrs["eta"]
-    for k, v in dataclasses.asdict(config).items():
+        attrs.update({k: float(getattr(dynamics, k)) for k in scene.dynamics_fields})
+    attrs.update(scene.attrs())
+    for k, v in dataclasses.asdict(setup).items():
         attrs[k] = v if isinstance(v, (bool, int, float, str)) else str(v)
     attrs.update(extra)
     return attrs
 
 
-def _dynamics(solver: str, eta, dt, period):
-    """Validated Dynamics for ``solver = "overdamped"``, None for ``"fire"``."""
-    _checks.choice("solver", solver, SOLVERS)
-    if solver == "fire":
-        return None
-    return overdamped.make_dynamics(eta=eta, dt=dt, period=period)
+def _stack(trees):
+    return jax.tree.map(lambda *a: jnp.stack(a), *trees)
 
 
-def _homogeneous_state(packing: hom.Packing):
-    def data(state: hom.ShearState, nb, rows=None, done=None) -> dict:
-        box = boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2, state.s.dtype))
-        lx, ly = (float(v) for v in packing.lengths)
-        return {
-            "state/positions": np.asarray(boxes.cartesian(state.s, box)),
-            "state/fractional": np.asarray(state.s),
-            "state/radii": np.asarray(packing.radii),
-            "state/box": np.array([lx, ly, float(state.shift)]),
-            "state/wraps": np.asarray(state.wraps),
-            **_layout(nb),
-        }
-
-    return data
+def _take(tree, i):
+    return jax.tree.map(lambda a: a[i], tree)
 
 
-def homogeneous(
+def shared_layout(scene, template: disks.Neighbors, packing) -> tuple[int, int | None]:
+    """Pair and cell capacity from the geometry alone (N, area, cutoff), not from a packing.
+
+    So that every grid of the same N and box compiles to the same program: the
+    pair capacity is ``capacity_multiplier`` x 0.9 x the number of pairs within
+    the listing distance (:func:`jaxcreep.disks.listing_area`) of N uniformly
+    placed disks over the area they fill (allocated lists hold 0.85 of it);
+    the cell capacity is the mean count per cell plus 3 standard deviations
+    plus 2. An overflow grows both and reruns.
+    """
+    n, area = scene.n, scene.occupied_area(packing)
+    pairs = 0.5 * n * (n - 1) * disks.listing_area(template, scene.cutoff) / area
+    occupancy = int(np.ceil(scene.capacity_multiplier * 0.9 * pairs / 64.0)) * 64
+    occupancy = min(occupancy, n * (n - 1) // 2)
+    size = template.nbrs.cell_size
+    if template.nbrs.cell_list_capacity is None:
+        return occupancy, None
+    mean = (
+        n
+        * float(np.prod(np.broadcast_to(np.asarray(size), (2,))))
+        * float(np.prod(np.asarray(packing.lengths)) / area)
+    )
+    return occupancy, int(np.ceil(mean + 3.0 * np.sqrt(mean) + 2.0))
+
+
+def _layout_nb(template: disks.Neighbors, layout, reach) -> disks.Neighbors:
+    """The template's list in the shared layout for every point, with each point's own reach."""
+    nb = disks.with_layout(template, *layout)
+    nb = jax.tree.map(lambda a: jnp.broadcast_to(a, (reach.shape[0], *a.shape)), nb)
+    return nb._replace(reach=reach)
+
+
+def _grow_layout(layout) -> tuple[int, int | None]:
+    occ, cap = layout
+    return 2 * occ, None if cap is None else cap + max(2, cap // 2)
+
+
+def _grid_key(grid: Grid) -> str:
+    """A digest of every point (parameters and seeds), for the compatibility check."""
+    arrays = [np.asarray(grid.params[k], np.float64) for k in sorted(grid.params)]
+    arrays.append(np.asarray(grid.seed, np.int64))
+    return hashlib.sha1(b"".join(a.tobytes() for a in arrays)).hexdigest()[:16]
+
+
+def execute(
+    scene,
     out,
-    n=500,
-    sigma=0.007,
-    delta=0.06,
-    cycles=20,
-    seed=0,
-    chunk=5,
-    packing_fraction=disks.PAPER_PACKING_FRACTION,
-    config=None,
-    progress=True,
-    solver="fire",
-    eta=overdamped.DEFAULTS["eta"],
-    dt=overdamped.DEFAULTS["dt"],
-    period=overdamped.DEFAULTS["period"],
-    **param_values,
+    grid: Grid,
+    base: dict,
+    setup,
+    cycles: int,
+    chunk: int,
+    transient: int,
+    dynamics=None,
+    progress: bool = True,
+    single: bool = False,
+    extra_attrs: dict | None = None,
 ) -> dict:
-    """Prepare (or resume), cycle, and checkpoint a homogeneous run into ``out``.
-
-    The file is rewritten atomically after the preparation and after every
-    chunk of ``chunk`` cycles. Started again with the same arguments, the run
-    resumes from the last checkpoint; a file from other parameters raises.
+    """Run (or resume) the points of ``grid`` into one HDF5 file: the one driver.
 
     Args:
+      scene: the scene.
       out: HDF5 path.
-      n, sigma, delta, cycles, seed: the run (see the CLI).
-      chunk: cycles per compiled chunk (the checkpoint interval).
-      packing_fraction: nominal packing fraction of the random placement.
-      config: static :class:`HomogeneousConfig` (default: ``n`` and defaults).
+      grid: the points (parameters varying by point, seeds).
+      base: the other Params values, shared by every point.
+      setup: the scene's Setup.
+      cycles, chunk: breathing cycles, and cycles per checkpoint.
+      transient: cycles left out of the summary.
+      dynamics: the overdamped solver's Dynamics, or None (quasistatic FIRE).
       progress: show a tqdm bar.
-      solver: ``"fire"`` (quasistatic: ``2 increments`` FIRE relaxations per
-        cycle) or ``"overdamped"`` (the paper's dynamics, explicit Euler).
-      eta, dt, period: the overdamped solver's feedback rate, time step and
-        cycle period (ignored by ``"fire"``); dt is checked against the
-        Euler bound 2/lambda_max of the relaxed state before cycling.
-      **param_values: other :class:`Params` fields (tolerances, dt_max, ...).
+      single: one point stored without the point axis; a failure raises.
+      extra_attrs: more root attributes (checked on resume like the rest).
 
     Returns:
-      Summary dict: ``strain`` (C + 1,), ``deps`` per cycle, ``status``, ``path``.
+      ``dict(path, grid, completed_cycles, transient, cycles, status,
+      failed_cycle, failed_increment, summary, seeds)``: records (P, C + 1, ...),
+      per-point status, the scene's summary, the per-seed measurements (single
+      runs without the point axis).
 
     Raises:
       ValueError: bad parameters or an incompatible existing file.
-      SimulationError: a numerical failure, with the cycle and increment.
+      SimulationError: a single run's numerical failure (after writing everything
+        done before it), or a neighbor list that keeps overflowing.
     """
-    n = _checks.integer("n", n, lo=2)
     cycles = _checks.integer("cycles", cycles, lo=1)
-    seed = _checks.integer("seed", seed, lo=0)
-    chunk = _checks.integer("chunk", chunk, lo=1)
-    params = hom.make_params(sigma=sigma, delta=delta, **param_values)
-    dynamics = _dynamics(solver, eta, dt, period)
-    config = config or hom.HomogeneousConfig(n=n)
-    if config.n != n:
-        raise ValueError(f"config.n ({config.n}) must equal n ({n})")
-    attrs = run_attrs(
-        "homogeneous",
-        params,
-        config,
-        dynamics,
-        seed=seed,
-        cycles=cycles,
-        chunk=chunk,
-        packing_fraction=float(packing_fraction),
-    )
-    out = Path(out)
-    flow = float(params.flow_strain)
-
-    resumed = _resume(out, "homogeneous", attrs)
-    if resumed is not None:
-        _, data, done = resumed
-        packing = hom.Packing(jnp.asarray(data["state/radii"]), jnp.asarray(data["state/box"][:2]))
-        state = hom.ShearState(
-            jnp.asarray(data["state/fractional"]),
-            jnp.asarray(data["state/box"][2]),
-            jnp.asarray(data["state/wraps"], jnp.int32),
-        )
-        nb = _restored(hom.allocate(state, packing, config, delta, flow), data)
-        rows = _Rows.load(hom.CycleRecord._fields, data)
-    else:
-        packing, state, nb, _ = hom.prepare(
-            seed, n, config, packing_fraction, config.radius_ratio, params
-        )
-        state, nb, info, steps, status = hom.relax_state(
-            state, packing, config, params, nb, where="relaxation at sigma"
-        )
-        box = boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2, state.s.dtype))
-        first = hom.CycleRecord(
-            boxes.strain(state.shift, state.wraps, packing.lengths),
-            info.sigma_m,
-            info.energy,
-            jnp.asarray(status),
-            jnp.asarray(steps),
-            jnp.asarray(-1),
-            boxes.cartesian(state.s, box),
-            state.shift,
-        )
-        rows = _Rows.start(first, cycles)
-        done = 0
-        state_data = _homogeneous_state(packing)
-        if status:
-            _save(
-                out,
-                attrs,
-                rows,
-                state_data(state, nb),
-                0,
-                status,
-                "relaxation at sigma before cycling",
-            )
-            raise SimulationError(status, "relaxation at sigma before cycling")
-        _save(out, attrs, rows, state_data(state, nb), 0)
-
-    if dynamics is None:
-
-        def run_chunk(st, nb, active):
-            return hom.run_cycles(st, nb, packing, params, config, chunk, active)
-
-    else:
-        overdamped.check_time_step(dynamics.dt, hom.euler_bound(state, nb, packing, params))
-
-        def run_chunk(st, nb, active):
-            return hom.run_overdamped(st, nb, packing, params, dynamics, config, chunk, active)
-
-    rows = _drive(
-        out,
-        attrs,
-        rows,
-        state,
-        nb,
-        done,
-        cycles,
-        chunk,
-        run_chunk=run_chunk,
-        grow=lambda nb, st: hom.grow(nb, st, packing, config, params),
-        state_data=_homogeneous_state(packing),
-        progress=progress,
-        label=f"sigma={sigma} delta={delta}",
-        postfix=lambda rows, done: f"strain={rows.rows['strain'][done]:.4f}",
-    )
-    strain = rows.rows["strain"]
-    return dict(strain=strain, deps=np.diff(strain), status=rows.rows["status"], path=str(out))
-
-
-# ----------------------------------------------------------------------------- layered
-
-
-def _layered_state(packing: lay.Packing, params: lay.Params, transient: int, bin_width: float):
-    def data(state: lay.SlopeState, nb, rows: _Rows, done: int) -> dict:
-        r = np.asarray(lay.unwrapped(state, packing))
-        lx = float(packing.lengths[0])
-        out = {
-            "state/positions": np.stack([r[:, 0] % lx, r[:, 1]], axis=1),
-            "state/unwrapped": r,
-            "state/fractional": np.asarray(state.s),
-            "state/images": np.asarray(state.images),
-            "state/radii": np.asarray(packing.radii),
-            "state/frozen": np.asarray(packing.frozen),
-            "state/box": np.asarray(packing.lengths),
-            **_layout(nb),
-        }
-        if done > transient:
-            y, du, err = lay.creep_profile(
-                rows.rows["x"][: done + 1],
-                rows.rows["y"][: done + 1],
-                np.asarray(packing.frozen),
-                transient,
-                bin_width,
-            )
-            surface = float(np.nanmean(rows.rows["surface"][1 : done + 1]))
-            out.update(
-                {
-                    "profile/y": y,
-                    "profile/du": du,
-                    "profile/du_err": err,
-                    "profile/delta": np.asarray(
-                        schedules.depth_profile(jnp.asarray(y), params.delta0, params.y0, surface)
-                    ),
-                }
-            )
-        return out
-
-    return data
-
-
-def _last_advance(rows: _Rows, done: int, packing: lay.Packing) -> float:
-    """Mean x advance of the mobile disks in the last completed cycle."""
-    x = rows.rows["x"]
-    return float(np.mean((x[done] - x[done - 1])[~np.asarray(packing.frozen)]))
-
-
-def layered(
-    out,
-    n=500,
-    lx=31.25,
-    gx=0.0008,
-    gy=0.01,
-    delta0=0.1,
-    y0=45.0,
-    yb=10.0,
-    cycles=10,
-    seed=0,
-    chunk=2,
-    transient=2,
-    bin_width=5.0,
-    config=None,
-    progress=True,
-    solver="fire",
-    dt=overdamped.DEFAULTS["dt"],
-    period=overdamped.DEFAULTS["period"],
-    **param_values,
-) -> dict:
-    """Deposit (or resume), tilt, cycle and checkpoint a layered run into ``out``.
-
-    Deposition under (0, -g_y), buffer y < yb frozen, then g_x applied and the
-    slope relaxed; then ``cycles`` breathing cycles. The profile (``profile/``)
-    is recomputed from ``cycles/x`` and ``cycles/y`` at every checkpoint once
-    more than ``transient`` cycles are done. ``solver``, ``dt`` and ``period``
-    as in :func:`homogeneous` (no shift, so no eta).
-
-    Returns:
-      Summary dict: ``profile`` (y, du, du_err) or None, ``status``, ``path``.
-
-    Raises:
-      ValueError: bad parameters or an incompatible existing file.
-      SimulationError: a numerical failure, with the cycle and increment.
-    """
-    n = _checks.integer("n", n, lo=2)
-    cycles = _checks.integer("cycles", cycles, lo=1)
-    seed = _checks.integer("seed", seed, lo=0)
     chunk = _checks.integer("chunk", chunk, lo=1)
     transient = _checks.integer("transient", transient, lo=0, hi=cycles - 1)
-    bin_width = _checks.positive("bin_width", bin_width)
-    dynamics = _dynamics(solver, overdamped.DEFAULTS["eta"], dt, period)
-    config = config or lay.LayeredConfig(n=n)
-    if config.n != n:
-        raise ValueError(f"config.n ({config.n}) must equal n ({n})")
-    params = lay.make_params(
-        max_delta=config.max_delta, gx=gx, gy=gy, delta0=delta0, y0=y0, **param_values
-    )
-    lay.check_geometry(n, lx, yb, y0, config.radius_ratio, config.max_delta, config.skin)
+    points = len(grid.seed)
+    params = [
+        scene.make_params(**base, **{k: v[i] for k, v in grid.params.items()})
+        for i in range(points)
+    ]
+    for p in params:
+        scene.validate(p, setup)
+    common = params[0]
     attrs = run_attrs(
-        "layered",
-        params,
-        config,
+        scene,
+        common,
         dynamics,
-        lx=float(lx),
-        yb=float(yb),
-        seed=seed,
+        setup,
         cycles=cycles,
         chunk=chunk,
         transient=transient,
-        bin_width=float(bin_width),
+        **(extra_attrs or {}),
     )
+    if single:
+        attrs.update(kind="run", seed=int(grid.seed[0]))
+    else:
+        for k in grid.params:
+            attrs.pop(k)
+            attrs[f"{k}_values"] = ",".join(repr(float(v)) for v in dict.fromkeys(grid.params[k]))
+        seeds = ",".join(str(int(k)) for k in dict.fromkeys(grid.seed))
+        attrs.update(kind="sweep", points=points, seed_values=seeds, grid_key=_grid_key(grid))
     out = Path(out)
+    mesh = batch.make_mesh(points)
+    size = batch.padded(points, mesh)
+    pad = np.concatenate([np.arange(points), np.zeros(size - points, np.int64)])
+    params_b = _stack(params)
+    params_d = batch.shard(_take(params_b, pad), mesh)
+    dyn_d = None
+    if dynamics is not None:
+        dyn_d = batch.shard(jax.tree.map(lambda a: np.full(size, np.asarray(a)), dynamics), mesh)
+    writer = jax.process_index() == 0
+    seeds = list(dict.fromkeys(int(k) for k in grid.seed))
 
-    resumed = _resume(out, "layered", attrs)
+    resumed = io.resume(out, attrs)
     if resumed is not None:
-        _, data, done = resumed
-        packing = lay.Packing(
-            jnp.asarray(data["state/radii"]),
-            jnp.asarray(data["state/box"]),
-            jnp.asarray(data["state/frozen"]),
+        file_attrs, data = resumed
+        done = int(file_attrs["completed_cycles"])
+        lift = (lambda a: np.asarray(a)[None]) if single else np.asarray
+        state = scene.State(*(jnp.asarray(lift(data[f"state/{k}"])) for k in scene.State._fields))
+        packing = scene.Packing(
+            *(jnp.asarray(lift(data[f"packing/{k}"])) for k in scene.Packing._fields)
         )
-        state = lay.SlopeState(
-            jnp.asarray(data["state/fractional"]), jnp.asarray(data["state/images"], jnp.int32)
-        )
-        nb = _restored(lay.allocate(state, packing, config), data)
-        rows = _Rows.load(lay.CycleRecord._fields, data)
-        state_data = _layered_state(packing, params, transient, bin_width)
+        template = scene.allocate(_take(state, 0), _take(packing, 0), params_b)
+        cell = int(data["neighbors/cell_capacity"])
+        layout = (int(data["neighbors/max_occupancy"]), None if cell < 0 else cell)
+        rows = {k: lift(data[f"cycles/{k}"]).copy() for k in _kept(scene, single)}
+        book = {k: lift(data[f"points/{k}"]).copy() for k in _BOOK}
+        seed_data = {k[6:]: np.atleast_1d(v) for k, v in data.items() if k.startswith("seeds/")}
+        seed_data.pop("seed", None)
     else:
-        packing, state, nb, _ = lay.deposit(seed, n, lx, yb, config, params)
-        state, nb, info, steps, status, ratio = lay.tilt(state, packing, config, params, nb)
-        r = lay.unwrapped(state, packing)
-        first = lay.CycleRecord(
-            r[:, 0],
-            r[:, 1],
-            r[:, 0],
-            r[:, 1],
-            lay.surface_height(state, packing, config.surface_bins),
-            jnp.asarray(status),
-            jnp.asarray(steps),
-            jnp.asarray(-1),
-        )
-        rows = _Rows.start(first, cycles)
         done = 0
-        state_data = _layered_state(packing, params, transient, bin_width)
-        if status:
-            where = (
-                f"tilting: the slope flowed at gx/gy = {ratio:.4g} on the way to "
-                f"{gx / gy:.4g}, above its rest angle"
+        prepared = {}
+        for k in seeds:
+            first = int(np.flatnonzero(grid.seed == k)[0])
+            prepared[k] = scene.prepare(k, params[first], setup)
+        seed_data = {
+            name: np.array([prepared[k].seed_data[name] for k in seeds])
+            for name in prepared[seeds[0]].seed_data
+        }
+        p0 = prepared[seeds[0]]
+        template = scene.allocate(p0.state, p0.packing, params_b)
+        layout = shared_layout(scene, template, p0.packing)
+        state = _stack([prepared[int(k)].state for k in grid.seed])
+        packing = _stack([prepared[int(k)].packing for k in grid.seed])
+        rows = book = None
+
+    packing_d = batch.shard(_take(packing, pad), mesh)
+    reach = scene.neighbor_reach(_take(packing, pad))  # each point lists with its radii
+    state_d = batch.shard(_take(state, pad), mesh)
+
+    def on_layout(fn, status_of, layout, where):
+        """``fn(nb)`` on the shared layout, grown and rerun while any point overflows."""
+
+        def attempt(layout):
+            result = fn(batch.shard(_layout_nb(template, layout, reach), mesh))
+            codes = batch.host(status_of(result))
+            return np.bitwise_or.reduce(codes), (result, codes)
+
+        _, (result, codes), layout = disks.with_reallocation(
+            attempt, _grow_layout, layout, f"{'' if single else 'sweep '}{where}"
+        )
+        return result, codes, layout
+
+    def save(state_h, layout, done, failure=""):
+        if not writer:
+            return
+        per_point, shared = scene.summarize(rows, done, transient, packing, params_b, setup)
+        data = {f"cycles/{k}": v for k, v in rows.items()}
+        data.update({f"points/{k}": v for k, v in book.items()})
+        data.update({f"state/{k}": getattr(state_h, k)[:points] for k in scene.State._fields})
+        data["state/positions"] = np.asarray(
+            jax.vmap(scene.positions)(_take(state_h, np.arange(points)), packing)
+        )
+        data.update({f"packing/{k}": np.asarray(v) for k, v in packing._asdict().items()})
+        data.update({f"summary/{k}": v for k, v in per_point.items()})
+        per_seed = {f"seeds/{k}": v for k, v in seed_data.items()}
+        if single:
+            data = {k: v[0] for k, v in {**data, **per_seed}.items()}
+        else:
+            data.update({f"points/{k}": np.asarray(v) for k, v in grid.params.items()})
+            data["points/seed"] = np.asarray(grid.seed)
+            data.update(per_seed, **{"seeds/seed": np.asarray(seeds)})
+        data.update({f"summary/{k}": v for k, v in shared.items()})
+        data["neighbors/max_occupancy"] = np.asarray(layout[0])
+        data["neighbors/cell_capacity"] = np.asarray(-1 if layout[1] is None else layout[1])
+        status = int(book["status"][0]) if single else 0
+        a = dict(attrs, completed_cycles=int(done), status_codes=STATUS_CODES)
+        if single:
+            a.update(failure=failure, failure_status=status)
+        io.write_atomic(out, a, data)
+
+    if rows is None:
+        (loaded, rec0), codes, layout = on_layout(
+            lambda nb: batch.load(scene, state_d, nb, packing_d, params_d, mesh),
+            lambda result: result[0].status,
+            layout,
+            "loading",
+        )
+        state_h, rec0, failed = batch.host((loaded.x, rec0, loaded.failed_stage))
+        state_d = loaded.x  # already sharded on the mesh; state_h is the host copy to save
+        rows = {}
+        for k in _kept(scene, single):
+            v = np.asarray(getattr(rec0, k))[:points]
+            floating = np.issubdtype(v.dtype, np.floating)
+            rows[k] = np.full(
+                (points, cycles + 1, *v.shape[1:]),
+                np.nan if floating else -1,
+                v.dtype if floating else np.int64,
             )
-            _save(out, attrs, rows, state_data(state, nb, rows, 0), 0, status, where)
-            raise SimulationError(status, where)
-        _save(out, attrs, rows, state_data(state, nb, rows, 0), 0)
+            rows[k][:, 0] = v
+        status = codes[:points].astype(np.int64)
+        book = dict(
+            status=status,
+            failed_cycle=np.where(status != 0, 0, -1),
+            failed_increment=np.where(status != 0, failed[:points], -1).astype(np.int64),
+        )
+        failure = scene.load_where(params[0], int(failed[0])) if single and status[0] else ""
+        save(state_h, layout, 0, failure)
+        if failure:
+            raise SimulationError(int(status[0]), failure)
 
-    if dynamics is None:
+    if dynamics is not None:
+        state_h = batch.host(state_d)
+        for i in np.flatnonzero(book["status"] == 0):
+            st, pk = _take(state_h, int(i)), _take(packing, int(i))
+            nb = scene.allocate(st, pk, params[i])
+            overdamped.check_time_step(dynamics.dt, scene.euler_bound(st, nb, pk, params[i]))
 
-        def run_chunk(st, nb, active):
-            return lay.run_cycles(st, nb, packing, params, config, chunk, active)
+    bar = None
+    if progress and writer:
+        from tqdm.auto import tqdm
 
-    else:
-        bound = lay.euler_bound(state, nb, packing, params, config)
-        overdamped.check_time_step(dynamics.dt, bound)
+        bar = tqdm(total=cycles, initial=done, unit="cycle", desc=f"{scene.name} x{points}")
+    t_start = time.perf_counter()
+    try:
+        while done < cycles:
+            active = min(chunk, cycles - done)
+            status_d = batch.shard(book["status"][pad].astype(np.int32), mesh)
+            active_d = batch.shard(np.full(size, active, np.int32), mesh)
+            (st, _, _, recs), _, layout = on_layout(
+                lambda nb, state_d=state_d, status_d=status_d, active_d=active_d: batch.run(
+                    scene,
+                    state_d,
+                    nb,
+                    packing_d,
+                    params_d,
+                    dyn_d,
+                    status_d,
+                    active_d,
+                    chunk,
+                    mesh,
+                ),
+                lambda result: result[2],
+                layout,
+                f"cycles {done + 1}-{done + active}",
+            )
+            state_h, recs = batch.host((st, recs))
+            state_d = st  # already sharded on the mesh; state_h is the host copy to save
+            codes = np.asarray(recs.status)[:points, :active]
+            last = active
+            for p in range(points):
+                bad = np.flatnonzero(codes[p])
+                if book["status"][p] == 0 and bad.size:
+                    book["status"][p] = int(codes[p, bad[0]])
+                    book["failed_cycle"][p] = done + 1 + int(bad[0])
+                    book["failed_increment"][p] = int(recs.failed_increment[p, bad[0]])
+                    if single:
+                        last = int(bad[0]) + 1
+            sl = slice(done + 1, done + last + 1)
+            for k in rows:
+                rows[k][:, sl] = np.asarray(getattr(recs, k))[:points, :last]
+            done += last
+            failure = ""
+            if single and book["status"][0]:
+                failure = f"cycle {done}, increment {int(book['failed_increment'][0])}"
+            save(state_h, layout, done, failure)
+            if failure:
+                raise SimulationError(int(book["status"][0]), failure)
+            if bar is not None:
+                bar.update(last)
+                failed = int(np.count_nonzero(book["status"]))
+                bar.set_postfix_str(
+                    (f"failed {failed}/{points}, " if not single else "")
+                    + f"{(time.perf_counter() - t_start) / max(done, 1):.1f} s/cycle"
+                )
+    finally:
+        if bar is not None:
+            bar.close()
+    per_point, shared = scene.summarize(rows, done, transient, packing, params_b, setup)
+    result = dict(
+        cycles=rows,
+        status=book["status"],
+        failed_cycle=book["failed_cycle"],
+        failed_increment=book["failed_increment"],
+        summary={**per_point},
+    )
+    if single:
+        result = jax.tree.map(lambda v: v[0], result)
+    result["summary"].update(shared)
+    seed_data = {k: v[0] for k, v in seed_data.items()} if single else seed_data
+    result.update(
+        path=str(out), grid=grid, completed_cycles=done, transient=transient, seeds=seed_data
+    )
+    return result
 
-        def run_chunk(st, nb, active):
-            return lay.run_overdamped(st, nb, packing, params, dynamics, config, chunk, active)
 
-    rows = _drive(
+#: Per-point bookkeeping datasets (``points/<name>``).
+_BOOK = ("status", "failed_cycle", "failed_increment")
+
+
+def _kept(scene, single: bool) -> tuple:
+    """The Record fields a run keeps per cycle: all for a single run, the scene's choice for
+    a sweep."""
+    return scene.Record._fields if single else scene.sweep_records
+
+
+def run(
+    scene,
+    out,
+    seed: int = 0,
+    cycles: int = 10,
+    chunk: int = 5,
+    transient: int = 0,
+    setup=None,
+    solver: str = "fire",
+    eta=None,
+    dt=None,
+    period=None,
+    progress: bool = True,
+    **param_values,
+) -> dict:
+    """Prepare (or resume), load, cycle and checkpoint one run of ``scene`` into ``out``.
+
+    The file is rewritten atomically after the loading and after every chunk
+    of ``chunk`` cycles. Started again with the same arguments, the run resumes
+    from the last checkpoint; a file from other parameters raises.
+
+    Args:
+      scene: the scene (its structure: n, increments, ...).
+      out: HDF5 path.
+      seed: seed of the packing.
+      cycles, chunk: breathing cycles, and cycles per compiled chunk (the
+        checkpoint interval).
+      transient: cycles left out of the summary.
+      setup: the scene's Setup (default: its defaults).
+      solver: ``"fire"`` (quasistatic: 2 increments FIRE relaxations per cycle) or
+        ``"overdamped"`` (the paper's dynamics, explicit Euler; ``eta``, ``dt``,
+        ``period`` as :func:`jaxcreep.overdamped.make_dynamics`, dt checked
+        against the Euler bound 2/lambda_max before cycling).
+      progress: show a tqdm bar.
+      **param_values: the scene's Params (the rest take its DEFAULTS).
+
+    Returns:
+      ``dict(path, cycles, status, summary, seeds, ...)`` (see :func:`execute`):
+      ``cycles`` the Record fields (C + 1, ...), ``summary`` the scene's observables.
+
+    Raises:
+      ValueError: bad parameters or an incompatible existing file.
+      SimulationError: a numerical failure, with where it happened.
+    """
+    seed = _checks.integer("seed", seed, lo=0)
+    setup = setup or scene.Setup()
+    dynamics = dynamics_for(solver, scene, eta, dt, period)
+    grid = Grid({}, np.array([seed]))
+    return execute(
+        scene,
         out,
-        attrs,
-        rows,
-        state,
-        nb,
-        done,
+        grid,
+        param_values,
+        setup,
         cycles,
         chunk,
-        run_chunk=run_chunk,
-        grow=lambda nb, st: lay.grow(nb, st, packing, config),
-        state_data=state_data,
-        progress=progress,
-        label=f"gx={gx} delta0={delta0} y0={y0}",
-        postfix=lambda rows, done: f"last advance={_last_advance(rows, done, packing):.4f}",
+        transient,
+        dynamics,
+        progress,
+        single=True,
     )
-    profile = None
-    if cycles > transient:
-        profile = lay.creep_profile(
-            rows.rows["x"], rows.rows["y"], np.asarray(packing.frozen), transient, bin_width
-        )
-    return dict(profile=profile, status=rows.rows["status"], path=str(out))

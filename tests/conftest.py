@@ -12,57 +12,56 @@ jax.config.update("jax_enable_x64", True)
 
 @pytest.fixture(scope="session")
 def small():
-    """A relaxed stress-free packing of 100 disks (side 28), shared by the tests."""
-    from jaxcreep.scenes import homogeneous as hom
+    """A relaxed stress-free packing of 100 disks (side 28), shared by the tests:
+    (scene, packing, state, nb)."""
+    from jaxcreep.scenes.homogeneous import Homogeneous
 
-    config = hom.HomogeneousConfig(n=100, increments=6)
-    packing, state, nb, config = hom.prepare(3, 100, config)
-    return packing, state, nb, config
+    scene = Homogeneous(n=100, increments=6)
+    prep = scene.prepare(3)
+    return scene, prep.packing, prep.state, prep.nb
 
 
 @pytest.fixture(scope="session")
 def run_kwargs():
     """Arguments of a tiny checkpointed homogeneous run (N = 100, 3 cycles of 12 stages)."""
-    from jaxcreep.scenes import homogeneous as hom
+    from jaxcreep.scenes.homogeneous import Homogeneous
 
     return dict(
-        n=100,
+        scene=Homogeneous(n=100, increments=6),
         sigma=0.004,
         delta=0.08,
         cycles=3,
         seed=3,
         chunk=1,
         progress=False,
-        config=hom.HomogeneousConfig(n=100, increments=6),
     )
 
 
 @pytest.fixture(scope="session")
 def slope():
-    """A deposited slope of 120 disks on a strip 14 wide (about 70 high), buffer y < 10."""
-    from jaxcreep.scenes import layered as lay
+    """A deposited slope of 120 disks on a strip 14 wide (about 70 high), buffer y < 10:
+    (scene, packing, state, nb)."""
+    from jaxcreep.scenes.layered import Layered, Setup
 
-    config = lay.LayeredConfig(n=120, increments=6)
-    return lay.deposit(1, 120, 14.0, 10.0, config)
+    scene = Layered(n=120, increments=6)
+    prep = scene.prepare(1, setup=Setup(lx=14.0, yb=10.0))
+    return scene, prep.packing, prep.state, prep.nb
 
 
 @pytest.fixture(scope="session")
 def layered_kwargs():
     """Arguments of a tiny checkpointed layered run."""
-    from jaxcreep.scenes import layered as lay
+    from jaxcreep.scenes.layered import Layered, Setup
 
     return dict(
-        n=120,
-        lx=14.0,
+        scene=Layered(n=120, increments=6),
+        setup=Setup(lx=14.0, yb=10.0, bin_width=10.0),
         gx=0.0005,
         delta0=0.1,
         y0=35.0,
-        yb=10.0,
         cycles=3,
         seed=1,
         chunk=1,
         transient=1,
-        bin_width=10.0,
         progress=False,
-        config=lay.LayeredConfig(n=120, increments=6),
     )

@@ -6,20 +6,23 @@ import jaxcreep
 
 
 def test_public_api_round_trip(small, tmp_path):
-    packing, state, nb, config = small
-    assert isinstance(config, jaxcreep.HomogeneousConfig)
-    params = jaxcreep.make_params(sigma=0.003, delta=0.05)
-    state, nb, info, steps, status = jaxcreep.relax_state(state, packing, config, params, nb)
+    scene, packing, state, nb = small
+    assert isinstance(scene, jaxcreep.Homogeneous) and isinstance(scene, jaxcreep.Scene)
+    params = scene.make_params(sigma=0.003, delta=0.05)
+    state, nb, info, steps, status = jaxcreep.relax_state(scene, state, packing, params, nb)
     assert status == jaxcreep.Status.OK and jaxcreep.describe(status) == "converged"
-    _, _, status, rec = jaxcreep.run_cycles(state, nb, packing, params, config, 1)
-    assert isinstance(rec, jaxcreep.CycleRecord) and rec.strain.shape == (1,)
+    _, _, status, rec = jaxcreep.run_cycles(scene, state, nb, packing, params, 1)
+    assert isinstance(rec, scene.Record) and rec.strain.shape == (1,)
     assert np.isfinite(np.asarray(rec.strain)).all()
     assert jaxcreep.__version__
+    assert set(jaxcreep.SCENES) == {"homogeneous", "layered"}
+    for name in jaxcreep.__all__:
+        getattr(jaxcreep, name)
 
 
 def test_plot_writes_a_png(tmp_path, run_kwargs):
     out = tmp_path / "r.h5"
-    jaxcreep.run_homogeneous(out, **dict(run_kwargs, cycles=2))
+    jaxcreep.run(out=out, **dict(run_kwargs, cycles=2))
     from jaxcreep.cli import main
 
     png = tmp_path / "r.png"

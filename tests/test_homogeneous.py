@@ -5,16 +5,16 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcreep import boxes, io, runner
-from jaxcreep.scenes import homogeneous as hom
-from jaxcreep.status import SimulationError
+from jaxcreep import boxes, io, protocol, runner, schedules
+from jaxcreep.scenes.homogeneous import Homogeneous
+from jaxcreep.status import SimulationError, Status
 
 
 def test_delta_zero_gives_no_creep(small):
-    packing, state, nb, config = small
-    params = hom.make_params(sigma=0.004, delta=0.0)
-    state, nb, *_ = hom.relax_state(state, packing, config, params, nb)
-    _, _, status, rec = hom.run_cycles(state, nb, packing, params, config, 2)
+    scene, packing, state, nb = small
+    params = scene.make_params(sigma=0.004, delta=0.0)
+    state, nb, *_ = protocol.relax_state(scene, state, packing, params, nb)
+    _, _, status, rec = protocol.run_cycles(scene, state, nb, packing, params, 2)
     assert int(status) == 0
     strain0 = float(boxes.strain(state.shift, state.wraps, packing.lengths))
     # An equilibrium stays put when nothing changes: not one FIRE step is taken.
@@ -23,13 +23,14 @@ def test_delta_zero_gives_no_creep(small):
 
 
 def test_feedback_holds_sigma_after_every_increment(small):
-    packing, state, nb, config = small
-    params = hom.make_params(sigma=0.005, delta=0.1)
-    scales = hom.schedules.breathing_scales(params.delta, config.increments)
+    scene, packing, state, nb = small
+    params = scene.make_params(sigma=0.005, delta=0.1)
     moved = 0.0
-    for scale in np.asarray(scales):
+    for phase in np.asarray(schedules.breathing_phases(scene.increments)):
         before = float(state.shift)
-        state, nb, info, steps, status = hom.relax_state(state, packing, config, params, nb, scale)
+        state, nb, info, steps, status = protocol.relax_state(
+            scene, state, packing, params, nb, phase
+        )
         assert status == 0
         assert abs(float(info.sigma_m) - 0.005) < float(params.stress_tol)
         assert float(info.max_force) < float(params.force_tol)
@@ -49,43 +50,48 @@ def test_box_schedule_directions(direction, expected):
 
 
 def test_stretch_x_holds_sigma(small):
-    packing, state, nb, config = small
-    other = hom.HomogeneousConfig(n=100, increments=config.increments, direction="stretch_x")
-    params = hom.make_params(sigma=0.004, delta=0.08)
-    state, nb, info, steps, status = hom.relax_state(state, packing, other, params, nb, 1.08)
+    scene, packing, state, nb = small
+    other = Homogeneous(n=100, increments=scene.increments, direction="stretch_x")
+    params = other.make_params(sigma=0.004, delta=0.08)
+    state, nb, info, steps, status = protocol.relax_state(other, state, packing, params, nb, 1.0)
     assert status == 0 and abs(float(info.sigma_m) - 0.004) < float(params.stress_tol)
     assert steps > 0
 
 
 def test_second_parameter_set_compiles_nothing(small):
-    packing, state, nb, config = small
-    p1 = hom.make_params(sigma=0.003, delta=0.05)
-    p2 = hom.make_params(sigma=0.004, delta=0.07, force_tol=1e-9)
-    out = hom.run_cycles(state, nb, packing, p1, config, 1, 1)
+    scene, packing, state, nb = small
+    p1 = scene.make_params(sigma=0.003, delta=0.05)
+    p2 = scene.make_params(sigma=0.004, delta=0.07, force_tol=1e-9)
+    out = protocol.run_cycles(scene, state, nb, packing, p1, 1, 1)
     jax.block_until_ready(out)
-    before = hom.run_cycles._cache_size()
-    out = hom.run_cycles(state, nb, packing, p2, config, 1, 1)
+    before = protocol.run_cycles._cache_size()
+    out = protocol.run_cycles(scene, state, nb, packing, p2, 1, 1)
     jax.block_until_ready(out)
-    assert hom.run_cycles._cache_size() == before
+    assert protocol.run_cycles._cache_size() == before
 
 
 @pytest.mark.parametrize(
     "kwargs, name",
     [
-        (dict(n=-5), "n"),
         (dict(delta=-1.0), "delta"),
         (dict(delta=-1.5), "delta"),
         (dict(sigma=float("nan")), "sigma"),
         (dict(sigma=float("inf")), "sigma"),
         (dict(cycles=0), "cycles"),
+        (dict(transient=-1), "transient"),
+        (dict(transient=1, cycles=1), "transient"),
         (dict(force_tol=-1.0), "force_tol"),
+        (dict(seed=-2), "seed"),
     ],
 )
 def test_bad_parameters_name_themselves(tmp_path, kwargs, name):
-    args = dict(n=100, sigma=0.004, delta=0.05, cycles=1, progress=False)
+    args = dict(sigma=0.004, delta=0.05, cycles=1, transient=0, progress=False)
     args.update(kwargs)
     with pytest.raises(ValueError, match=rf"^{name} must be"):
-        runner.homogeneous(tmp_path / "x.h5", **args)
+        runner.run(Homogeneous(n=100), tmp_path / "x.h5", **args)
+    assert not (tmp_path / "x.h5").exists()
+    with pytest.raises(ValueError, match=r"^n must be"):
+        Homogeneous(n=-5)
 
 
 def test_foreign_file_is_refused(tmp_path):
@@ -99,20 +105,20 @@ def test_foreign_file_is_refused(tmp_path):
     with h5py.File(other, "w") as f:
         f["x"] = np.arange(3)
     with pytest.raises(ValueError, match="not written by jaxcreep"):
-        runner.homogeneous(other, n=100, cycles=1, progress=False)
+        runner.run(Homogeneous(n=100), other, cycles=1, transient=0, progress=False)
     assert h5py.File(other, "r")["x"].shape == (3,)  # untouched
 
 
 @pytest.fixture(scope="module")
 def complete_run(tmp_path_factory, run_kwargs):
     path = tmp_path_factory.mktemp("run") / "full.h5"
-    runner.homogeneous(path, **run_kwargs)
+    runner.run(out=path, **run_kwargs)
     return io.read(path)
 
 
 def test_file_layout(complete_run, run_kwargs):
     attrs, data = complete_run
-    assert attrs["scene"] == "homogeneous"
+    assert attrs["scene"] == "homogeneous" and attrs["kind"] == "run"
     for key in (
         "n",
         "sigma",
@@ -121,6 +127,7 @@ def test_file_layout(complete_run, run_kwargs):
         "cycles",
         "force_tol",
         "stress_tol",
+        "packing_fraction",
         "jaxcreep_version",
     ):
         assert key in attrs
@@ -130,57 +137,64 @@ def test_file_layout(complete_run, run_kwargs):
     np.testing.assert_array_equal(data["cycles/status"], 0)
     np.testing.assert_allclose(data["cycles/stress"], run_kwargs["sigma"], atol=attrs["stress_tol"])
     assert data["state/positions"].shape == (100, 2)
-    assert data["state/radii"].shape == (100,)
-    lx, ly, shift = data["state/box"]
+    assert data["packing/radii"].shape == (100,)
+    assert int(data["points/status"]) == 0 and int(data["points/failed_cycle"]) == -1
+    lx, ly = data["packing/lengths"]
+    shift = data["state/shift"]
     assert abs(shift) <= lx / 2
     # The stored Cartesian state is the stored fractional state in the stored box.
     box = np.array([[lx, shift], [0, ly]])
+    np.testing.assert_allclose(data["state/positions"], data["state/s"] @ box.T, atol=1e-12)
+    # The summary is the mean strain increase after the transient, with its s.e.
+    deps = np.diff(data["cycles/strain"])[attrs["transient"] :]
+    np.testing.assert_allclose(data["summary/deps"], deps.mean(), rtol=1e-14)
     np.testing.assert_allclose(
-        data["state/positions"], data["state/fractional"] @ box.T, atol=1e-12
+        data["summary/deps_err"], deps.std(ddof=1) / np.sqrt(deps.size), rtol=1e-12
     )
 
 
 def test_interrupted_run_resumes_identically(tmp_path, monkeypatch, complete_run, run_kwargs):
     path = tmp_path / "resumed.h5"
     calls = {"n": 0}
-    save = runner._save
+    save = io.write_atomic
 
     def save_then_die(*a, **k):
         save(*a, **k)
         calls["n"] += 1
-        if calls["n"] == 2:  # preparation + first chunk written
+        if calls["n"] == 2:  # loading + first chunk written
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(runner, "_save", save_then_die)
+    monkeypatch.setattr(io, "write_atomic", save_then_die)
     with pytest.raises(KeyboardInterrupt):
-        runner.homogeneous(path, **run_kwargs)
+        runner.run(out=path, **run_kwargs)
     assert io.read(path)[0]["completed_cycles"] == 1
-    monkeypatch.setattr(runner, "_save", save)
-    runner.homogeneous(path, **run_kwargs)
+    monkeypatch.setattr(io, "write_atomic", save)
+    runner.run(out=path, **run_kwargs)
     attrs, data = io.read(path)
     assert attrs["completed_cycles"] == run_kwargs["cycles"]
     np.testing.assert_array_equal(data["cycles/strain"], complete_run[1]["cycles/strain"])
-    np.testing.assert_array_equal(data["state/fractional"], complete_run[1]["state/fractional"])
+    np.testing.assert_array_equal(data["state/s"], complete_run[1]["state/s"])
 
 
 def test_other_parameters_never_overwrite(tmp_path, run_kwargs):
     path = tmp_path / "run.h5"
-    runner.homogeneous(path, **dict(run_kwargs, cycles=1))
+    runner.run(out=path, **dict(run_kwargs, cycles=1, transient=0))
     before = path.read_bytes()
     with pytest.raises(ValueError, match="sigma: file has"):
-        runner.homogeneous(path, **dict(run_kwargs, cycles=1, sigma=0.0041))
+        runner.run(out=path, **dict(run_kwargs, cycles=1, transient=0, sigma=0.0041))
     assert path.read_bytes() == before
 
 
 def test_flowing_is_reported_not_returned(small, tmp_path, run_kwargs):
-    packing, state, nb, config = small
-    params = hom.make_params(sigma=0.05, flow_strain=0.2)
-    *_, status = hom.relax_state(state, packing, config, params, nb)
-    assert status & hom.Status.FLOWING
+    scene, packing, state, nb = small
+    params = scene.make_params(sigma=0.05, flow_strain=0.2)
+    *_, status = protocol.relax_state(scene, state, packing, params, nb)
+    assert status & Status.FLOWING
     with pytest.raises(SimulationError, match="flowing"):
-        runner.homogeneous(tmp_path / "f.h5", **dict(run_kwargs, sigma=0.05, flow_strain=0.2))
-    attrs, _ = io.read(tmp_path / "f.h5")
-    assert attrs["failure_status"] & hom.Status.FLOWING
+        runner.run(out=tmp_path / "f.h5", **dict(run_kwargs, sigma=0.05, flow_strain=0.2))
+    attrs, data = io.read(tmp_path / "f.h5")
+    assert attrs["failure_status"] & Status.FLOWING
+    assert int(data["points/failed_cycle"]) == 0
     assert attrs["failure"].startswith("relaxation at sigma")
 
 
@@ -198,3 +212,6 @@ def test_cli_rejects_bad_input(capsys, tmp_path):
 
     assert main(["homogeneous", "--n", "-3", "--out", str(tmp_path / "a.h5"), "--quiet"]) == 2
     assert "n must be" in capsys.readouterr().err
+    args = ["homogeneous", "--n", "100", "--transient", "-1", "--out", str(tmp_path / "b.h5")]
+    assert main([*args, "--quiet"]) == 2
+    assert "transient must be" in capsys.readouterr().err

@@ -1,35 +1,43 @@
 """The layered scene: wall, gravity, frozen buffer, breathing with depth, the creep profile."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 import reference
 
-from jaxcreep import io, runner
+from jaxcreep import io, protocol, runner, schedules
 from jaxcreep.scenes import layered as lay
 
 
+def _tilted(slope, **values):
+    scene, packing, state, nb = slope
+    params = scene.make_params(**values)
+    out, rec0 = protocol.load(scene, state, nb, packing, params)
+    assert int(out.status) == 0
+    return scene, packing, out.x, out.aux, params
+
+
 def _cycle(slope, **values):
-    packing, state, nb, config = slope
-    params = lay.make_params(**values)
-    state, nb, info, steps, status, _ = lay.tilt(state, packing, config, params, nb)
-    assert status == 0
-    new_state, _, status, rec = lay.run_cycles(state, nb, packing, params, config, 1)
+    scene, packing, state, nb, params = _tilted(slope, **values)
+    new_state, _, status, rec = protocol.run_cycles(scene, state, nb, packing, params, 1)
     assert int(status) == 0
     return packing, state, new_state, rec
 
 
 def test_forces_match_numpy_with_wall_and_gravity(slope):
-    packing, state, nb, config = slope
-    params = lay.make_params(gx=0.0007, gy=0.01, delta0=0.1, y0=30.0)
+    scene, packing, state, nb = slope
+    params = scene.make_params(gx=0.0007, gy=0.01, delta0=0.1, y0=30.0)
     rng = np.random.default_rng(0)
     # Off equilibrium, with some disks pushed into the wall.
     s = state.s.at[:, 1].add(jnp.asarray(rng.normal(0, 0.02, 120)) / packing.lengths[1])
     moved = lay.SlopeState(s, state.images)
-    radii_now = packing.radii * 1.05
-    system = lay._system(packing, params, radii_now, (moved.s, moved.images), config)
-    aux = lay.allocate(moved, packing, config)
-    f, info = system.forces((moved.s, moved.images), aux, True)
+    # Breathing at phase 0.5 of a uniform amplitude 0.1: radii 1.05 times the base.
+    context = (jnp.where(packing.frozen, 0.0, 0.1), jnp.asarray(0.0))
+    radii_now = packing.radii * (1.0 + context[0] * 0.5)
+    aux = scene.allocate(moved, packing, params)
+    system = scene.system(packing, params, context, 0.5, moved, False)
+    f, info = system.forces(moved, aux, True)
     r = np.asarray(lay.unwrapped(moved, packing))
     f_ref, _, _ = reference.slope_forces(
         r,
@@ -42,13 +50,14 @@ def test_forces_match_numpy_with_wall_and_gravity(slope):
     )
     assert (r[:, 1] < np.asarray(radii_now)).any()  # the wall really acts
     np.testing.assert_allclose(np.asarray(f), f_ref, atol=1e-12 * np.abs(f_ref).max())
+    # The forces are minus the gradient of the System's energy (in real coordinates).
+    g = jax.grad(lambda s: system.energy(lay.SlopeState(s, moved.images), aux))(moved.s)
+    g = np.where(np.asarray(packing.frozen)[:, None], 0.0, np.asarray(g) / packing.lengths)
+    np.testing.assert_allclose(np.asarray(f), -g, atol=1e-12 * np.abs(f_ref).max())
 
 
 def test_wall_and_buffer_balance_the_weight(slope):
-    packing, state, nb, config = slope
-    params = lay.make_params(gx=0.0005, gy=0.01)
-    state, nb, info, steps, status, _ = lay.tilt(state, packing, config, params, nb)
-    assert status == 0
+    scene, packing, state, nb, params = _tilted(slope, gx=0.0005, gy=0.01)
     r = np.asarray(lay.unwrapped(state, packing))
     frozen = np.asarray(packing.frozen)
     radii = np.asarray(packing.radii)
@@ -89,17 +98,16 @@ def test_no_downslope_gravity_no_mean_advance(slope):
     (disk by disk, to round-off): any x bias of the wall, the buffer, the
     breathing or the solver would break this.
     """
-    packing, state, nb, config = slope
+    scene, packing, state, nb = slope
     mirrored = lay.SlopeState(
         jnp.stack([jnp.mod(1.0 - state.s[:, 0], 1.0), state.s[:, 1]], axis=1), -state.images
     )
-    nb_m = lay.allocate(mirrored, packing, config)
     # Breathing from y0 = 20 (buffer below 10): on this deposit one cycle with y0 >= 35 stays
     # elastic (moves below 1e-5), which would leave the mirror test little to compare.
-    params = lay.make_params(gx=0.0, delta0=0.12, y0=20.0)
+    params = scene.make_params(gx=0.0, delta0=0.12, y0=20.0)
     adv = []
-    for st, nbx in ((state, nb), (mirrored, nb_m)):
-        _, _, status, rec = lay.run_cycles(st, nbx, packing, params, config, 1)
+    for st in (state, mirrored):
+        _, _, status, rec = protocol.run_cycles(scene, st, nb, packing, params, 1)
         assert int(status) == 0 and int(rec.steps[0]) > 0
         adv.append(np.asarray(rec.x)[0] - np.asarray(lay.unwrapped(st, packing))[:, 0])
     assert np.abs(adv[0]).max() > 1e-3  # breathing really moved disks
@@ -110,14 +118,14 @@ def test_no_downslope_gravity_no_mean_advance(slope):
 
 def test_depth_profile():
     y = jnp.array([0.0, 40.0, 45.0, 70.0, 95.0, 120.0])
-    d = np.asarray(lay.schedules.depth_profile(y, 0.1, 45.0, 95.0))
+    d = np.asarray(schedules.depth_profile(y, 0.1, 45.0, 95.0))
     np.testing.assert_allclose(d, [0, 0, 0, 0.05, 0.1, 0.1], atol=1e-15)
 
 
 @pytest.fixture(scope="module")
 def layered_run(tmp_path_factory, layered_kwargs):
     path = tmp_path_factory.mktemp("lay") / "run.h5"
-    runner.layered(path, **layered_kwargs)
+    runner.run(out=path, **layered_kwargs)
     return io.read(path)
 
 
@@ -126,12 +134,12 @@ def test_profile_recomputed_from_the_file(layered_run, layered_kwargs):
     assert attrs["scene"] == "layered" and attrs["completed_cycles"] == 3
     for key in ("n", "lx", "gx", "gy", "delta0", "y0", "yb", "cycles", "seed", "force_tol"):
         assert key in attrs
-    x, y, frozen = data["cycles/x"], data["cycles/y"], data["state/frozen"]
+    x, y, frozen = data["cycles/x"], data["cycles/y"], data["packing/frozen"]
     assert x.shape == (4, 120) and y.shape == (4, 120)
     np.testing.assert_array_equal(data["cycles/status"], 0)
     # Independent recomputation: per cycle after the transient, bin mobile disks by height.
-    t, w = layered_kwargs["transient"], layered_kwargs["bin_width"]
-    centers = data["profile/y"]
+    t, w = layered_kwargs["transient"], layered_kwargs["setup"].bin_width
+    centers = data["summary/y"]
     for b, yc in enumerate(centers):
         per_cycle = []
         for c in range(t, 3):
@@ -139,21 +147,28 @@ def test_profile_recomputed_from_the_file(layered_run, layered_kwargs):
             sel &= ~np.isclose(y[c], yc + w / 2)  # right edges belong to the next bin
             per_cycle.append((x[c + 1] - x[c])[sel].mean())
         np.testing.assert_allclose(
-            data["profile/du"][b], np.mean(per_cycle), rtol=1e-12, atol=1e-15
+            data["summary/du"][b], np.mean(per_cycle), rtol=1e-12, atol=1e-15
         )
         np.testing.assert_allclose(
-            data["profile/du_err"][b],
+            data["summary/du_err"][b],
             np.std(per_cycle, ddof=1) / np.sqrt(len(per_cycle)),
             rtol=1e-12,
             atol=1e-15,
         )
-    assert data["state/radii"].shape == (120,) and data["state/positions"].shape == (120, 2)
+    assert data["packing/radii"].shape == (120,) and data["state/positions"].shape == (120, 2)
+    # The surface advance: the top fifth of the mobile disks by height at each cycle's start.
+    per_cycle = []
+    for c in range(t, 3):
+        heights = y[c][~frozen]
+        top = heights >= np.quantile(heights, 0.8)
+        per_cycle.append((x[c + 1] - x[c])[~frozen][top].mean())
+    np.testing.assert_allclose(data["summary/top_du"], np.mean(per_cycle), rtol=1e-12, atol=1e-15)
 
 
 def test_layered_resumes_identically(tmp_path, monkeypatch, layered_run, layered_kwargs):
     path = tmp_path / "resumed.h5"
     calls = {"n": 0}
-    save = runner._save
+    save = io.write_atomic
 
     def save_then_die(*a, **k):
         save(*a, **k)
@@ -161,11 +176,11 @@ def test_layered_resumes_identically(tmp_path, monkeypatch, layered_run, layered
         if calls["n"] == 2:
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(runner, "_save", save_then_die)
+    monkeypatch.setattr(io, "write_atomic", save_then_die)
     with pytest.raises(KeyboardInterrupt):
-        runner.layered(path, **layered_kwargs)
-    monkeypatch.setattr(runner, "_save", save)
-    runner.layered(path, **layered_kwargs)
+        runner.run(out=path, **layered_kwargs)
+    monkeypatch.setattr(io, "write_atomic", save)
+    runner.run(out=path, **layered_kwargs)
     _, data = io.read(path)
     np.testing.assert_array_equal(data["cycles/x"], layered_run[1]["cycles/x"])
 
@@ -176,16 +191,17 @@ def test_layered_resumes_identically(tmp_path, monkeypatch, layered_run, layered
         (dict(y0=5.0), "y0 must be at least yb"),
         (dict(gy=0.0), "gy must be"),
         (dict(gy=-0.01), "gy must be"),
-        (dict(lx=6.0), "lx must be at least"),
+        (dict(setup=lay.Setup(lx=6.0)), "lx must be at least"),
         (dict(y0=500.0), "y0 must be below the free surface"),
-        (dict(yb=200.0, y0=210.0), "yb must be below"),
+        (dict(setup=lay.Setup(lx=14.0, yb=200.0), y0=210.0), "yb must be below"),
         (dict(delta0=0.5), "delta0 must be"),
         (dict(transient=3), "transient must be"),
     ],
 )
 def test_bad_layered_parameters(tmp_path, layered_kwargs, kwargs, message):
     with pytest.raises(ValueError, match=message):
-        runner.layered(tmp_path / "x.h5", **dict(layered_kwargs, **kwargs))
+        runner.run(out=tmp_path / "x.h5", **dict(layered_kwargs, **kwargs))
+    assert not (tmp_path / "x.h5").exists()
 
 
 def test_rest_angle_cli_prints_ratio(capsys):
@@ -202,17 +218,21 @@ def test_layered_plot(tmp_path, layered_run, layered_kwargs):
     from jaxcreep.cli import main
 
     path = tmp_path / "a.h5"
-    runner.layered(path, **dict(layered_kwargs, cycles=2))
+    runner.run(out=path, **dict(layered_kwargs, cycles=2))
     png = tmp_path / "a.png"
     assert main(["plot", str(path), str(path), "--out", str(png)]) == 0
     assert png.read_bytes()[:4] == b"\x89PNG"
 
 
 def test_layered_second_parameter_set_compiles_nothing(slope):
-    packing, state, nb, config = slope
-    p1 = lay.make_params(gx=0.0001, delta0=0.05, y0=30.0)
-    p2 = lay.make_params(gx=0.0002, delta0=0.08, y0=25.0, force_tol=1e-9)
-    lay.run_cycles(state, nb, packing, p1, config, 1)[2].block_until_ready()
-    before = lay.run_cycles._cache_size()
-    lay.run_cycles(state, nb, packing, p2, config, 1)[2].block_until_ready()
-    assert lay.run_cycles._cache_size() == before
+    scene, packing, state, nb = slope
+    p1 = scene.make_params(gx=0.0001, delta0=0.05, y0=30.0)
+    p2 = scene.make_params(gx=0.0002, delta0=0.08, y0=25.0, force_tol=1e-9)
+    protocol.run_cycles(scene, state, nb, packing, p1, 1)[2].block_until_ready()
+    before = protocol.run_cycles._cache_size()
+    protocol.run_cycles(scene, state, nb, packing, p2, 1)[2].block_until_ready()
+    assert protocol.run_cycles._cache_size() == before
+    protocol.load(scene, state, nb, packing, p1)[0].status.block_until_ready()
+    before = protocol.load._cache_size()
+    protocol.load(scene, state, nb, packing, p2)[0].status.block_until_ready()
+    assert protocol.load._cache_size() == before

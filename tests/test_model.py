@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 import reference
 
-from jaxcreep import boxes, disks
-from jaxcreep.scenes import homogeneous as hom
+from jaxcreep import boxes, disks, protocol, schedules
 
 
 def _config(n=60, seed=1, shift=7.3, stretch=(1 / 1.1, 1.1)):
@@ -97,15 +96,18 @@ def test_remap_by_lx_changes_nothing():
 
 def test_neighbor_list_equals_all_pairs_through_a_cycle(small):
     """At every increment of a cycle (box changes, rebuilds, remaps) the list misses nothing."""
-    packing, state, nb, config = small
-    params = hom.make_params(sigma=0.004, delta=0.12)
-    scales = np.asarray(hom.schedules.breathing_scales(params.delta, config.increments))
+    scene, packing, state, nb = small
+    params = scene.make_params(sigma=0.004, delta=0.12)
+    phases = np.asarray(schedules.breathing_phases(scene.increments))
     radii = np.asarray(packing.radii)
-    for scale in [1.0, *scales]:
-        state, nb, info, steps, status = hom.relax_state(state, packing, config, params, nb, scale)
+    for phase in [0.0, *phases]:
+        state, nb, info, steps, status = protocol.relax_state(
+            scene, state, packing, params, nb, phase
+        )
         assert status == 0
+        scale = jnp.asarray(1.0 + 0.12 * phase)
         box = boxes.box_matrix(
-            packing.lengths, state.shift, boxes.deformation(jnp.asarray(scale), config.direction)
+            packing.lengths, state.shift, boxes.deformation(scale, scene.direction)
         )
         r = np.asarray(boxes.cartesian(state.s, box))
         u_ref, f_ref, sxy_ref = reference.energy_forces_stress(
@@ -248,21 +250,20 @@ def test_native_build_overflow_condition_and_batch():
 def test_jax_md_lists_reach_the_same_equilibrium(small, monkeypatch):
     """The fallback (jax-md's cell-list build, used without a compiler) and the native build
     list other pairs in another order but relax to the same state."""
-    packing, state, nb, config = small
-    params = hom.make_params(sigma=0.003)
+    scene, packing, state, nb = small
+    params = scene.make_params(sigma=0.003, delta=0.03)
 
     def relax(nb):
-        fn = jax.jit(lambda st, nb: hom.relax_at(st, nb, packing, params, 1.03, config))
-        return fn(state, nb)
+        return protocol.relax_at(scene, state, nb, packing, params, 1.0)
 
     native_out = relax(nb)
     monkeypatch.setattr(disks, "native_lists", lambda nbrs: False)
-    fallback = relax(hom.allocate(state, packing, config))
-    assert fallback[1].nbrs.idx.shape[1] > 1.3 * nb.nbrs.idx.shape[1]  # a uniform cutoff
-    assert int(native_out[4]) == int(fallback[4]) == 0
+    fallback = relax(scene.allocate(state, packing, params))
+    assert fallback.aux.nbrs.idx.shape[1] > 1.3 * nb.nbrs.idx.shape[1]  # a uniform cutoff
+    assert int(native_out.status) == int(fallback.status) == 0
     # Both converged to max|F| < 1e-8: equal states to far better than a contact's overlap.
-    np.testing.assert_allclose(fallback[0].s, native_out[0].s, rtol=0, atol=1e-8)
-    np.testing.assert_allclose(float(fallback[0].shift), float(native_out[0].shift), atol=1e-6)
+    np.testing.assert_allclose(fallback.x.s, native_out.x.s, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(float(fallback.x.shift), float(native_out.x.shift), atol=1e-6)
 
 
 def test_box_products_equal_matrix_products():

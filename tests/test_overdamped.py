@@ -4,8 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxcreep import boxes, io, overdamped, runner
-from jaxcreep.scenes import homogeneous as hom
+from jaxcreep import boxes, io, overdamped, protocol, runner
 from jaxcreep.scenes import layered as lay
 from jaxcreep.status import Status
 
@@ -13,15 +12,15 @@ from jaxcreep.status import Status
 @pytest.fixture(scope="module")
 def held(small):
     """The small packing relaxed at sigma = 0.003 (quasistatic)."""
-    packing, state, nb, config = small
-    params = hom.make_params(sigma=0.003, delta=0.0)
-    state, nb, *_ = hom.relax_state(state, packing, config, params, nb)
-    return packing, state, nb, config, params
+    scene, packing, state, nb = small
+    params = scene.make_params(sigma=0.003, delta=0.0)
+    state, nb, *_ = protocol.relax_state(scene, state, packing, params, nb)
+    return scene, packing, state, nb, params
 
 
 def test_time_step_above_the_euler_bound_is_refused(held):
-    packing, state, nb, config, params = held
-    bound = hom.euler_bound(state, nb, packing, params)
+    scene, packing, state, nb, params = held
+    bound = scene.euler_bound(state, nb, packing, params)
     assert 0.05 < bound < 1.0  # lambda_max of order 2 V0 z
     overdamped.check_time_step(0.5 * bound, bound)
     with pytest.raises(ValueError, match="dt must be <="):
@@ -32,9 +31,9 @@ def test_time_step_above_the_euler_bound_is_refused(held):
 
 def test_equilibrium_at_held_stress_stays_put(held):
     """Delta = 0 at the stress it was relaxed at: a fixed point of both equations."""
-    packing, state, nb, config, params = held
+    scene, packing, state, nb, params = held
     dyn = overdamped.make_dynamics(dt=0.1, period=300.0)
-    st, _, status, rec = hom.run_overdamped(state, nb, packing, params, dyn, config, 2)
+    st, _, status, rec = protocol.run_overdamped(scene, state, nb, packing, params, dyn, 2)
     assert int(status) == 0 and np.all(np.asarray(rec.steps) == 3000)
     strain0 = float(boxes.strain(state.shift, state.wraps, packing.lengths))
     np.testing.assert_allclose(np.asarray(rec.strain), strain0, rtol=0, atol=1e-9)
@@ -42,38 +41,38 @@ def test_equilibrium_at_held_stress_stays_put(held):
 
 
 def test_nan_is_located_at_its_step(held):
-    packing, state, nb, config, params = held
+    scene, packing, state, nb, params = held
     bad = packing._replace(radii=packing.radii.at[7].set(jnp.nan))
     dyn = overdamped.make_dynamics(dt=0.1, period=100.0)
-    _, _, status, rec = hom.run_overdamped(state, nb, bad, params, dyn, config, 2)
+    _, _, status, rec = protocol.run_overdamped(scene, state, nb, bad, params, dyn, 2)
     assert int(status) & Status.NAN
     assert int(rec.failed_increment[0]) == 1  # the first Euler step sees it
     assert int(rec.steps[1]) == 0  # and nothing runs after it
 
 
 def test_other_parameter_values_compile_nothing(held):
-    packing, state, nb, config, params = held
-    args = (state, nb, packing)
-    hom.run_overdamped(*args, params, overdamped.make_dynamics(dt=0.1, period=50.0), config, 1)
-    before = hom.run_overdamped._cache_size()
-    p = hom.make_params(sigma=0.002, delta=0.01)
+    scene, packing, state, nb, params = held
+    args = (scene, state, nb, packing)
+    protocol.run_overdamped(*args, params, overdamped.make_dynamics(dt=0.1, period=50.0), 1)
+    before = protocol.run_overdamped._cache_size()
+    p = scene.make_params(sigma=0.002, delta=0.01)
     dyn = overdamped.make_dynamics(eta=0.05, dt=0.08, period=80.0)
-    _, _, status, rec = hom.run_overdamped(*args, p, dyn, config, 1)
+    _, _, status, rec = protocol.run_overdamped(*args, p, dyn, 1)
     assert int(status) == 0 and int(rec.steps[0]) == 1000
-    assert hom.run_overdamped._cache_size() == before
+    assert protocol.run_overdamped._cache_size() == before
 
 
 def test_small_breathing_stays_in_its_basin(held):
     """Delta = 0.002 (elastic): the overdamped cycle ends off the minimum (it lags the box
     along slow modes), but a relaxation brings it back to the very start; no event."""
-    packing, state, nb, config, params = held
-    p = hom.make_params(sigma=0.003, delta=0.002)
+    scene, packing, state, nb, params = held
+    p = scene.make_params(sigma=0.003, delta=0.002)
     dyn = overdamped.make_dynamics(dt=0.1, period=2000.0)
-    st, _, status, rec = hom.run_overdamped(state, nb, packing, p, dyn, config, 1)
+    st, _, status, rec = protocol.run_overdamped(scene, state, nb, packing, p, dyn, 1)
     assert int(status) == 0
     strain0 = float(boxes.strain(state.shift, state.wraps, packing.lengths))
     assert abs(float(rec.strain[0]) - strain0) > 1e-4  # the lag is real and visible
-    back, _, _, steps, code = hom.relax_state(st, packing, config, params, nb)
+    back, _, _, steps, code = protocol.relax_state(scene, st, packing, params, nb)
     assert code == 0 and steps > 0
     strain = float(boxes.strain(back.shift, back.wraps, packing.lengths))
     assert abs(strain - strain0) < 1e-8
@@ -85,11 +84,11 @@ def test_unstable_time_step_is_detected_not_returned(held, factor, unstable):
     """Bypassing the check: above 2/lambda_max Euler oscillates with growing amplitude
     (the energy climbs while the strain looks plausible); the cycle stops as UNSTABLE
     at the step it happened. Just below the bound the same cycle runs clean."""
-    packing, state, nb, config, params = held
-    bound = hom.euler_bound(state, nb, packing, params)
-    p = hom.make_params(sigma=0.003, delta=0.02)
+    scene, packing, state, nb, params = held
+    bound = scene.euler_bound(state, nb, packing, params)
+    p = scene.make_params(sigma=0.003, delta=0.02)
     dyn = overdamped.make_dynamics(dt=factor * bound, period=2000 * bound)
-    _, _, status, rec = hom.run_overdamped(state, nb, packing, p, dyn, config, 1)
+    _, _, status, rec = protocol.run_overdamped(scene, state, nb, packing, p, dyn, 1)
     if unstable:
         assert int(status) & Status.UNSTABLE
         assert 0 < int(rec.failed_increment[0]) < int(overdamped.cycle_steps(dyn))
@@ -100,20 +99,20 @@ def test_unstable_time_step_is_detected_not_returned(held, factor, unstable):
 def test_stiff_contacts_move_the_bound_and_the_runner_refuses(held, tmp_path):
     """lambda_max is linear in V0: a hundredfold stiffer contact needs a hundredfold
     smaller dt, and the runner says so before cycling."""
-    packing, state, nb, config, params = held
-    bound = hom.euler_bound(state, nb, packing, params)
-    stiff = hom.euler_bound(state, nb, packing, params._replace(v0=jnp.asarray(100.0)))
+    scene, packing, state, nb, params = held
+    bound = scene.euler_bound(state, nb, packing, params)
+    stiff = scene.euler_bound(state, nb, packing, params._replace(v0=jnp.asarray(100.0)))
     assert stiff == pytest.approx(bound / 100, rel=1e-4)
     with pytest.raises(ValueError, match=r"dt must be <= 0\.00\d+ here"):
-        runner.homogeneous(
+        runner.run(
+            scene,
             tmp_path / "stiff.h5",
-            n=100,
             sigma=0.3,
             delta=0.02,
             cycles=1,
+            transient=0,
             seed=3,
             progress=False,
-            config=config,
             v0=100.0,
             force_tol=1e-6,
             stress_tol=1e-6,
@@ -123,13 +122,14 @@ def test_stiff_contacts_move_the_bound_and_the_runner_refuses(held, tmp_path):
 
 
 def test_overdamped_run_file_names_its_solver(tmp_path, run_kwargs):
-    kw = dict(run_kwargs, cycles=1)
-    res = runner.homogeneous(tmp_path / "od.h5", solver="overdamped", period=500.0, **kw)
+    kw = dict(run_kwargs, cycles=1, transient=0)
+    res = runner.run(out=tmp_path / "od.h5", solver="overdamped", period=500.0, **kw)
     attrs, data = io.read(tmp_path / "od.h5")
     assert attrs["solver"] == "overdamped"
     assert (attrs["eta"], attrs["dt"], attrs["period"]) == (0.03, 0.1, 500.0)
-    assert int(data["cycles/steps"][1]) == 5000 and int(res["status"][1]) == 0
-    fire = runner.run_attrs("homogeneous", hom.make_params(), kw["config"])
+    assert int(data["cycles/steps"][1]) == 5000 and int(res["cycles"]["status"][1]) == 0
+    scene = kw["scene"]
+    fire = runner.run_attrs(scene, scene.make_params(), None, scene.Setup())
     assert fire["solver"] == "fire" and "period" not in fire
 
 
@@ -139,18 +139,19 @@ def test_layered_overdamped_converges_to_quasistatic_with_the_period(slope):
     one cycle approaches the quasistatic cycle's as the period grows: ten times the period,
     at least five times closer (measured: 8x and 9x on the two pair kernels' deposits,
     whichever way the quasistatic cycle went, elastic or with a slip)."""
-    packing, state, nb, config = slope
-    params = lay.make_params(gx=0.0005, delta0=0.0, y0=35.0)
-    state, nb, *_ = lay.tilt(state, packing, config, params, nb)
-    overdamped.check_time_step(0.1, lay.euler_bound(state, nb, packing, params, config))
+    scene, packing, state, nb = slope
+    params = scene.make_params(gx=0.0005, delta0=0.0, y0=35.0)
+    loaded, _ = protocol.load(scene, state, nb, packing, params)
+    state, nb = loaded.x, loaded.aux
+    overdamped.check_time_step(0.1, scene.euler_bound(state, nb, packing, params))
     r0 = np.asarray(lay.unwrapped(state, packing))
     frozen = np.asarray(packing.frozen)
     top = r0[:, 1] > np.percentile(r0[~frozen, 1], 80)
 
-    def run(delta0, period, solver=lay.run_overdamped):
+    def run(delta0, period, solver=protocol.run_overdamped):
         p = params._replace(delta0=jnp.asarray(delta0))
-        extra = () if solver is lay.run_cycles else (overdamped.make_dynamics(period=period),)
-        _, _, status, rec = solver(state, nb, packing, p, *extra, config, 1)
+        extra = () if solver is protocol.run_cycles else (overdamped.make_dynamics(period=period),)
+        _, _, status, rec = solver(scene, state, nb, packing, p, *extra, 1)
         assert int(status) == 0
         dx = np.asarray(rec.x[0]) - r0[:, 0]
         np.testing.assert_array_equal(dx[frozen], 0.0)
@@ -159,7 +160,7 @@ def test_layered_overdamped_converges_to_quasistatic_with_the_period(slope):
     # At rest: the tilted slope is relaxed to max|F| < force_tol = 1e-8, so in t = 2000 at
     # unit mobility no disk can drift more than 2e-5 (measured: about 1e-6).
     assert abs(run(0.0, 2000.0)) < 1e-8 * 2000
-    quasistatic = run(0.01, None, lay.run_cycles)
+    quasistatic = run(0.01, None, protocol.run_cycles)
     short, long_ = run(0.01, 2000.0), run(0.01, 20000.0)
     assert abs(short - quasistatic) > 1e-4  # the lag is real at the short period
     assert abs(long_ - quasistatic) < abs(short - quasistatic) / 5

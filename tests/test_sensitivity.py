@@ -4,8 +4,8 @@ smoothed estimator against a finite difference of the ensemble mean."""
 import numpy as np
 import pytest
 
-from jaxcreep import boxes, sensitivity
-from jaxcreep.scenes import homogeneous as hom
+from jaxcreep import boxes, protocol, sensitivity
+from jaxcreep.scenes.homogeneous import Homogeneous
 
 TIGHT = dict(force_tol=1e-12, stress_tol=1e-12)
 SIGMA, DELTA = 0.003, 0.002  # a small breathing step: elastic for this packing (checked)
@@ -15,16 +15,17 @@ SIGMA, DELTA = 0.003, 0.002  # a small breathing step: elastic for this packing 
 def branch(small):
     """The small packing at sigma = 0.003 (start x0), and the equilibrium at maximum
     expansion 1 + Delta reached from it (the observable's point), both to 1e-12."""
-    packing, state, nb, config = small
-    x0, nb, *_ = hom.relax_state(state, packing, config, hom.make_params(sigma=SIGMA, **TIGHT), nb)
-    strain, top = _top(x0, nb, packing, config, SIGMA, DELTA)
-    return packing, config, nb, x0, top, strain
+    scene, packing, state, nb = small
+    params = scene.make_params(sigma=SIGMA, **TIGHT)
+    x0, nb, *_ = protocol.relax_state(scene, state, packing, params, nb)
+    strain, top = _top(scene, x0, nb, packing, SIGMA, DELTA)
+    return scene, packing, nb, x0, top, strain
 
 
-def _top(start, nb, packing, config, sigma, delta):
+def _top(scene, start, nb, packing, sigma, delta):
     """Equilibrium strain at (sigma, scale 1 + delta) relaxed from ``start``."""
-    p = hom.make_params(sigma=sigma, delta=delta, **TIGHT)
-    st, _, _, _, status = hom.relax_state(start, packing, config, p, nb, scale=1.0 + delta)
+    p = scene.make_params(sigma=sigma, delta=delta, **TIGHT)
+    st, _, _, _, status = protocol.relax_state(scene, start, packing, p, nb, phase=1.0)
     assert status == 0
     return float(boxes.strain(st.shift, st.wraps, packing.lengths)), st
 
@@ -32,12 +33,10 @@ def _top(start, nb, packing, config, sigma, delta):
 def _central(branch, h):
     """Central differences of the top strain in sigma and Delta, and the largest move of a
     disk between the two sides (a plastic event would move some disk by ~r_min)."""
-    packing, config, nb, x0, top, _ = branch
+    scene, packing, nb, x0, top, _ = branch
     grads, moved = [], 0.0
     for dsig, ddel in ((h, 0.0), (0.0, h)):
-        sides = [
-            _top(top, nb, packing, config, SIGMA + k * dsig, DELTA + k * ddel) for k in (1, -1)
-        ]
+        sides = [_top(scene, top, nb, packing, SIGMA + k * dsig, DELTA + k * ddel) for k in (1, -1)]
         grads.append((sides[0][0] - sides[1][0]) / (2 * h))
         ds = np.asarray(sides[0][1].s - sides[1][1].s)
         moved = max(moved, float(np.abs((ds - np.round(ds)) * np.asarray(packing.lengths)).max()))
@@ -56,31 +55,31 @@ def differences(branch):
 
 
 def test_implicit_matches_central_differences(branch, differences):
-    packing, config, nb, x0, top, _ = branch
-    params = hom.make_params(sigma=SIGMA, delta=DELTA, **TIGHT)
-    g = sensitivity.implicit(top, nb, packing, params, config, phase=1.0)
+    scene, packing, nb, x0, top, _ = branch
+    params = scene.make_params(sigma=SIGMA, delta=DELTA, **TIGHT)
+    g = sensitivity.implicit(scene, top, nb, packing, params, phase=1.0)
     assert g.names == ("sigma", "delta") and abs(g.value[0]) > 0.1 and abs(g.value[1]) > 0.1
     # float64, equilibria to 1e-12 and CG to 1e-10: 1e-6 relative leaves a wide margin.
     np.testing.assert_allclose(g.value, differences, rtol=1e-6)
-    at_boundary = sensitivity.implicit(top, nb, packing, params, config, phase=0.0)
+    at_boundary = sensitivity.implicit(scene, top, nb, packing, params, phase=0.0)
     assert at_boundary.value[1] == 0.0  # no breathing at a cycle boundary
 
 
 def test_pathwise_matches_central_differences(branch, differences):
     """jax.grad through 3000 rematerialised FIRE steps from x0 to the top equilibrium."""
-    packing, config, nb, x0, top, strain = branch
-    params = hom.make_params(sigma=SIGMA, delta=DELTA, **TIGHT)
-    g = sensitivity.pathwise(x0, nb, packing, params, config, steps=3000, phases=[1.0])
+    scene, packing, nb, x0, top, strain = branch
+    params = scene.make_params(sigma=SIGMA, delta=DELTA, **TIGHT)
+    g = sensitivity.pathwise(scene, x0, nb, packing, params, steps=3000, phases=[1.0])
     start = float(boxes.strain(x0.shift, x0.wraps, packing.lengths))
     assert g.info["deps"] == pytest.approx(strain - start, abs=1e-10)
     np.testing.assert_allclose(g.value, differences, rtol=1e-6)
 
 
 def test_pathwise_refuses_a_truncated_relaxation(branch):
-    packing, config, nb, x0, top, _ = branch
-    params = hom.make_params(sigma=SIGMA, delta=DELTA, **TIGHT)
+    scene, packing, nb, x0, top, _ = branch
+    params = scene.make_params(sigma=SIGMA, delta=DELTA, **TIGHT)
     with pytest.raises(ArithmeticError, match="raise steps"):
-        sensitivity.pathwise(x0, nb, packing, params, config, steps=20, phases=[1.0])
+        sensitivity.pathwise(scene, x0, nb, packing, params, steps=20, phases=[1.0])
 
 
 def test_smoothed_is_unbiased_for_the_smoothed_gradient():
@@ -110,9 +109,9 @@ def test_smoothed_matches_the_ensemble_finite_difference(tmp_path):
     independent seeds (1000-1015, each seed on both sides), within two combined standard
     errors. (At this size both are noisy, of order 5 per unit sigma; the benchmark
     benchmarks/sensitivity.py resolves the slopes at N = 200.)"""
-    config = hom.HomogeneousConfig(n=64, increments=6)
+    scene = Homogeneous(n=64, increments=6)
     rates = sensitivity.homogeneous_rates(
-        tmp_path, 64, 6, 1, {"delta": 0.1}, names=("sigma",), config=config, progress=False
+        tmp_path, scene, 6, 1, {"delta": 0.1}, names=("sigma",), progress=False
     )
     h, pairs = 0.001, 16
     seeds = np.concatenate([np.arange(pairs), np.arange(pairs)]) + 1000
@@ -126,9 +125,9 @@ def test_smoothed_matches_the_ensemble_finite_difference(tmp_path):
 
 
 def test_smoothed_refuses_flowing_points(tmp_path):
-    config = hom.HomogeneousConfig(n=64, increments=6)
+    scene = Homogeneous(n=64, increments=6)
     rates = sensitivity.homogeneous_rates(
-        tmp_path, 64, 2, 0, {"delta": 0.05}, names=("sigma",), config=config, progress=False
+        tmp_path, scene, 2, 0, {"delta": 0.05}, names=("sigma",), progress=False
     )
     with pytest.raises(ValueError, match="flowed or failed"):
         sensitivity.smoothed(rates, [0.05], [0.001], pairs=2, names=("sigma",))

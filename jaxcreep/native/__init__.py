@@ -1,13 +1,14 @@
 """Compiled CPU kernels, called from XLA as FFI custom calls.
 
-Three kernels: the pair sums (``pairs.cc``: U, dU/ds and dU/dB on an
-``OrderedSparse`` list in one pass over the slots), the neighbor-list build
-(``neighbors.cc``: one binning pass in the Lees-Edwards box), and one whole
-FIRE relaxation of the homogeneous scene (``shear_fire.cc``: the steps of
-:func:`jaxcreep.relax.fire_relax` on that scene's System, pair sums, rebuild
-test and builds included, in one call; the XLA loop stays the reference, the
-differentiable path and the fallback). The loops they share are the headers
-``pair_terms.h`` and ``cell_list.h``. They are
+The pair sums (``pairs.cc``: U, dU/ds and dU/dB on an ``OrderedSparse`` list
+in one pass over the slots), the neighbor-list build (``neighbors.cc``: one
+binning pass in the Lees-Edwards box), and the relaxation engine
+(``fire.h``: one whole FIRE relaxation of a scene, the steps of
+:func:`jaxcreep.relax.relax` on that scene's System, pair sums, rebuild test
+and builds included, in one call), written once and instantiated by each
+scene from its terms beside it (``jaxcreep/scenes/<scene>.cc``). The XLA loop
+stays the reference, the differentiable path and the fallback. The loops they
+share are the headers ``pair_terms.h`` and ``cell_list.h``. They are
 compiled on first use with the system C++ compiler (``$CXX``, default
 ``g++``) into ``$JAXCREEP_CACHE`` (default ``~/.cache/jaxcreep``), keyed by
 the sources, the jaxlib headers and the flags, and registered with
@@ -15,7 +16,7 @@ the sources, the jaxlib headers and the flags, and registered with
 ``JAXCREEP_NATIVE=0``, :func:`available` is False and :mod:`jaxcreep.disks`
 uses its XLA pair sums (the same numbers, tested to round-off) and jax-md's
 cell-list build (a uniform cutoff; with a uniform reach the native build lists
-exactly jax-md's pairs, tested), and the scene relaxes in the XLA loop.
+exactly jax-md's pairs, tested), and the scenes relax in the XLA loop.
 """
 
 from __future__ import annotations
@@ -34,9 +35,11 @@ import jax.numpy as jnp
 import numpy as np
 
 _HERE = Path(__file__).parent
-_SOURCES = (_HERE / "pairs.cc", _HERE / "neighbors.cc", _HERE / "shear_fire.cc")
+#: Each scene's engine terms, ``scenes/<name>.cc``: the engine named after the file.
+_ENGINES = tuple(sorted((_HERE.parent / "scenes").glob("*.cc")))
+_SOURCES = (_HERE / "pairs.cc", _HERE / "neighbors.cc", *_ENGINES)
 _HEADERS = tuple(
-    _HERE / h for h in ("round_even.h", "pair_terms.h", "cell_list.h", "list_shapes.h")
+    _HERE / h for h in ("round_even.h", "pair_terms.h", "cell_list.h", "list_shapes.h", "fire.h")
 )
 _FLAGS = (
     "-O3",
@@ -49,7 +52,7 @@ _FLAGS = (
 )
 _DTYPES = {("float64", "int32"): "F64I32", ("float64", "int64"): "F64I64"}
 _DTYPES |= {("float32", "int32"): "F32I32", ("float32", "int64"): "F32I64"}
-_KERNELS = ("Pairs", "Build", "ShearFire")
+_KERNELS = ("Pairs", "Build", *(f"Fire_{p.stem}_" for p in _ENGINES))
 
 
 @functools.cache
@@ -75,6 +78,8 @@ def _library():
             *_FLAGS,
             "-I",
             include,
+            "-I",
+            str(_HERE),
             *map(str, _SOURCES),
             "-o",
             str(tmp),
@@ -158,40 +163,59 @@ def build(s, box, reach, idx, need=True):
     return call(s, box.astype(s.dtype), reach.astype(s.dtype), need, idx)
 
 
-def shear_fire(x, idx, ref, box_ref, reach, radii, lengths, stretch, p, status0, **attrs):
-    """One FIRE relaxation of the homogeneous scene in the compiled kernel; see ``shear_fire.cc``.
+def fire(engine: str, s, q, counts, nbrs, box_ref, reach, radii, disk, p, status0, **attrs):
+    """One FIRE relaxation of a scene in the compiled engine; see ``fire.h``.
 
     Args:
-      x: (s (N, 2), shift ()) fractional positions and Lees-Edwards shift.
-      idx, ref, box_ref: the neighbor list (2, M), its reference positions (N, 2) and box
-        (2, 2); the kernel rebuilds them in place when the rebuild test asks.
-      reach, radii: (N,) each; lengths, stretch: (2,) each (the box is
-        ``[[a_x l_x0, a_x shift], [0, a_y l_y0]]``).
-      p: (8,) sigma, V0, force_tol, stress_tol, flow_strain, dt_start, dt_max, shift0.
+      engine: the scene's engine, the name of its ``scenes/<engine>.cc``.
+      s: (N, 2) fractional positions; q: (E,) the scene's extra coordinates;
+        counts: (N,) or (0,) int32 per-disk counts (image counts).
+      nbrs: the jax-md ``NeighborList`` (its ``idx`` (2, M) and reference positions
+        (N, 2)); box_ref: (2, 2) the box of its last build. The engine rebuilds
+        them in place when the rebuild test asks.
+      reach, radii: (N,) each, the list's reach and the contact radii.
+      disk: (D, N) the scene's per-disk data.
+      p: the scene's engine parameters, a NamedTuple of scalars whose field names
+        the engine checks against its own ``Params``.
       status0: int32; nonzero evaluates the start and takes no step.
-      attrs: static Python numbers: ``max_steps``, ``r_int``, ``cutoff``, FIRE's constants
-        ``n_delay``, ``f_inc``, ``f_dec``, ``alpha_start``, ``f_alpha`` and the status bits
-        ``nan_bit``, ``flowing_bit``, ``overflow_bit`` (ints as int64, the rest float64).
+      attrs: static Python numbers: ``max_steps``, ``r_int``, ``cutoff``, FIRE's
+        constants and the status bits ``nan_bit``, ``flowing_bit``,
+        ``overflow_bit``, ``escaped_bit`` (ints as int64, the rest float64).
 
     Returns:
-      (s, shift, idx, ref, box_ref, info (4,) = (U, sigma_m, max|F|, finite as 0/1),
-      steps, status, builds). Under ``vmap`` one call serves the batch, its replicas
-      spread over XLA's intra-op threads. It has no derivative.
+      (s, q, counts, idx, reference positions, box_ref, info (I,), steps, status,
+      builds) where I is ``attrs["info_size"]``. Under ``vmap`` one call serves the
+      batch, its replicas spread over XLA's intra-op threads. It has no derivative.
     """
     _loaded()
-    s, shift = x
     dtype = s.dtype
-    name = "ShearFire" + _DTYPES[(dtype.name, idx.dtype.name)]
-    like = (s, shift, idx, ref, box_ref)
+    idx, ref = nbrs.idx, nbrs.reference_position
+    name = f"Fire_{engine}_" + _DTYPES[(dtype.name, idx.dtype.name)]
+    info_size = attrs.pop("info_size")
+    floats = (q, ref, box_ref, reach, radii, disk)
+    q, ref, box_ref, reach, radii, disk = (jnp.asarray(a).astype(dtype) for a in floats)
+    counts = jnp.asarray(counts).astype(jnp.int32)
+    like = (s, q, counts, idx, ref, box_ref)
     out = tuple(jax.ShapeDtypeStruct(a.shape, a.dtype) for a in like)
-    out += (jax.ShapeDtypeStruct((4,), dtype),)
+    out += (jax.ShapeDtypeStruct((info_size,), dtype),)
     out += tuple(jax.ShapeDtypeStruct((), jnp.int32) for _ in range(3))
-    aliases = {k: k for k in range(5)}
+    aliases = {k: k for k in range(6)}
     call = jax.ffi.ffi_call(name, out, vmap_method="broadcast_all", input_output_aliases=aliases)
-    floats = (shift, ref, box_ref, reach, radii, lengths, stretch, p)
-    shift, ref, box_ref, reach, radii, lengths, stretch, p = (
-        jnp.asarray(a).astype(dtype) for a in floats
-    )
+    values = jnp.stack([jnp.asarray(v).astype(dtype) for v in p])
     status0 = jnp.asarray(status0).astype(jnp.int32)
     attrs = {k: np.int64(v) if isinstance(v, int) else np.float64(v) for k, v in attrs.items()}
-    return call(s, shift, idx, ref, box_ref, reach, radii, lengths, stretch, p, status0, **attrs)
+    return call(
+        s,
+        q,
+        counts,
+        idx,
+        ref,
+        box_ref,
+        reach,
+        radii,
+        disk,
+        values,
+        status0,
+        param_names=",".join(type(p)._fields),
+        **attrs,
+    )

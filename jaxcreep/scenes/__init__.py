@@ -1,1 +1,35 @@
-"""Scenes: each composes only the parts of the model it needs."""
+"""The scenes: each one a :class:`jaxcreep.scene.Scene`.
+
+- :class:`~jaxcreep.scenes.homogeneous.Homogeneous`: a periodic Lees-Edwards box
+  at fixed shear stress, breathing (observable: the strain increase per cycle).
+- :class:`~jaxcreep.scenes.layered.Layered`: a slope on a wall under gravity,
+  breathing near its surface (observable: the creep profile).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from .homogeneous import Homogeneous
+from .layered import Layered
+
+#: Every scene by its name (the ``scene`` attribute of its files).
+SCENES = {cls.name: cls for cls in (Homogeneous, Layered)}
+
+
+def from_attrs(attrs: dict):
+    """The scene (its structure) that wrote a file, from the file's root attributes.
+
+    Raises:
+      ValueError: for an unknown scene name.
+    """
+    name = attrs.get("scene")
+    if name not in SCENES:
+        raise ValueError(f"unknown scene {name!r} in the file; known: {sorted(SCENES)}")
+    cls = SCENES[name]
+    values = {}
+    for f in dataclasses.fields(cls):
+        kind = int if f.default is dataclasses.MISSING else type(f.default)
+        if f.name in attrs and kind in (int, float, str, bool):
+            values[f.name] = kind(attrs[f.name])
+    return cls(**values)

@@ -13,68 +13,27 @@ Breathing: in each cycle, a mobile disk's amplitude is ``Delta_i = Delta(y_i)``
 with y_i its height and the surface height measured from the packing at the
 start of the cycle; radii go ``R_i (1 + Delta_i lambda)``, lambda 0 -> 1 -> 0.
 Masses stay pi R_i^2 with the base radii (the grains swell, their weight does
-not change).
+not change). On the CPU each relaxation runs in the compiled engine
+(:func:`jaxcreep.native.fire` with the terms of ``layered.cc``, tested against
+the XLA loop on :meth:`Layered.system`).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import _checks, disks, overdamped, relax, schedules
+from .. import _checks, disks, native, overdamped, protocol, relax, schedules
+from ..scene import Prepared, Scene
 from ..status import SimulationError, Status
 
 #: Nominal packing fraction of a settled layer (used only to size boxes and validate).
 SETTLED_PACKING_FRACTION = 0.84
-
-
-@dataclasses.dataclass(frozen=True)
-class LayeredConfig:
-    """Static structure of a layered program.
-
-    Attributes:
-      n: number of disks.
-      increments: quasistatic increments per half cycle.
-      max_steps: FIRE force evaluations per relaxation.
-      radius_ratio: r_max / r_min.
-      max_delta: largest Delta0 the neighbor cutoff is sized for.
-      skin: neighbor-list skin.
-      capacity_multiplier: neighbor-list headroom.
-      surface_bins: x bins for measuring the surface height.
-    """
-
-    n: int
-    increments: int = 20
-    max_steps: int = 100_000
-    radius_ratio: float = 2.0
-    max_delta: float = 0.15
-    skin: float = 1.0
-    capacity_multiplier: float = 1.5
-    surface_bins: int = 8
-
-    def __post_init__(self):
-        _checks.integer("n", self.n, lo=2)
-        _checks.integer("increments", self.increments, lo=1)
-        _checks.integer("max_steps", self.max_steps, lo=1)
-        _checks.in_range("radius_ratio", self.radius_ratio, 1.0, 10.0)
-        _checks.in_range("max_delta", self.max_delta, 0.0, 1.0)
-        _checks.positive("skin", self.skin)
-        _checks.in_range("capacity_multiplier", self.capacity_multiplier, 1.0, 10.0)
-        _checks.integer("surface_bins", self.surface_bins, lo=1)
-
-    @property
-    def interaction_range(self) -> float:
-        return disks.interaction_range(self.radius_ratio) * (1.0 + self.max_delta)
-
-    @property
-    def cutoff(self) -> float:
-        return self.interaction_range + self.skin
 
 
 class Params(NamedTuple):
@@ -99,6 +58,8 @@ class Params(NamedTuple):
         about 2.3 R; the pair stiffness, k_w = 1, would sink its centre to
         y = -0.17 R). Only deposition touches the wall: afterwards every disk
         below y_b > 2 r_max is frozen.
+      tilt_step: g_x / g_y is raised to its value in steps of this size before
+        the cycles (:meth:`Layered.load`).
     """
 
     gx: Any
@@ -110,38 +71,7 @@ class Params(NamedTuple):
     flow_distance: Any
     v0: Any
     wall_stiffness: Any
-
-
-DEFAULTS = dict(
-    gx=0.0,
-    gy=0.01,
-    delta0=0.0,
-    y0=45.0,
-    force_tol=1e-8,
-    dt_max=0.4,
-    flow_distance=50.0,
-    v0=1.0,
-    wall_stiffness=10.0,
-)
-
-
-def make_params(dtype=jnp.float64, max_delta=0.15, **values) -> Params:
-    """Validated :class:`Params`; unspecified fields take DEFAULTS.
-
-    Raises:
-      ValueError: naming the parameter and its allowed range.
-    """
-    v = _checks.with_defaults(DEFAULTS, values)
-    _checks.finite("gx", v["gx"])
-    _checks.positive("gy", v["gy"])
-    _checks.in_range("delta0", v["delta0"], 0.0, max_delta)
-    _checks.finite("y0", v["y0"])
-    _checks.positive("force_tol", v["force_tol"])
-    _checks.in_range("dt_max", v["dt_max"], 0.0, 2.0, lo_open=True)
-    _checks.positive("flow_distance", v["flow_distance"])
-    _checks.positive("v0", v["v0"])
-    _checks.positive("wall_stiffness", v["wall_stiffness"])
-    return Params(**{k: jnp.asarray(v[k], dtype) for k in Params._fields})
+    tilt_step: Any
 
 
 class Packing(NamedTuple):
@@ -159,7 +89,7 @@ class Packing(NamedTuple):
 
 
 class SlopeState(NamedTuple):
-    """Fractional positions (N, 2) and x image counts (N,) int32."""
+    """FIRE's coordinates: fractional positions (N, 2) and x image counts (N,) int32."""
 
     s: jax.Array
     images: jax.Array
@@ -190,9 +120,39 @@ class CycleRecord(NamedTuple):
     failed_increment: jax.Array
 
 
-def box_of(packing: Packing):
-    """The fixed box matrix diag(l_x, l_y)."""
-    return jnp.diag(packing.lengths)
+@dataclasses.dataclass(frozen=True)
+class Setup:
+    """Host-side settings of a layered run.
+
+    Attributes:
+      lx: width of the periodic strip (r_min).
+      yb: height of the frozen buffer: disks below it are frozen after deposition.
+      bin_width: height bins of the creep profile (r_min).
+    """
+
+    lx: float = 31.25
+    yb: float = 10.0
+    bin_width: float = 5.0
+
+    def __post_init__(self):
+        _checks.positive("lx", self.lx)
+        _checks.in_range("yb", self.yb, 0.0)
+        _checks.positive("bin_width", self.bin_width)
+
+
+class _Engine(NamedTuple):
+    """The compiled engine's parameters, in the order of ``layered.cc``'s ``Params``."""
+
+    v0: Any
+    force_tol: Any
+    dt_start: Any
+    dt_max: Any
+    flow_distance: Any
+    gx: Any
+    gy: Any
+    wall_k: Any
+    lx: Any
+    ly: Any
 
 
 def unwrapped(state: SlopeState, packing: Packing):
@@ -225,355 +185,554 @@ def surface_height(state: SlopeState, packing: Packing, bins: int):
     return jnp.mean(top)
 
 
-def _system(packing: Packing, params: Params, radii_now, x_start, config: LayeredConfig):
-    box = box_of(packing)
-    mobile = ~packing.frozen
-
-    def external(s, images):
-        r = unwrapped(SlopeState(s, images), packing)
-        return jnp.sum(external_energy(r, radii_now, packing, params))
-
-    def forces(x, aux, live):
-        s, images = x
-        pair, g_pair, _ = disks.energy_and_gradients(s, aux.nbrs, box, radii_now, params.v0, live)
-        u_ext, g_ext = jax.value_and_grad(external)(s, images)
-        u, g_s = pair + u_ext, g_pair + g_ext
-        f = jnp.where(mobile[:, None], -g_s / packing.lengths, 0.0)
-        max_force = jnp.sqrt(jnp.max(jnp.sum(f * f, axis=-1)))
-        finite = jnp.isfinite(u) & jnp.all(jnp.isfinite(f))
-        return f, Info(u, max_force, finite)
-
-    def displace(x, dx):
-        s, images = x
-        s = s + dx / packing.lengths
-        k = jnp.floor(s[:, 0])
-        s = s.at[:, 0].add(-k)
-        return (s, images + k.astype(images.dtype))
-
-    def refresh(x, aux):
-        return disks.refresh(x[0], aux, box, config.interaction_range, config.cutoff)
-
-    def converged(info):
-        return info.max_force < params.force_tol
-
-    def failure(x, _x0, info, aux):
-        s, images = x
-        moved = (s[:, 0] - x_start[0][:, 0] + (images - x_start[1])) * packing.lengths[0]
-        # Macroscopic flow: the mean, not the largest, displacement of the mobile
-        # disks (a lone surface grain rolling down is not an avalanche).
-        mean_moved = jnp.sum(jnp.where(mobile, jnp.abs(moved), 0.0)) / jnp.sum(mobile)
-        flowing = mean_moved > params.flow_distance
-        escaped = jnp.any((s[:, 1] < 0) | (s[:, 1] >= 1))
-        bits = jnp.where(info.finite, 0, Status.NAN.value)
-        bits |= jnp.where(flowing & info.finite, Status.FLOWING.value, 0)
-        bits |= jnp.where(escaped, Status.ESCAPED.value, 0)
-        return bits.astype(jnp.int32) | disks.neighbor_status(aux.nbrs)
-
-    def velocity_like(x):
-        return jnp.zeros_like(x[0])
-
-    return relax.System(forces, displace, refresh, converged, failure, velocity_like)
-
-
-def relax_at(
-    state: SlopeState,
-    nb,
-    packing: Packing,
-    params: Params,
-    radii_now,
-    config: LayeredConfig,
-    status0=0,
-):
-    """Relax to force balance with the current radii.
-
-    Returns:
-      (state, nb, info, steps, status).
-    """
-    x0 = (state.s, state.images)
-    system = _system(packing, params, radii_now, x0, config)
-    fire = relax.fire_params(params.dt_max, params.v0)
-    out = relax.fire_relax(system, x0, nb, fire, config.max_steps, status0)
-    return SlopeState(*out.x), out.aux, out.info, out.steps, out.status
-
-
-relax_jit = jax.jit(relax_at, static_argnames=("config",))
-
-
-def amplitudes(state: SlopeState, packing: Packing, params: Params, config: LayeredConfig):
-    """Per-disk breathing amplitude Delta(y_i) for the coming cycle (0 for frozen disks)."""
-    h = surface_height(state, packing, config.surface_bins)
-    y = unwrapped(state, packing)[:, 1]
-    d = schedules.depth_profile(y, params.delta0, params.y0, h)
-    return jnp.where(packing.frozen, 0.0, d), h
-
-
-def _cycle(carry, index, packing, params, config, active):
-    state, nb, status = carry
-    delta_i, h = amplitudes(state, packing, params, config)
-    phases = schedules.breathing_phases(config.increments, state.s.dtype)
-
-    def stage(state, nb, phase, status_in):
-        radii_now = packing.radii * (1.0 + delta_i * phase)
-        state, nb, info, steps, status = relax_at(
-            state, nb, packing, params, radii_now, config, status_in
-        )
-        return state, nb, unwrapped(state, packing), steps, status
-
-    out = relax.run_stages(stage, state, nb, phases, status, index < active)
-    r = unwrapped(out.state, packing)
-    r_max = out.per_stage[config.increments - 1]  # lambda = 1
-    record = CycleRecord(
-        r[:, 0], r[:, 1], r_max[:, 0], r_max[:, 1], h, out.status, out.steps, out.failed_stage
-    )
-    return (out.state, out.aux, out.status), record
-
-
-@functools.partial(jax.jit, static_argnames=("config", "cycles"))
-def run_cycles(
-    state: SlopeState,
-    nb,
-    packing: Packing,
-    params: Params,
-    config: LayeredConfig,
-    cycles: int,
-    active=None,
-    status=0,
-):
-    """Breathing cycles of the slope, compiled as one ``lax.scan``.
-
-    Args:
-      state, nb, packing, params: start of the chunk.
-      config: static structure.
-      cycles: compiled chunk length; ``active`` (traced) of them are run.
-      status: incoming status.
-
-    Returns:
-      (state, nb, status, records): records a :class:`CycleRecord`, leading
-      axis ``cycles``; ``surface`` is the height measured at each cycle's start.
-    """
-    active = cycles if active is None else active
-    box = box_of(packing)
-    nb = disks.rebuild(state.s, nb, box)
-    body = functools.partial(_cycle, packing=packing, params=params, config=config, active=active)
-    return relax.scan_cycles(body, state, nb, status, cycles)
-
-
-def _overdamped_cycle(carry, index, packing, params, dynamics, config, active):
-    state, nb, status = carry
-    delta_i, h = amplitudes(state, packing, params, config)
-    skip = jnp.where(index < active, 0, relax.SKIP).astype(jnp.int32)
-    x0 = (state.s, state.images)
-
-    def system_at(phase):
-        return _system(packing, params, packing.radii * (1.0 + delta_i * phase), x0, config)
-
-    out = overdamped.cycle(system_at, lambda f, info: f, x0, nb, dynamics, status | skip)
-    new_status = out.status & ~relax.SKIP
-    state = SlopeState(*out.x)
-    r, r_max = unwrapped(state, packing), unwrapped(SlopeState(*out.half), packing)
-    record = CycleRecord(
-        r[:, 0], r[:, 1], r_max[:, 0], r_max[:, 1], h, new_status, out.steps, out.failed_step
-    )
-    return (state, out.aux, new_status), record
-
-
-@functools.partial(jax.jit, static_argnames=("config", "cycles"))
-def run_overdamped(
-    state: SlopeState,
-    nb,
-    packing: Packing,
-    params: Params,
-    dynamics: overdamped.Dynamics,
-    config: LayeredConfig,
-    cycles: int,
-    active=None,
-    status=0,
-):
-    """Breathing cycles of the slope under overdamped dynamics dr/dt = F, as one ``lax.scan``.
-
-    The drop-in alternative to :func:`run_cycles` (no shift, so ``dynamics.eta``
-    is unused); radii follow the triangle wave over ``dynamics.period``. The
-    caller checks ``dynamics.dt`` against :func:`euler_bound`.
-
-    Returns:
-      (state, nb, status, records): as :func:`run_cycles`; ``failed_increment``
-      is the Euler step of a failure.
-    """
-    active = cycles if active is None else active
-    nb = disks.rebuild(state.s, nb, box_of(packing))
-    body = functools.partial(
-        _overdamped_cycle,
-        packing=packing,
-        params=params,
-        dynamics=dynamics,
-        config=config,
-        active=active,
-    )
-    return relax.scan_cycles(body, state, nb, status, cycles)
-
-
-def euler_bound(state: SlopeState, nb, packing: Packing, params: Params, config) -> float:
-    """2 / lambda_max of the pair Hessian at the largest radii of the coming cycle."""
-    delta_i, _ = amplitudes(state, packing, params, config)
-    radii = packing.radii * (1.0 + delta_i)
-    return overdamped.stability_bound(state.s, nb.nbrs, box_of(packing), radii, params.v0)
-
-
-# ----------------------------------------------------------------------------- host side
-
-
 def layer_height(n: int, lx: float, radius_ratio: float = 2.0) -> float:
     """Expected height of a settled layer of ``n`` disks on a floor of width ``lx``."""
     mean_r2 = (radius_ratio**3 - 1.0) / (3.0 * (radius_ratio - 1.0))
     return n * math.pi * mean_r2 / (lx * SETTLED_PACKING_FRACTION)
 
 
-def check_geometry(n, lx, yb, y0, radius_ratio=2.0, max_delta=0.15, skin=1.0):
-    """Validate the slope geometry before anything is computed.
+@dataclasses.dataclass(frozen=True)
+class Layered(Scene):
+    """The layered scene's static structure.
 
-    Raises:
-      ValueError: naming the parameter (lx too narrow for the cutoff, yb or y0
-        outside the layer, y0 below yb).
+    Attributes:
+      n: number of disks.
+      increments: quasistatic increments per half cycle.
+      max_steps: FIRE force evaluations per relaxation.
+      radius_ratio: r_max / r_min.
+      max_delta: largest Delta0 the neighbor cutoff is sized for.
+      skin: neighbor-list skin.
+      capacity_multiplier: neighbor-list headroom.
+      surface_bins: x bins for measuring the surface height.
     """
-    lx = _checks.positive("lx", lx)
-    yb = _checks.in_range("yb", yb, 0.0)
-    y0 = _checks.finite("y0", y0)
-    cutoff = disks.interaction_range(radius_ratio) * (1 + max_delta) + skin
-    if lx < 2 * cutoff:
-        raise ValueError(
-            f"lx must be at least {2 * cutoff:.1f} (twice the neighbor cutoff); got {lx}"
-        )
-    h = layer_height(n, lx, radius_ratio)
-    if y0 < yb:
-        raise ValueError(f"y0 must be at least yb = {yb} (breathing above the buffer); got {y0}")
-    if yb >= 0.8 * h:
-        raise ValueError(
-            f"yb must be below most of the layer (about {h:.1f} high for n={n}, lx={lx}); got {yb}"
-        )
-    if y0 >= 0.95 * h:
-        raise ValueError(
-            f"y0 must be below the free surface (about {h:.1f} for n={n}, lx={lx}); got {y0}"
-        )
-    return h
 
-
-def neighbor_reach(packing: Packing, config: LayeredConfig):
-    """The neighbor list's per-disk reach (:class:`jaxcreep.disks.Neighbors`): contact radii
-    grow to R_i (1 + Delta_i) <= R_i (1 + max_delta) while breathing."""
-    return disks.pair_reach(packing.radii * (1.0 + config.max_delta), config.skin)
-
-
-def allocate(state: SlopeState, packing: Packing, config: LayeredConfig, extra_capacity=0):
-    """Neighbor list for the fixed box (host side)."""
-    box = box_of(packing)
-    reach = neighbor_reach(packing, config)
-    nbrs = disks.allocate_neighbors(
-        state.s,
-        box,
-        box,
-        config.cutoff,
-        capacity_multiplier=config.capacity_multiplier,
-        extra_capacity=extra_capacity,
-        reach=reach,
+    name: ClassVar[str] = "layered"
+    Params: ClassVar[type] = Params
+    Packing: ClassVar[type] = Packing
+    State: ClassVar[type] = SlopeState
+    Record: ClassVar[type] = CycleRecord
+    Setup: ClassVar[type] = Setup
+    DEFAULTS: ClassVar[dict] = dict(
+        gx=0.0,
+        gy=0.01,
+        delta0=0.0,
+        y0=45.0,
+        force_tol=1e-8,
+        dt_max=0.4,
+        flow_distance=50.0,
+        v0=1.0,
+        wall_stiffness=10.0,
+        tilt_step=0.005,
     )
-    return disks.Neighbors(nbrs, box, reach)
-
-
-def grow(nb, state, packing, config):
-    """Reallocate with more capacity after an overflow."""
-    return allocate(state, packing, config, max(8, nb.nbrs.max_occupancy // config.n))
-
-
-def relax_state(state, packing, config, params, nb=None, radii_now=None, where="relaxation"):
-    """Relax on the host side, reallocating the neighbor list on overflow.
-
-    Returns:
-      (state, nb, info, steps, status); NaN and escapes raise.
-    """
-    nb = nb if nb is not None else allocate(state, packing, config)
-    radii_now = packing.radii if radii_now is None else radii_now
-
-    def run(nb):
-        out = relax_jit(state, nb, packing, params, radii_now, config)
-        return out[4], out
-
-    status, (new_state, new_nb, info, steps, _), _ = disks.with_reallocation(
-        run, lambda nb: grow(nb, state, packing, config), nb, where
+    HELP: ClassVar[dict] = dict(
+        gx="downslope gravity g_x (the weight of disk i is pi R_i^2 (g_x, -g_y))",
+        gy="vertical gravity g_y",
+        delta0="breathing amplitude at the free surface",
+        y0="height below which the breathing amplitude is 0",
+        force_tol="equilibrium when max |F_i| < force_tol (V0 / r_min)",
+        dt_max="largest FIRE step (time at V0 = 1; scaled by V0^-1/2)",
+        flow_distance="mean distance moved in one relaxation that counts as flowing",
+        v0="energy scale V0 of the pair potential",
+        wall_stiffness="wall energy k_w V0 (R_i - y_i)^2, k_w",
+        tilt_step="step of g_x / g_y while the slope is tilted to g_x",
+        lx="width of the periodic strip",
+        yb="height of the frozen buffer",
+        bin_width="height bins of the creep profile",
+        n="number of disks",
+        increments="quasistatic increments per half cycle",
+        max_steps="FIRE steps allowed per relaxation",
+        radius_ratio="r_max / r_min",
+        max_delta="largest delta0 the neighbor cutoff is sized for",
+        skin="neighbor-list skin (r_min)",
+        capacity_multiplier="neighbor-list headroom at allocation",
+        surface_bins="x bins for measuring the surface height",
     )
-    if status & (Status.NAN | Status.ESCAPED):
-        raise SimulationError(status, where)
-    return new_state, new_nb, info, int(steps), status
-
-
-def deposit(
-    seed: int,
-    n: int,
-    lx: float,
-    yb: float,
-    config: LayeredConfig | None = None,
-    params: Params | None = None,
-):
-    """Drop disks at random and settle them under (0, -g_y); then freeze y < yb.
-
-    Disks are placed uniformly (overlaps allowed) in a strip of twice the
-    settled height and relaxed with FIRE under vertical gravity only.
-
-    Returns:
-      (Packing with the buffer frozen, SlopeState, Neighbors, config).
-
-    Raises:
-      SimulationError: if the settling does not converge.
-    """
-    _checks.integer("n", n, lo=2)
-    _checks.integer("seed", seed, lo=0)
-    config = config or LayeredConfig(n=n)
-    params = params or make_params()
-    params = params._replace(gx=jnp.zeros_like(params.gx), delta0=jnp.zeros_like(params.delta0))
-    h = check_geometry(
-        n, lx, yb, max(yb, float(params.y0)), config.radius_ratio, config.max_delta, config.skin
+    grid_names: ClassVar[tuple] = ("gx", "delta0", "y0")
+    sweep_records: ClassVar[tuple] = ("x", "y", "surface", "steps", "status")
+    dynamics_fields: ClassVar[tuple] = ("dt", "period")
+    CLI_DEFAULTS: ClassVar[dict] = dict(
+        run=dict(n=500, gx=0.0008, delta0=0.1, cycles=10, chunk=2, transient=2),
+        sweep=dict(
+            n=500, gx="0.0001,0.0002", delta0="0.1,0.15", y0="45", cycles=6, chunk=2, transient=2
+        ),
     )
-    k_r, k_x = jax.random.split(jax.random.PRNGKey(seed))
-    dtype = params.gy.dtype
-    radii = disks.sample_radii(k_r, n, config.radius_ratio, dtype)
-    ly = 3.0 * h + 4 * config.radius_ratio
-    u = jax.random.uniform(k_x, (n, 2), dtype=dtype)
-    s = jnp.stack([u[:, 0], (config.radius_ratio + u[:, 1] * 2.0 * h) / ly], axis=1)
-    packing = Packing(radii, jnp.array([lx, ly], dtype), jnp.zeros(n, bool))
-    state = SlopeState(s, jnp.zeros(n, jnp.int32))
-    # Falling is not flowing: no distance limit while the layer settles.
-    settle = params._replace(flow_distance=jnp.asarray(10 * ly, dtype))
-    state, nb, info, steps, status = relax_state(state, packing, config, settle, where="deposition")
-    if status:
-        raise SimulationError(status, "deposition (settling under gravity)")
-    y = unwrapped(state, packing)[:, 1]
-    packing = packing._replace(frozen=y < yb)
-    return packing, state, nb, config
+    keeps_top: ClassVar[bool] = True
 
+    n: int
+    increments: int = 20
+    max_steps: int = 100_000
+    radius_ratio: float = 2.0
+    max_delta: float = 0.15
+    skin: float = 1.0
+    capacity_multiplier: float = 1.5
+    surface_bins: int = 8
 
-def tilt(state, packing, config, params: Params, nb=None, step=0.005):
-    """Apply g_x quasistatically: raise g_x / g_y in steps of ``step`` up to params.gx.
+    def __post_init__(self):
+        _checks.integer("n", self.n, lo=2)
+        _checks.integer("increments", self.increments, lo=1)
+        _checks.integer("max_steps", self.max_steps, lo=1)
+        _checks.in_range("radius_ratio", self.radius_ratio, 1.0, 10.0)
+        _checks.in_range("max_delta", self.max_delta, 0.0, 1.0)
+        _checks.positive("skin", self.skin)
+        _checks.in_range("capacity_multiplier", self.capacity_multiplier, 1.0, 10.0)
+        _checks.integer("surface_bins", self.surface_bins, lo=1)
 
-    A sudden full g_x would be met by FIRE's inertia and overshoot; raising it
-    the way :func:`rest_angle` does keeps the tilted slope on the quasistatic
-    branch.
+    @property
+    def interaction_range(self) -> float:
+        return disks.interaction_range(self.radius_ratio) * (1.0 + self.max_delta)
 
-    Returns:
-      (state, nb, info, steps, status, ratio) after the last stage; a nonzero
-      status (FLOWING: above the rest angle) stops the ramp at ``ratio``.
-    """
-    _checks.in_range("step", step, 0.0, 1.0, lo_open=True)
-    target = float(params.gx) / float(params.gy)
-    ratios = list(np.arange(step, abs(target), step) * np.sign(target)) + [target]
-    total = 0
-    for ratio in ratios:
-        p = params._replace(gx=jnp.asarray(ratio * float(params.gy), params.gx.dtype))
-        state, nb, info, steps, status = relax_state(
-            state, packing, config, p, nb, where=f"tilting at gx/gy={ratio:.4g}"
+    @property
+    def cutoff(self) -> float:
+        return self.interaction_range + self.skin
+
+    # ------------------------------------------------------------------ parameters
+
+    def make_params(self, dtype=jnp.float64, **values) -> Params:
+        v = _checks.with_defaults(self.DEFAULTS, values)
+        _checks.finite("gx", v["gx"])
+        _checks.positive("gy", v["gy"])
+        _checks.in_range("delta0", v["delta0"], 0.0, self.max_delta)
+        _checks.finite("y0", v["y0"])
+        _checks.positive("force_tol", v["force_tol"])
+        _checks.in_range("dt_max", v["dt_max"], 0.0, 2.0, lo_open=True)
+        _checks.positive("flow_distance", v["flow_distance"])
+        _checks.positive("v0", v["v0"])
+        _checks.positive("wall_stiffness", v["wall_stiffness"])
+        _checks.in_range("tilt_step", v["tilt_step"], 0.0, 1.0, lo_open=True)
+        return Params(**{k: jnp.asarray(v[k], dtype) for k in Params._fields})
+
+    def validate(self, params, setup) -> None:
+        """The slope geometry: lx wide enough for the cutoff, yb and y0 inside the layer.
+
+        Raises:
+          ValueError: naming the parameter (lx too narrow for the cutoff, yb or y0
+            outside the layer, y0 below yb).
+        """
+        lx, yb, y0 = setup.lx, setup.yb, _checks.finite("y0", params.y0)
+        if lx < 2 * self.cutoff:
+            raise ValueError(
+                f"lx must be at least {2 * self.cutoff:.1f} (twice the neighbor cutoff); got {lx}"
+            )
+        h = layer_height(self.n, lx, self.radius_ratio)
+        if y0 < yb:
+            raise ValueError(
+                f"y0 must be at least yb = {yb} (breathing above the buffer); got {y0}"
+            )
+        if yb >= 0.8 * h:
+            raise ValueError(
+                f"yb must be below most of the layer (about {h:.1f} high for n={self.n}, "
+                f"lx={lx}); got {yb}"
+            )
+        if y0 >= 0.95 * h:
+            raise ValueError(
+                f"y0 must be below the free surface (about {h:.1f} for n={self.n}, lx={lx}); "
+                f"got {y0}"
+            )
+
+    # ------------------------------------------------------------------ compiled physics
+
+    def box(self, state, packing):
+        """The fixed box matrix diag(l_x, l_y)."""
+        return jnp.diag(packing.lengths)
+
+    def context(self, state, packing, params):
+        """Per-disk breathing amplitude Delta(y_i) for the coming cycle (0 for frozen disks),
+        and the surface height it was measured from."""
+        h = surface_height(state, packing, self.surface_bins)
+        y = unwrapped(state, packing)[:, 1]
+        d = schedules.depth_profile(y, params.delta0, params.y0, h)
+        return jnp.where(packing.frozen, 0.0, d), h
+
+    def system(self, packing, params, context, phase, x_start, compiled) -> relax.System:
+        delta_i, _ = context
+        radii_now = packing.radii * (1.0 + delta_i * phase)
+        box = self.box(x_start, packing)
+        mobile = ~packing.frozen
+
+        def external(s, images):
+            r = unwrapped(SlopeState(s, images), packing)
+            return jnp.sum(external_energy(r, radii_now, packing, params))
+
+        def forces(x, aux, live):
+            pair, g_pair, _ = disks.energy_and_gradients(
+                x.s, aux.nbrs, box, radii_now, params.v0, live
+            )
+            u_ext, g_ext = jax.value_and_grad(external)(x.s, x.images)
+            u, g_s = pair + u_ext, g_pair + g_ext
+            f = jnp.where(mobile[:, None], -g_s / packing.lengths, 0.0)
+            max_force = jnp.sqrt(jnp.max(jnp.sum(f * f, axis=-1)))
+            finite = jnp.isfinite(u) & jnp.all(jnp.isfinite(f))
+            return f, Info(u, max_force, finite)
+
+        def displace(x, dx):
+            s = x.s + dx / packing.lengths
+            k = jnp.floor(s[:, 0])
+            s = s.at[:, 0].add(-k)
+            return SlopeState(s, x.images + k.astype(x.images.dtype))
+
+        def refresh(x, aux):
+            return disks.refresh(x.s, aux, box, self.interaction_range, self.cutoff)
+
+        def converged(info):
+            return info.max_force < params.force_tol
+
+        def failure(x, info, aux):
+            moved = (x.s[:, 0] - x_start.s[:, 0] + (x.images - x_start.images)) * packing.lengths[0]
+            # Macroscopic flow: the mean, not the largest, displacement of the mobile
+            # disks (a lone surface grain rolling down is not an avalanche).
+            mean_moved = jnp.sum(jnp.where(mobile, jnp.abs(moved), 0.0)) / jnp.sum(mobile)
+            flowing = mean_moved > params.flow_distance
+            escaped = jnp.any((x.s[:, 1] < 0) | (x.s[:, 1] >= 1))
+            bits = jnp.where(info.finite, 0, Status.NAN.value)
+            bits |= jnp.where(flowing & info.finite, Status.FLOWING.value, 0)
+            bits |= jnp.where(escaped, Status.ESCAPED.value, 0)
+            return bits.astype(jnp.int32) | disks.neighbor_status(aux.nbrs)
+
+        def velocity_like(x):
+            return jnp.zeros_like(x.s)
+
+        def energy(x, aux):  # the forces are -dU/dr = -(dU/ds) / l
+            pair = disks.energy_on(x.s, aux.nbrs, box, radii_now, params.v0)
+            return pair + external(x.s, x.images)
+
+        def engine(x, aux, fire, max_steps, status0):
+            p = _Engine(
+                params.v0,
+                params.force_tol,
+                fire.dt_start,
+                fire.dt_max,
+                params.flow_distance,
+                params.gx,
+                params.gy,
+                params.wall_stiffness * params.v0,
+                packing.lengths[0],
+                packing.lengths[1],
+            )
+            mass = jnp.pi * packing.radii**2
+            disk = jnp.stack([mass, mobile.astype(mass.dtype)])
+            status0 = jnp.asarray(status0, jnp.int32) | disks.neighbor_status(aux.nbrs)
+            s, _, images, idx, ref, box_ref, info, steps, status, _ = native.fire(
+                "layered",
+                x.s,
+                jnp.zeros(0, x.s.dtype),
+                x.images,
+                aux.nbrs,
+                aux.box_ref,
+                aux.reach,
+                radii_now,
+                disk,
+                p,
+                status0,
+                info_size=3,
+                **self._engine_attrs(),
+            )
+            overflow = (status & Status.NEIGHBOR_OVERFLOW.value) != 0
+            nb = disks.Neighbors(disks.with_pairs(aux.nbrs, idx, ref, overflow), box_ref, aux.reach)
+            info = Info(info[0], info[1], info[2] > 0)
+            x = SlopeState(s, images)
+            status = relax.final_status(status, converged(info))
+            failed = jnp.where(status != 0, 0, -1).astype(jnp.int32)
+            return relax.Relaxed(x, nb, info, steps, status, failed, x)
+
+        return relax.System(
+            forces,
+            displace,
+            refresh,
+            converged,
+            failure,
+            velocity_like,
+            energy,
+            engine if compiled else None,
         )
-        total += steps
+
+    def _engine_attrs(self) -> dict:
+        return dict(
+            max_steps=self.max_steps,
+            r_int=float(self.interaction_range),
+            cutoff=float(self.cutoff),
+            nan_bit=Status.NAN.value,
+            flowing_bit=Status.FLOWING.value,
+            overflow_bit=Status.NEIGHBOR_OVERFLOW.value,
+            escaped_bit=Status.ESCAPED.value,
+            **relax.FIRE_CONSTANTS,
+        )
+
+    def tilt_ratios(self, params):
+        """The g_x / g_y of each stage of :meth:`load`: ``tilt_step`` apart up to g_x / g_y.
+
+        Returns:
+          (ratio of stage k, as a function of a traced k; the number of stages, traced int32).
+        """
+        target = params.gx / params.gy
+        size = jnp.abs(target)
+        count = jnp.maximum(jnp.ceil(size / params.tilt_step * (1 - 1e-12)), 1).astype(jnp.int32)
+
+        def ratio(k):
+            return jnp.sign(target) * jnp.minimum((k + 1) * params.tilt_step, size)
+
+        return ratio, count
+
+    def load(self, state, nb, packing, params, compiled) -> relax.Relaxed:
+        """Tilt: raise g_x / g_y by ``tilt_step`` to its value, relaxing at every stage.
+
+        A sudden full g_x would be met by FIRE's inertia and overshoot; raising it
+        the way :func:`rest_angle` does keeps the tilted slope on the quasistatic
+        branch. A failing stage (FLOWING: above the rest angle) stops the tilt;
+        ``failed_stage`` says which.
+        """
+        ratio, count = self.tilt_ratios(params)
+        context = self.context(state, packing, params)
+        phase = jnp.zeros_like(params.gx)
+        first = self.relax_stage(
+            packing, params._replace(gx=ratio(0) * params.gy), context, state, nb, phase, compiled
+        )
+
+        def cond(c):
+            k, out = c
+            return (k < count) & (out.status == 0)
+
+        def body(c):
+            k, out = c
+            skip = jnp.where(cond(c), 0, relax.SKIP)
+            p = params._replace(gx=ratio(k) * params.gy)
+            new = self.relax_stage(packing, p, context, out.x, out.aux, phase, compiled, skip)
+            new = new._replace(
+                steps=out.steps + new.steps,
+                status=new.status & ~relax.SKIP,
+                failed_stage=jnp.where((new.status & ~relax.SKIP) != 0, k, -1).astype(jnp.int32),
+            )
+            return k + 1, new
+
+        first = first._replace(failed_stage=jnp.where(first.status != 0, 0, -1))
+        return jax.lax.while_loop(cond, body, (jnp.ones((), jnp.int32), first))[1]
+
+    def load_where(self, params, stage: int) -> str:
+        ratio = float(self.tilt_ratios(params)[0](stage))
+        target = float(params.gx) / float(params.gy)
+        return (
+            f"tilting: the slope flowed at gx/gy = {ratio:.4g} on the way to {target:.4g}, "
+            "above its rest angle"
+        )
+
+    def record(self, packing, params, context, state, top, info, status, steps, failed):
+        r, r_max = unwrapped(state, packing), unwrapped(top, packing)
+        return CycleRecord(
+            r[:, 0], r[:, 1], r_max[:, 0], r_max[:, 1], context[1], status, steps, failed
+        )
+
+    def rate(self, params, dynamics, f, info):
+        return f
+
+    def euler_bound(self, state, nb, packing, params) -> float:
+        """2 / lambda_max of the pair Hessian at the largest radii of the coming cycle."""
+        delta_i, _ = self.context(state, packing, params)
+        radii = packing.radii * (1.0 + delta_i)
+        return overdamped.stability_bound(
+            state.s, nb.nbrs, self.box(state, packing), radii, params.v0
+        )
+
+    def positions(self, state, packing):
+        """Unwrapped positions (N, 2)."""
+        return unwrapped(state, packing)
+
+    # ------------------------------------------------------------------ preparation (host)
+
+    def prepare(self, seed: int, params=None, setup=None) -> Prepared:
+        """Deposit: drop disks at random and settle them under (0, -g_y); then freeze y < yb.
+
+        Disks are placed uniformly (overlaps allowed) in a strip of twice the
+        settled height and relaxed with FIRE under vertical gravity only.
+
+        Raises:
+          SimulationError: if the settling does not converge.
+        """
+        _checks.integer("seed", seed, lo=0)
+        setup = setup or Setup()
+        params = params if params is not None else self.make_params()
+        self.validate(params._replace(y0=jnp.maximum(params.y0, setup.yb)), setup)
+        n, ratio = self.n, self.radius_ratio
+        h = layer_height(n, setup.lx, ratio)
+        k_r, k_x = jax.random.split(jax.random.PRNGKey(seed))
+        dtype = params.gy.dtype
+        radii = disks.sample_radii(k_r, n, ratio, dtype)
+        ly = 3.0 * h + 4 * ratio
+        u = jax.random.uniform(k_x, (n, 2), dtype=dtype)
+        s = jnp.stack([u[:, 0], (ratio + u[:, 1] * 2.0 * h) / ly], axis=1)
+        packing = Packing(radii, jnp.array([setup.lx, ly], dtype), jnp.zeros(n, bool))
+        state = SlopeState(s, jnp.zeros(n, jnp.int32))
+        # Falling is not flowing: no distance limit while the layer settles.
+        settle = params._replace(
+            gx=jnp.zeros_like(params.gx),
+            delta0=jnp.zeros_like(params.delta0),
+            flow_distance=jnp.asarray(10 * ly, dtype),
+        )
+        state, nb, info, steps, status = protocol.relax_state(
+            self, state, packing, settle, where="deposition"
+        )
         if status:
-            break
-    return state, nb, info, total, status, ratio
+            raise SimulationError(status, "deposition (settling under gravity)")
+        y = unwrapped(state, packing)[:, 1]
+        return Prepared(packing._replace(frozen=y < setup.yb), state, nb, {})
+
+    def neighbor_reach(self, packing):
+        """Contact radii grow to R_i (1 + Delta_i) <= R_i (1 + max_delta) while breathing."""
+        return disks.pair_reach(packing.radii * (1.0 + self.max_delta), self.skin)
+
+    def occupied_area(self, packing) -> float:
+        lx = float(np.asarray(packing.lengths)[..., 0].max())
+        return lx * layer_height(self.n, lx, self.radius_ratio)
+
+    def allocate(self, state, packing, params, extra_capacity: int = 0) -> disks.Neighbors:
+        """Neighbor list for the fixed box (host side)."""
+        box = self.box(state, packing)
+        reach = self.neighbor_reach(packing)
+        nbrs = disks.allocate_neighbors(
+            state.s,
+            box,
+            box,
+            self.cutoff,
+            capacity_multiplier=self.capacity_multiplier,
+            extra_capacity=extra_capacity,
+            reach=reach,
+        )
+        return disks.Neighbors(nbrs, box, reach)
+
+    # ------------------------------------------------------------------ files and figures
+
+    def summarize(self, rows, done, transient, packing, params, setup):
+        """The creep profile of every point (:func:`creep_profile`, common height bins), the
+        breathing amplitude Delta(y) at the bin centres (surface: its mean over cycles), and
+        the surface advance ``top_du`` (:func:`top_advance`) with its standard error; NaN
+        for a point that failed or flowed."""
+        if done <= transient:
+            return {}, {}
+        frozen = np.asarray(packing.frozen)
+        top, top_err = top_advance(
+            rows["x"][:, : done + 1], rows["y"][:, : done + 1], frozen, transient
+        )
+        y, du, err = creep_profile(
+            rows["x"][:, : done + 1], rows["y"][:, : done + 1], frozen, transient, setup.bin_width
+        )
+        surface = np.nanmean(rows["surface"][:, 1 : done + 1], axis=1)
+        delta = np.asarray(
+            schedules.depth_profile(
+                jnp.asarray(y)[None, :],
+                np.asarray(params.delta0)[:, None],
+                np.asarray(params.y0)[:, None],
+                surface[:, None],
+            )
+        )
+        # A point that flowed or failed has no creep profile.
+        failed = np.any(rows["status"][:, : done + 1] != 0, axis=1)
+        per_point = dict(du=du, du_err=err, top_du=top, top_du_err=top_err)
+        per_point = {
+            k: np.where(failed.reshape(-1, *[1] * (v.ndim - 1)), np.nan, v)
+            for k, v in per_point.items()
+        }
+        return dict(per_point, delta=delta), dict(y=y)
+
+    def report(self, summary) -> list[str]:
+        profile = summary["summary"]
+        if "du" not in profile:
+            return ["no creep profile: no cycle after the transient"]
+        lines = ["height   du/cycle   s.e."]
+        for yi, d, e in zip(profile["y"], profile["du"], profile["du_err"], strict=True):
+            lines.append(f"{yi:6.1f} {d:10.5f} {e:8.5f}")
+        return lines
+
+    def figure(self, runs, cycle=None, scale=None):
+        from .. import plots
+
+        return plots.layered_figure(runs, cycle=cycle, scale=10.0 if scale is None else scale)
+
+
+# ----------------------------------------------------------------------------- host protocols
+
+
+def creep_profile(x, y, frozen, transient=0, bin_width=5.0):
+    """Creep advance per cycle binned by height, averaged over cycles.
+
+    For every cycle c after ``transient``, each mobile disk's advance
+    ``x[c + 1] - x[c]`` is binned by its height at the start of the cycle
+    ``y[c]``; the bin means are averaged over cycles. With a leading point
+    axis the bins are common to every point: a bin is kept if some point has
+    a disk in it in every cycle, and is NaN for the points that do not.
+
+    Args:
+      x, y: unwrapped positions at cycle boundaries, shape ([P,] C + 1, N).
+      frozen: shape ([P,] N) bool.
+      transient: cycles left out at the start.
+      bin_width: bin width in r_min.
+
+    Returns:
+      (centers (B,), du ([P,] B), du_err ([P,] B)): bin centers, mean advance per
+      cycle, and its standard error over cycles (NaN where fewer than two cycles).
+
+    Raises:
+      ValueError: if no cycle is left after the transient.
+    """
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    single = x.ndim == 2
+    x, y, frozen = (np.asarray(a)[None] if single else np.asarray(a) for a in (x, y, frozen))
+    adv = np.diff(x, axis=1)[:, transient:]
+    heights = y[:, :-1][:, transient:]
+    cycles = adv.shape[1]
+    if cycles == 0:
+        raise ValueError(
+            f"transient must be below the number of cycles ({x.shape[1] - 1}); got {transient}"
+        )
+    mobile = ~frozen.astype(bool)
+    top = max(float(heights[p][:, mobile[p]].max()) for p in range(x.shape[0]))
+    edges = np.arange(0.0, top + bin_width, bin_width)
+    nb = len(edges) - 1
+    per_cycle = np.full((x.shape[0], cycles, nb), np.nan)
+    for p in range(x.shape[0]):
+        idx = np.digitize(heights[p][:, mobile[p]], edges) - 1
+        for c in range(cycles):
+            sums = np.zeros(nb)
+            counts = np.zeros(nb)
+            np.add.at(sums, idx[c], adv[p, c][mobile[p]])
+            np.add.at(counts, idx[c], 1)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                per_cycle[p, c] = np.where(counts > 0, sums / counts, np.nan)
+    full = np.isfinite(per_cycle).all(axis=1)  # (P, B): the bin is populated in every cycle
+    keep = full.any(axis=0)
+    per_cycle = np.where(full[:, None, :], per_cycle, np.nan)[:, :, keep]
+    centers = 0.5 * (edges[:-1] + edges[1:])[keep]
+    du = per_cycle.mean(axis=1)
+    if cycles > 1:
+        err = per_cycle.std(axis=1, ddof=1) / np.sqrt(cycles)
+    else:
+        err = np.full_like(du, np.nan)
+    return (centers, du[0], err[0]) if single else (centers, du, err)
+
+
+def top_advance(x, y, frozen, transient=0, fraction=0.2):
+    """Mean x advance per cycle of the top ``fraction`` of the mobile disks, per point.
+
+    In every cycle after ``transient`` the disks counted are the mobile ones in
+    the top ``fraction`` by height at the cycle's start.
+
+    Args:
+      x, y: unwrapped positions at cycle boundaries, shape (P, C + 1, N).
+      frozen: shape (P, N) bool.
+      transient: cycles left out.
+      fraction: share of the mobile disks that counts as the surface.
+
+    Returns:
+      (mean (P,), its standard error over cycles (P,), NaN with one cycle).
+    """
+    x, y, frozen = np.asarray(x), np.asarray(y), np.asarray(frozen, bool)
+    per_cycle = np.full((x.shape[0], x.shape[1] - 1 - transient), np.nan)
+    for p in range(x.shape[0]):
+        mobile = ~frozen[p]
+        for j, c in enumerate(range(transient, x.shape[1] - 1)):
+            heights = y[p, c, mobile]
+            top = heights >= np.quantile(heights, 1.0 - fraction)
+            per_cycle[p, j] = (x[p, c + 1, mobile] - x[p, c, mobile])[top].mean()
+    count = per_cycle.shape[1]
+    err = per_cycle.std(axis=1, ddof=1) / np.sqrt(count) if count > 1 else np.nan * per_cycle[:, 0]
+    return per_cycle.mean(axis=1), err
 
 
 class RestAngle(NamedTuple):
@@ -585,10 +744,10 @@ class RestAngle(NamedTuple):
 
 
 def rest_angle(
+    scene: Layered,
     packing,
     state,
-    config,
-    nb,
+    nb=None,
     gy=0.01,
     step=0.005,
     max_ratio=0.5,
@@ -605,7 +764,7 @@ def rest_angle(
       :class:`RestAngle`; ``gx_over_gy`` is the last stable ratio.
     """
     _checks.in_range("step", step, 0.0, 1.0, lo_open=True)
-    params = params or make_params()
+    params = params if params is not None else scene.make_params()
     params = params._replace(
         gy=jnp.asarray(gy, params.gy.dtype), delta0=jnp.zeros_like(params.delta0)
     )
@@ -613,8 +772,8 @@ def rest_angle(
     ratio = 0.0
     while ratio <= max_ratio + 1e-12:
         p = params._replace(gx=jnp.asarray(ratio * gy, params.gy.dtype))
-        new_state, new_nb, info, steps, status = relax_state(
-            state, packing, config, p, nb, where=f"rest angle at gx/gy={ratio}"
+        new_state, new_nb, info, steps, status = protocol.relax_state(
+            scene, state, packing, p, nb, where=f"rest angle at gx/gy={ratio}"
         )
         ratios.append(ratio)
         stable.append(status == 0)
@@ -626,47 +785,3 @@ def rest_angle(
         ratio = round(ratio + step, 12)
     ok = [r for r, s in zip(ratios, stable, strict=True) if s]
     return RestAngle(max(ok) if ok else float("nan"), np.array(ratios), np.array(stable))
-
-
-def creep_profile(x, y, frozen, transient=0, bin_width=5.0):
-    """Creep advance per cycle binned by height, averaged over cycles.
-
-    For every cycle c after ``transient``, each mobile disk's advance
-    ``x[c + 1] - x[c]`` is binned by its height at the start of the cycle
-    ``y[c]``; the bin means are averaged over cycles.
-
-    Args:
-      x, y: unwrapped positions at cycle boundaries, shape (C + 1, N).
-      frozen: shape (N,) bool.
-      transient: cycles left out at the start.
-      bin_width: bin width in r_min.
-
-    Returns:
-      (centers, du, du_err): bin centers, mean advance per cycle, and its
-      standard error over cycles (NaN where fewer than two cycles), each (B,).
-    """
-    x, y = np.asarray(x), np.asarray(y)
-    mobile = ~np.asarray(frozen)
-    adv = np.diff(x, axis=0)[transient:][:, mobile]
-    heights = y[:-1][transient:][:, mobile]
-    if adv.shape[0] == 0:
-        raise ValueError(
-            f"transient must be below the number of cycles ({x.shape[0] - 1}); got {transient}"
-        )
-    edges = np.arange(0.0, heights.max() + bin_width, bin_width)
-    idx = np.digitize(heights, edges) - 1
-    nb = len(edges) - 1
-    sums = np.zeros((adv.shape[0], nb))
-    counts = np.zeros((adv.shape[0], nb))
-    for c in range(adv.shape[0]):
-        np.add.at(sums[c], idx[c], adv[c])
-        np.add.at(counts[c], idx[c], 1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        per_cycle = sums / counts
-    keep = (counts > 0).all(axis=0)
-    per_cycle = per_cycle[:, keep]
-    centers = 0.5 * (edges[:-1] + edges[1:])[keep]
-    du = per_cycle.mean(axis=0)
-    m = per_cycle.shape[0]
-    err = per_cycle.std(axis=0, ddof=1) / np.sqrt(m) if m > 1 else np.full_like(du, np.nan)
-    return centers, du, err

@@ -3,13 +3,14 @@
 At a quasistatic stage the state x = (u, h) (u = s l, the fractional positions
 in reference lengths; h the shift) is a stationary point of the enthalpy
 
-    E(x; sigma, scale) = U(s, B(h, scale)) - w(scale) sigma h,   w = l_x a_x / a_y,
+    E(x; sigma, Delta) = U(s, B(h, 1 + Delta lambda)) - w sigma h,   w = l_x a_x / a_y,
 
-whose gradient is minus the solver's generalized forces (``-dE/dh = w (sigma -
-sigma_m)``). By the implicit function theorem dx/dtheta = -H^-1 d(grad E)/dtheta
-with H the Hessian of E, and d(strain)/dtheta = (dh/dtheta) / l_y. The solve
-uses Hessian-vector products (forward over reverse autodiff of jax-md's
-energy) and conjugate gradients, never the Hessian itself.
+the scene's own :attr:`jaxcreep.relax.System.energy` (its gradient is minus the
+solver's generalized forces, ``-dE/dh = w (sigma - sigma_m)``). By the implicit
+function theorem dx/dtheta = -H^-1 d(grad E)/dtheta with H the Hessian of E,
+and d(strain)/dtheta = (dh/dtheta) / l_y. The solve uses Hessian-vector
+products (forward over reverse autodiff of jax-md's energy) and conjugate
+gradients, never the Hessian itself.
 
 Zero modes: a uniform translation of every disk and each rattler (a disk with
 no contact) leave E unchanged. The right-hand side has no component along them
@@ -29,9 +30,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import boxes, disks
+from .. import disks
 from ..relax import tree_dot
-from ..scenes import homogeneous as hom
 from .gradient import Gradient
 
 
@@ -44,12 +44,13 @@ class Solve(NamedTuple):
     positive: jax.Array
 
 
-def _enthalpy(x, sigma, scale, state, packing, nbrs, v0, direction):
+def _enthalpy(x, theta, scene, state, nb, packing, params, phase):
+    """E(u, h) of the scene's System at (sigma, Delta) = theta, u = s l the positions."""
     u, h = x
-    stretch = boxes.deformation(scale, direction)
-    box = boxes.box_matrix(packing.lengths, h, stretch)
-    w = packing.lengths[0] * stretch[0] / stretch[1]
-    return disks.energy_on(u / packing.lengths, nbrs, box, packing.radii, v0) - w * sigma * h
+    params = params._replace(sigma=theta[0], delta=theta[1])
+    context = scene.context(state, packing, params)
+    system = scene.system(packing, params, context, phase, state, False)
+    return system.energy(state._replace(s=u / packing.lengths, shift=h), nb)
 
 
 def _project(v):
@@ -91,33 +92,34 @@ def conjugate_gradients(hvp, b, tol, max_iter) -> Solve:
     return Solve(x, k, jnp.sqrt(rr) / jnp.where(b_norm > 0, b_norm, 1.0), ok)
 
 
-@functools.partial(jax.jit, static_argnames=("direction", "max_iter"))
-def _response(state, nbrs, packing, sigma, scale, v0, tol, direction, max_iter):
+@functools.partial(jax.jit, static_argnames=("scene", "max_iter"))
+def _response(scene, state, nb, packing, params, phase, tol, max_iter):
     x0 = (state.s * packing.lengths, state.shift)
+    theta = jnp.stack([params.sigma, params.delta])
     energy = functools.partial(
-        _enthalpy, state=state, packing=packing, nbrs=nbrs, v0=v0, direction=direction
+        _enthalpy, scene=scene, state=state, nb=nb, packing=packing, params=params, phase=phase
     )
     grad = jax.grad(energy)
 
     def hvp(v):
-        return jax.jvp(lambda x: grad(x, sigma, scale), (x0,), (v,))[1]
+        return jax.jvp(lambda x: grad(x, theta), (x0,), (v,))[1]
 
-    def rhs(dsigma, dscale):
-        return jax.jvp(lambda a, c: grad(x0, a, c), (sigma, scale), (dsigma, dscale))[1]
+    def rhs(direction):
+        return jax.jvp(lambda t: grad(x0, t), (theta,), (direction,))[1]
 
-    one, zero = jnp.ones_like(sigma), jnp.zeros_like(sigma)
-    solves = [conjugate_gradients(hvp, rhs(*d), tol, max_iter) for d in ((one, zero), (zero, one))]
+    unit = jnp.eye(2, dtype=theta.dtype)
+    solves = [conjugate_gradients(hvp, rhs(d), tol, max_iter) for d in unit]
     # dx/dtheta = -H^-1 b; the strain is h / l_y.
     dstrain = jnp.stack([-s.x[1] / packing.lengths[1] for s in solves])
     return dstrain, jax.tree.map(lambda *a: jnp.stack(a), *solves)
 
 
 def implicit(
-    state: hom.ShearState,
-    nb: hom.Neighbors,
-    packing: hom.Packing,
-    params: hom.Params,
-    config: hom.HomogeneousConfig,
+    scene,
+    state,
+    nb: disks.Neighbors,
+    packing,
+    params,
     phase=0.0,
     tol=1e-10,
     max_iter=20_000,
@@ -125,9 +127,10 @@ def implicit(
     """d(strain)/d(sigma, Delta) of the equilibrium ``state`` at breathing phase ``phase``.
 
     Args:
+      scene: the homogeneous scene (:class:`jaxcreep.Homogeneous`).
       state: an equilibrium at ``params.sigma`` and scale ``1 + Delta phase``
         (relaxed to a tight force tolerance: the theorem holds at a stationary point).
-      nb, packing, params, config: as in the scene (nb must hold every contact).
+      nb, packing, params: as in the scene (nb must hold every contact).
       phase: lambda of the stage (0 at a cycle boundary, where d/dDelta = 0; 1 at
         maximum expansion).
       tol: relative residual of the conjugate-gradient solves.
@@ -143,10 +146,7 @@ def implicit(
         reach ``tol`` within ``max_iter``.
     """
     phase = jnp.asarray(phase, params.sigma.dtype)
-    scale = 1.0 + params.delta * phase
-    dstrain, solves = _response(
-        state, nb.nbrs, packing, params.sigma, scale, params.v0, tol, config.direction, max_iter
-    )
+    dstrain, solves = _response(scene, state, nb, packing, params, phase, tol, max_iter)
     it, res, ok = (np.asarray(a) for a in (solves.iterations, solves.residual, solves.positive))
     if not ok.all():
         raise ArithmeticError(
@@ -158,8 +158,7 @@ def implicit(
             f"implicit: conjugate gradients reached residual {res.max():.2g} > tol = {tol:.2g} "
             f"in {max_iter} iterations; raise max_iter or tol"
         )
-    d = np.asarray(dstrain)
-    value = np.array([d[0], d[1] * float(phase)]) + 0.0  # d scale / d Delta = phase; no -0
+    value = np.asarray(dstrain) + 0.0  # no -0
     return Gradient(
         "implicit",
         f"equilibrium strain at phase {float(phase):g}",

@@ -2,7 +2,7 @@
 
 The quasistatic solver's ``while_loop`` (stop when converged) has no reverse
 mode, so here every increment is exactly ``steps`` FIRE steps
-(:func:`jaxcreep.relax.fire_scan`): a ``lax.scan`` over the increments of
+(:func:`jaxcreep.relax.relax_fixed`): a ``lax.scan`` over the increments of
 ``cycles`` cycles whose body is rematerialised (``jax.checkpoint``), with each
 FIRE step rematerialised again inside it. The backward pass then stores one
 carry per increment and, while it recomputes one increment, one carry per
@@ -27,61 +27,57 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import boxes, disks, relax, schedules
-from ..scenes import homogeneous as hom
 from ..status import Status, describe
 from .gradient import Gradient
 
 
-def _strain_after(theta, state, nb, packing, params, phases, config, steps):
-    sigma, delta = theta[0], theta[1]
-    params = params._replace(sigma=sigma, delta=delta)
-    scales = 1.0 + delta * phases
+def _strain_after(theta, scene, state, nb, packing, params, phases, steps):
+    params = params._replace(sigma=theta[0], delta=theta[1])
+    nb = disks.rebuild(state.s, nb, scene.box(state, packing))
+    context = scene.context(state, packing, params)
+
+    def system_at(phase, x_start):
+        return scene.system(packing, params, context, phase, x_start, False)
+
+    def finish(x, aux):
+        return scene.finish(packing, x, aux)
+
     fire = relax.fire_params(params.dt_max, params.v0)
-    finish = hom._finish(packing)
-
-    @jax.checkpoint
-    def stage(carry, scale):
-        x, aux, wraps, status = carry
-        system = hom._system(packing, params, scale, x[1], config)
-        out = relax.fire_scan(system, x, aux, fire, steps)
-        x, aux, wraps = finish(out.x, out.aux, wraps)
-        return (x, aux, wraps, status | out.status), out.info.max_force
-
-    box = boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2, state.s.dtype))
-    nb = disks.rebuild(state.s, nb, box)
-    carry = ((state.s, state.shift), nb, state.wraps, jnp.zeros((), jnp.int32))
-    (x, _, wraps, status), max_force = jax.lax.scan(stage, carry, scales)
-    return boxes.strain(x[1], wraps, packing.lengths), (status, max_force)
+    out = relax.relax_stages(
+        system_at, finish, state, nb, phases, fire, scene.max_steps, fixed_steps=steps
+    )
+    strain = boxes.strain(out.x.shift, out.x.wraps, packing.lengths)
+    return strain, (out.status, out.failed_stage, out.info.max_force)
 
 
-@functools.partial(jax.jit, static_argnames=("config", "steps"))
-def strain_and_gradient(theta, state, nb, packing, params, phases, config, steps: int):
+@functools.partial(jax.jit, static_argnames=("scene", "steps"))
+def strain_and_gradient(theta, scene, state, nb, packing, params, phases, steps: int):
     """The strain after relaxing from ``state`` through the breathing ``phases``, its gradient.
 
     Args:
       theta: (sigma, Delta), shape (2,).
-      state, nb, packing, params: the start (held fixed) and the scene.
+      scene: the homogeneous scene (static).
+      state, nb, packing, params: the start (held fixed) and the scene's arrays.
       phases: breathing phase lambda of each increment, shape (S,) (scale 1 + Delta lambda).
-      config: static structure.
       steps: FIRE steps per increment (static).
 
     Returns:
-      (strain, d strain / d theta (2,), status, max |F| at the end of each increment (S,)),
-      compiled once per (config, S, steps).
+      (strain, d strain / d theta (2,), status, the first increment that failed or -1,
+      max |F| at the end), compiled once per (scene, S, steps).
     """
     fn = jax.value_and_grad(_strain_after, has_aux=True)
-    (strain, (status, max_force)), grad = fn(
-        theta, state, nb, packing, params, phases, config, steps
+    (strain, (status, failed, max_force)), grad = fn(
+        theta, scene, state, nb, packing, params, phases, steps
     )
-    return strain, grad, status, max_force
+    return strain, grad, status, failed, max_force
 
 
 def pathwise(
-    state: hom.ShearState,
-    nb: hom.Neighbors,
-    packing: hom.Packing,
-    params: hom.Params,
-    config: hom.HomogeneousConfig,
+    scene,
+    state,
+    nb,
+    packing,
+    params,
     cycles: int = 1,
     steps: int = 2000,
     phases=None,
@@ -89,13 +85,14 @@ def pathwise(
     """d(delta eps)/d(sigma, Delta) of one trajectory: ``cycles`` cycles from ``state``.
 
     delta eps = (strain after the cycles - strain of ``state``) / cycles, the
-    start held fixed. Every increment is ``steps`` FIRE steps; if one of them
+    start held fixed. Every increment is ``steps`` FIRE steps
+    (:func:`jaxcreep.relax.relax_stages` with ``fixed_steps``); if one of them
     ends above the force or stress tolerance, the derivative would be that of
     a truncated relaxation, and this raises instead.
 
     Args:
-      state, nb, packing, params, config: an equilibrium at ``params.sigma``
-        and the scene (``config.increments`` increments per half cycle).
+      scene: the homogeneous scene (``scene.increments`` increments per half cycle).
+      state, nb, packing, params: an equilibrium at ``params.sigma`` and its arrays.
       cycles: cycles differentiated through.
       steps: FIRE steps per increment (static).
       phases: instead of cycles, any schedule of breathing phases (shape (S,));
@@ -104,7 +101,7 @@ def pathwise(
 
     Returns:
       :class:`Gradient` (names sigma, delta); ``info`` has the strain, the
-      largest end-of-increment force, the wall time and the steps taken.
+      final max |F|, the wall time and the steps taken.
 
     Raises:
       ArithmeticError: an increment did not converge in ``steps`` steps, or a
@@ -112,12 +109,12 @@ def pathwise(
     """
     theta = jnp.stack([params.sigma, params.delta])
     if phases is None:
-        phases = jnp.tile(schedules.breathing_phases(config.increments, theta.dtype), cycles)
+        phases = jnp.tile(schedules.breathing_phases(scene.increments, theta.dtype), cycles)
     else:
         phases, cycles = jnp.asarray(phases, theta.dtype), 1
     t0 = time.perf_counter()
-    strain, grad, status, max_force = strain_and_gradient(
-        theta, state, nb, packing, params, phases, config, steps
+    strain, grad, status, failed, max_force = strain_and_gradient(
+        theta, scene, state, nb, packing, params, phases, steps
     )
     grad = np.asarray(grad)
     seconds = time.perf_counter() - t0
@@ -125,10 +122,9 @@ def pathwise(
     if status & ~int(Status.NOT_CONVERGED):
         raise ArithmeticError(f"pathwise: the trajectory failed: {describe(status)}")
     if status:
-        worst = int(np.argmax(np.asarray(max_force)))
         raise ArithmeticError(
-            f"pathwise: increment {worst} ended at max|F| = {float(max_force[worst]):.2g} "
-            f"(force_tol = {float(params.force_tol):.2g}) after steps = {steps}: raise steps, "
+            f"pathwise: increment {int(failed)} did not reach force_tol = "
+            f"{float(params.force_tol):.2g} (and stress_tol) in steps = {steps}: raise steps, "
             "or the derivative is that of a truncated relaxation"
         )
     if not np.all(np.isfinite(grad)):
@@ -142,7 +138,7 @@ def pathwise(
         np.zeros(2),
         dict(
             deps=(float(strain) - start) / cycles,
-            max_force=float(np.max(np.asarray(max_force))),
+            max_force=float(max_force),
             steps=steps * int(phases.shape[0]),
             seconds=seconds,
         ),

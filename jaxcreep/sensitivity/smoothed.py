@@ -98,9 +98,45 @@ def smoothed(
     )
 
 
+def _sweep_evaluator(
+    directory, scene, cycles, transient, base, names, seed_offset, observable, sweep_kwargs
+):
+    """An ``evaluate``: one sweep of ``scene`` per call over the points, in ``directory``;
+    ``observable(result) -> values (P,)``. A file is named after a hash of its points, so
+    the same call resumes (and a repeated one is free)."""
+    for name in names:
+        _checks.choice("name", name, scene.grid_names)
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+
+    def evaluate(points, replicas):
+        points = np.asarray(points, np.float64)
+        cols = {
+            k: np.full(len(points), float(base.get(k, scene.DEFAULTS[k]))) for k in scene.grid_names
+        }
+        for j, name in enumerate(names):
+            cols[name] = points[:, j]
+        grid = sweep.points_grid(scene, np.asarray(replicas) + seed_offset, **cols)
+        arrays = [*(grid.params[k] for k in scene.grid_names), grid.seed]
+        key = hashlib.sha1(np.concatenate([a.ravel() for a in arrays]).tobytes()).hexdigest()[:12]
+        other = {k: v for k, v in base.items() if k not in scene.grid_names}
+        res = sweep.run(
+            scene,
+            directory / f"points_{key}.h5",
+            cycles=cycles,
+            transient=transient,
+            points=grid,
+            **other,
+            **sweep_kwargs,
+        )
+        return np.where(res["status"] == 0, observable(res), np.nan)
+
+    return evaluate
+
+
 def homogeneous_rates(
     directory,
-    n: int,
+    scene,
     cycles: int,
     transient: int,
     base: dict,
@@ -113,95 +149,69 @@ def homogeneous_rates(
     Args:
       directory: folder of the sweep files; a file is named after a hash of its
         points, so the same call resumes (and a repeated one is free).
-      n, cycles, transient: disks, cycles per run, cycles left out of delta eps.
-      base: values of ``sigma`` and ``delta`` for those not in ``names``.
+      scene: the homogeneous scene (:class:`jaxcreep.Homogeneous`).
+      cycles, transient: cycles per run, cycles left out of delta eps.
+      base: values of ``sigma`` and ``delta`` for those not in ``names``, and of
+        any other Params field.
       names: the parameters the columns of ``points`` hold.
       seed_offset: replica m runs on the packing of seed ``seed_offset + m``.
-      **sweep_kwargs: passed to :func:`jaxcreep.sweep.run` (config, progress,
+      **sweep_kwargs: passed to :func:`jaxcreep.sweep.run` (setup, progress,
         tolerances).
 
     Returns:
       ``(points, replicas) -> delta eps`` (NaN where a run flowed or failed).
     """
-    for name in names:
-        _checks.choice("name", name, ("sigma", "delta"))
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-
-    def evaluate(points, replicas):
-        points = np.asarray(points, np.float64)
-        cols = {k: np.full(len(points), float(base.get(k, 0.0))) for k in ("sigma", "delta")}
-        for j, name in enumerate(names):
-            cols[name] = points[:, j]
-        grid = sweep.Grid(cols["sigma"], cols["delta"], np.asarray(replicas) + seed_offset)
-        key = hashlib.sha1(np.concatenate([a.ravel() for a in grid]).tobytes()).hexdigest()[:12]
-        res = sweep.run(
-            directory / f"points_{key}.h5",
-            n=n,
-            cycles=cycles,
-            transient=transient,
-            points=grid,
-            **sweep_kwargs,
-        )
-        return np.where(res["status"] == 0, res["deps"], np.nan)
-
-    return evaluate
+    return _sweep_evaluator(
+        directory,
+        scene,
+        cycles,
+        transient,
+        base,
+        names,
+        seed_offset,
+        lambda res: res["summary"]["deps"],
+        sweep_kwargs,
+    )
 
 
 def layered_advances(
-    n: int,
-    lx: float,
+    directory,
+    scene,
     cycles: int,
     base: dict,
     names=("gx",),
-    yb: float = 10.0,
-    config=None,
-    top_fraction: float = 0.2,
+    seed_offset: int = 0,
+    **sweep_kwargs,
 ) -> Callable:
     """An ``evaluate`` for :func:`smoothed`: surface advance per cycle of layered runs.
 
     Each point deposits the slope of its replica's seed (common random numbers:
-    both sides of a pair start from the same deposit), applies its g_x by the
-    quasistatic ramp, runs ``cycles`` breathing cycles and returns the mean x
-    advance per cycle of the top ``top_fraction`` of the mobile disks (by
-    height at the start). The runs are sequential: the layered scene has no
-    vmapped sweep.
+    both sides of a pair start from the same deposit), tilts it to its g_x,
+    runs ``cycles`` breathing cycles and returns the mean x advance per cycle of
+    the top fifth of the mobile disks (the layered summary's ``top_du``). All
+    points are one vmapped sweep.
 
     Args:
-      n, lx, yb: disks, strip width and buffer height.
-      cycles: cycles per run.
-      base: values of ``gx``, ``gy``, ``delta0``, ``y0`` for those not in ``names``
-        (the scene's defaults otherwise).
+      directory: folder of the sweep files (named after a hash of their points).
+      scene: the layered scene (:class:`jaxcreep.Layered`).
+      cycles: cycles per run (all counted).
+      base: values of ``gx``, ``delta0``, ``y0`` for those not in ``names``, and of
+        any other Params field.
       names: the parameters the columns of ``points`` hold (``gx``, ``delta0``, ``y0``).
-      config: static :class:`jaxcreep.scenes.layered.LayeredConfig`.
-      top_fraction: fraction of the mobile disks that counts as the surface.
+      seed_offset: replica m deposits seed ``seed_offset + m``.
+      **sweep_kwargs: passed to :func:`jaxcreep.sweep.run` (setup: the strip, ...).
 
     Returns:
       ``(points, replicas) -> advance per cycle`` (NaN where the slope flowed or failed).
     """
-    from ..scenes import layered as lay
-
-    for name in names:
-        _checks.choice("name", name, ("gx", "delta0", "y0"))
-    _checks.in_range("top_fraction", top_fraction, 0.0, 1.0, lo_open=True)
-    config = config or lay.LayeredConfig(n=n)
-
-    def evaluate(points, replicas):
-        out = []
-        for row, seed in zip(np.asarray(points, np.float64), replicas, strict=True):
-            values = {**base, **dict(zip(names, row.tolist(), strict=True))}
-            params = lay.make_params(max_delta=config.max_delta, **values)
-            packing, state, nb, _ = lay.deposit(int(seed), n, lx, yb, config, params)
-            state, nb, _, _, status, _ = lay.tilt(state, packing, config, params, nb)
-            if status:
-                out.append(np.nan)
-                continue
-            r0 = np.asarray(lay.unwrapped(state, packing))
-            _, _, status, rec = lay.run_cycles(state, nb, packing, params, config, cycles)
-            mobile = ~np.asarray(packing.frozen)
-            top = mobile & (r0[:, 1] >= np.quantile(r0[mobile, 1], 1.0 - top_fraction))
-            advance = (np.asarray(rec.x[-1]) - r0[:, 0])[top].mean() / cycles
-            out.append(advance if int(status) == 0 else np.nan)
-        return np.array(out)
-
-    return evaluate
+    return _sweep_evaluator(
+        directory,
+        scene,
+        cycles,
+        0,
+        base,
+        names,
+        seed_offset,
+        lambda res: res["summary"]["top_du"],
+        sweep_kwargs,
+    )

@@ -1,0 +1,116 @@
+"""Batches of points: the compiled protocols vmapped over a leading axis and sharded.
+
+The batch axis (P points) is sharded over the devices with ``jax.sharding``
+(and over processes started with ``jax.distributed``), so the same call runs
+on one CPU, on a multi-GPU machine or on a cluster. Every device runs its own
+loops on its own points (``shard_map`` of ``vmap``); nothing is exchanged
+while they run, so a point's result does not depend on the device count.
+Parameters are traced: one compiled program serves every batch of the same
+shape (P, N and the scene's structure).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import numpy as np
+from jax.sharding import NamedSharding
+from jax.sharding import PartitionSpec as P
+
+from . import protocol
+
+#: Name of the vmapped (and sharded) batch axis.
+AXIS = "points"
+
+
+def make_mesh(points: int):
+    """A one-axis device mesh for ``points`` points.
+
+    One process: as many devices as there are points, at most all of them.
+    Several processes: every device (each process holds its share).
+    """
+    devices = jax.devices()
+    if jax.process_count() == 1:
+        devices = devices[: max(1, min(points, len(devices)))]
+    # Auto axes: the partitioner propagates the batch sharding through the program.
+    return jax.make_mesh(
+        (len(devices),), (AXIS,), axis_types=(jax.sharding.AxisType.Auto,), devices=devices
+    )
+
+
+def padded(points: int, mesh) -> int:
+    """The batch size: ``points`` rounded up to a multiple of the mesh's devices."""
+    size = mesh.devices.size
+    return -(-points // size) * size
+
+
+def shard(tree, mesh):
+    """Place host arrays (leading axis divisible by the device count) on the mesh."""
+    sharding = NamedSharding(mesh, P(AXIS))
+
+    def put(a):
+        a = np.asarray(a)
+        return jax.make_array_from_callback(a.shape, sharding, lambda index: a[index])
+
+    return jax.tree.map(put, tree)
+
+
+def host(tree):
+    """Every process's full copy of (possibly multi-process) global arrays, as numpy."""
+    if jax.process_count() == 1:
+        return jax.tree.map(np.asarray, tree)
+    from jax.experimental import multihost_utils
+
+    return multihost_utils.process_allgather(tree, tiled=True)
+
+
+def _per_device(fn, mesh):
+    """``fn`` vmapped over each device's share of the batch (``shard_map``)."""
+    spec = P(AXIS)
+    return jax.shard_map(jax.vmap(fn), mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)
+
+
+@functools.partial(jax.jit, static_argnames=("scene", "mesh"))
+def load(scene, state, nb, packing, params, mesh):
+    """:func:`jaxcreep.protocol.load` of every point.
+
+    Args:
+      scene: the scene (static).
+      state, nb, packing, params: batched (leading axis P, sharded on ``mesh``).
+      mesh: one-axis device mesh (:func:`make_mesh`).
+
+    Returns:
+      (Relaxed, Record of cycle 0), each with leading axis P.
+    """
+
+    def one(st, nb, pk, pr):
+        return protocol.load(scene, st, nb, pk, pr)
+
+    return _per_device(one, mesh)(state, nb, packing, params)
+
+
+@functools.partial(jax.jit, static_argnames=("scene", "cycles", "mesh"))
+def run(scene, state, nb, packing, params, dynamics, status, active, cycles: int, mesh):
+    """``cycles`` breathing cycles of every point (:func:`jaxcreep.protocol.run_cycles`, or
+    :func:`~jaxcreep.protocol.run_overdamped` when ``dynamics`` is given).
+
+    Args:
+      scene: the scene (static).
+      state, nb, packing, params: batched (leading axis P, sharded on ``mesh``).
+      dynamics: batched :class:`jaxcreep.overdamped.Dynamics`, or None (quasistatic).
+      status: incoming status per point, shape (P,); a nonzero entry skips it.
+      active: traced number of cycles actually run, shape (P,) (all equal).
+      cycles: compiled cycles per chunk (static).
+      mesh: one-axis device mesh.
+
+    Returns:
+      (state, nb, status, records) with records of shape (P, cycles, ...).
+    """
+
+    def one(st, nb, pk, pr, dyn, code, act):
+        if dyn is None:
+            return protocol.run_cycles(scene, st, nb, pk, pr, cycles, act, code)
+        return protocol.run_overdamped(scene, st, nb, pk, pr, dyn, cycles, act, code)
+
+    return _per_device(one, mesh)(state, nb, packing, params, dynamics, status, active)

@@ -1,0 +1,236 @@
+"""The compiled protocols, written once against the scene interface (:mod:`jaxcreep.scene`).
+
+Every entry point takes the scene as its first, static argument: a new value
+of a traced parameter (any field of the scene's Params, or of the overdamped
+solver's :class:`jaxcreep.overdamped.Dynamics`) compiles nothing, a new
+scene structure compiles once. Each one starts by rebuilding the neighbor
+list from the state, so its result depends only on the state and the list's
+static layout (a run resumed from a checkpoint repeats the uninterrupted one
+bit for bit; a batched point repeats its single run).
+
+- :func:`relax_at`: one relaxation at a breathing phase.
+- :func:`load`: from a prepared packing to the start of the cycles (the
+  scene's loading: the stress applied, the slope tilted).
+- :func:`run_cycles`: quasistatic breathing cycles, one ``lax.scan``.
+- :func:`run_overdamped`: the paper's overdamped dynamics, one ``lax.scan``.
+- :func:`relax_state`: :func:`relax_at` on the host with neighbor-list
+  reallocation and the precision check.
+
+Shapes: N disks; C cycles of 2 ``scene.increments`` stages.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from . import disks, overdamped, relax, schedules
+from .status import SimulationError, Status
+
+
+def _rebuilt(scene, state, nb, packing):
+    """The list rebuilt at ``state`` in the undeformed box, and whether it is native."""
+    nb = disks.rebuild(state.s, nb, scene.box(state, packing))
+    return nb, disks.native_lists(nb.nbrs)
+
+
+@functools.partial(jax.jit, static_argnames=("scene",))
+def relax_at(scene, state, nb, packing, params, phase=0.0, status0=0) -> relax.Relaxed:
+    """Relax ``state`` to the equilibrium at breathing phase ``phase`` (context from ``state``).
+
+    Args:
+      scene: the scene (static).
+      state, nb, packing, params: the scene's State, Neighbors (any content of
+        its layout), Packing and Params.
+      phase: lambda in [0, 1] (0: undeformed).
+      status0: incoming status; nonzero skips the work.
+
+    Returns:
+      :class:`jaxcreep.relax.Relaxed` (finished: the homogeneous shift remapped).
+    """
+    nb, compiled = _rebuilt(scene, state, nb, packing)
+    context = scene.context(state, packing, params)
+    phase = jnp.asarray(phase, packing.lengths.dtype)
+    return scene.relax_stage(packing, params, context, state, nb, phase, compiled, status0)
+
+
+def _load(scene, state, nb, packing, params):
+    nb, compiled = _rebuilt(scene, state, nb, packing)
+    out = scene.load(state, nb, packing, params, compiled)
+    context = scene.context(out.x, packing, params)
+    record = scene.record(
+        packing,
+        params,
+        context,
+        out.x,
+        out.x,
+        out.info,
+        out.status,
+        out.steps,
+        jnp.full((), -1, jnp.int32),
+    )
+    return out, record
+
+
+#: :meth:`Scene.load` from a prepared state, compiled: (Relaxed, the Record of cycle 0).
+load = jax.jit(_load, static_argnames=("scene",))
+
+
+def _cycle(scene, carry, index, packing, params, active):
+    state, nb, status = carry
+    compiled = disks.native_lists(nb.nbrs)
+    context = scene.context(state, packing, params)
+    phases = schedules.breathing_phases(scene.increments, packing.lengths.dtype)
+    skip = jnp.where(index < active, 0, relax.SKIP).astype(jnp.int32)
+
+    def system_at(phase, x_start):
+        return scene.system(packing, params, context, phase, x_start, compiled)
+
+    def finish(x, aux):
+        return scene.finish(packing, x, aux)
+
+    fire = relax.fire_params(params.dt_max, params.v0)
+    mark = scene.increments - 1 if scene.keeps_top else None
+    out = relax.relax_stages(
+        system_at, finish, state, nb, phases, fire, scene.max_steps, status | skip, mark
+    )
+    return _recorded(
+        scene,
+        packing,
+        params,
+        context,
+        status,
+        out.status,
+        out.x,
+        out.aux,
+        out.marked,
+        out.info,
+        out.steps,
+        out.failed_stage,
+    )
+
+
+def _recorded(
+    scene, packing, params, context, status_in, status, state, nb, top, info, steps, failed
+):
+    """The carry and record of a finished cycle; a failure counts only if it is new."""
+    status = status & ~relax.SKIP
+    failed = jnp.where((status != 0) & (status_in == 0), failed, -1).astype(jnp.int32)
+    record = scene.record(packing, params, context, state, top, info, status, steps, failed)
+    return (state, nb, status), record
+
+
+def _run_cycles(scene, state, nb, packing, params, cycles: int, active=None, status=0):
+    active = cycles if active is None else active
+    nb, _ = _rebuilt(scene, state, nb, packing)
+    body = functools.partial(_cycle, scene, packing=packing, params=params, active=active)
+    return relax.scan_cycles(body, state, nb, status, cycles)
+
+
+#: Breathing cycles at fixed parameters, compiled as one ``lax.scan``:
+#: ``run_cycles(scene, state, nb, packing, params, cycles, active=None, status=0)``.
+#:
+#: ``cycles`` (static) is the compiled chunk length; ``active`` (traced, <= cycles,
+#: default all) of them are run, so a shorter last chunk reuses the program; a
+#: nonzero ``status`` does nothing. Returns (state, nb, status, records) with the
+#: scene's Record stacked along a leading axis ``cycles`` (rows past ``active``
+#: meaningless).
+run_cycles = jax.jit(_run_cycles, static_argnames=("scene", "cycles"))
+
+
+def _overdamped_cycle(scene, carry, index, packing, params, dynamics, active):
+    state, nb, status = carry
+    context = scene.context(state, packing, params)
+    skip = jnp.where(index < active, 0, relax.SKIP).astype(jnp.int32)
+
+    def system_at(phase):
+        return scene.system(packing, params, context, phase, state, False)
+
+    def rate(f, info):
+        return scene.rate(params, dynamics, f, info)
+
+    out = overdamped.cycle(system_at, rate, state, nb, dynamics, status | skip)
+    x, nb = scene.finish(packing, out.x, out.aux)
+    return _recorded(
+        scene,
+        packing,
+        params,
+        context,
+        status,
+        out.status,
+        x,
+        nb,
+        out.half,
+        out.info,
+        out.steps,
+        out.failed_step,
+    )
+
+
+def _run_overdamped(
+    scene, state, nb, packing, params, dynamics, cycles: int, active=None, status=0
+):
+    active = cycles if active is None else active
+    nb, _ = _rebuilt(scene, state, nb, packing)
+    body = functools.partial(
+        _overdamped_cycle, scene, packing=packing, params=params, dynamics=dynamics, active=active
+    )
+    return relax.scan_cycles(body, state, nb, status, cycles)
+
+
+#: Breathing cycles under the paper's overdamped dynamics (explicit Euler while the
+#: scene breathes at constant rate, :func:`jaxcreep.overdamped.cycle`), as one
+#: ``lax.scan``: ``run_overdamped(scene, state, nb, packing, params, dynamics, cycles,
+#: active=None, status=0)``, the drop-in alternative to :func:`run_cycles`. The caller
+#: checks ``dynamics.dt`` against :meth:`Scene.euler_bound`. ``failed_increment`` in
+#: the records is the Euler step of a failure, ``steps`` the steps done.
+run_overdamped = jax.jit(_run_overdamped, static_argnames=("scene", "cycles"))
+
+
+def relax_state(scene, state, packing, params, nb=None, phase=0.0, where="relaxation"):
+    """:func:`relax_at` on the host side, reallocating the neighbor list on overflow.
+
+    Args:
+      scene, state, packing, params: as :func:`relax_at`.
+      nb: neighbors (default: :meth:`Scene.allocate` for ``params``).
+      phase: breathing phase.
+      where: prefix of error messages.
+
+    Returns:
+      (state, nb, info, steps, status): status may carry FLOWING or
+      NOT_CONVERGED, which the caller interprets; NaN and escapes raise.
+
+    Raises:
+      ValueError: if ``params.force_tol`` is below what the dtype resolves
+        (:func:`check_precision`).
+      SimulationError: on a NaN or an escaped disk, or a list that keeps overflowing.
+    """
+    check_precision(scene, packing, params)
+    nb = scene.allocate(state, packing, params) if nb is None else nb
+
+    def run(nb):
+        out = relax_at(scene, state, nb, packing, params, phase)
+        return out.status, out
+
+    status, out, _ = disks.with_reallocation(run, disks.grown, nb, where)
+    if status & (Status.NAN | Status.ESCAPED):
+        raise SimulationError(status, where)
+    return out.x, out.aux, out.info, int(out.steps), status
+
+
+def check_precision(scene, packing, params) -> None:
+    """Refuse a force tolerance below :meth:`Scene.force_floor` (float32 cannot reach 1e-8).
+
+    Raises:
+      ValueError: naming force_tol, the floor, and what to change.
+    """
+    floor = scene.force_floor(packing, params)
+    if float(params.force_tol) < floor:
+        name = jnp.dtype(packing.lengths.dtype).name
+        raise ValueError(
+            f"force_tol must be >= {floor:.2g} in {name} for this box (positions resolve to "
+            f"l eps = {floor / (4 * float(params.v0)):.2g}); got {float(params.force_tol):.2g}: "
+            "raise force_tol or use float64"
+        )

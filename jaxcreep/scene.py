@@ -1,0 +1,248 @@
+"""The scene interface: what a scene provides, so that everything else is written once.
+
+A scene is a frozen dataclass of its static structure (the number of disks,
+increments per half cycle, neighbor-list settings, ...): hashable, it is the
+static argument of every compiled protocol (:mod:`jaxcreep.protocol`), so a
+new value of a traced parameter compiles nothing and a new structure
+compiles once. Its methods are the model: traced parameters with defaults
+and validation (:meth:`Scene.make_params`), preparation of a packing
+(:meth:`Scene.prepare`), its :class:`jaxcreep.relax.System` at a breathing
+phase (:meth:`Scene.system`), the loading before the cycles
+(:meth:`Scene.load`), the per-cycle record (:meth:`Scene.record`), and what
+its files hold (:meth:`Scene.summarize`, :meth:`Scene.positions`). The run
+driver with checkpoints (:mod:`jaxcreep.runner`), sweeps, the overdamped
+solver, the command line, the plots' dispatch and the gradient estimators use
+only this interface. Each scene compiles only its own terms: no wall or
+gravity in the homogeneous program, no Lees-Edwards shift in the layered one.
+
+Three kinds of settings, kept apart:
+
+- the scene itself: static structure (changing it recompiles);
+- ``Params``: traced physical and numerical parameters (a NamedTuple of
+  scalars; vmap over any of them compiles once);
+- ``Setup``: host-side settings of a run that are neither (packing fraction,
+  strip width, profile bins), a frozen dataclass stored in the file.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+from typing import Any, ClassVar, NamedTuple
+
+import jax.numpy as jnp
+
+from . import boxes, disks, relax
+
+
+class Prepared(NamedTuple):
+    """A prepared packing of one seed (host side).
+
+    Attributes:
+      packing: the scene's Packing (fixed during a run).
+      state: the scene's State, relaxed.
+      nb: its :class:`jaxcreep.disks.Neighbors`.
+      seed_data: per-seed measurements (e.g. ``sigma_c``), ``{name: float}``.
+    """
+
+    packing: Any
+    state: Any
+    nb: Any
+    seed_data: dict
+
+
+class Scene(abc.ABC):
+    """A scene: static structure (a frozen dataclass, in subclasses) and the model's terms.
+
+    Class attributes a scene defines:
+      name: its name in files and on the command line.
+      Params, Packing, State, Record: the NamedTuple types of its traced
+        parameters, fixed packing, configuration (FIRE's coordinates) and
+        per-cycle record.
+      Setup: frozen dataclass of host-side run settings.
+      DEFAULTS: default values of every Params field.
+      HELP: a help line (with units) for every Params, Setup and structure field.
+      grid_names: the Params a sweep varies, in order.
+      sweep_records: the Record fields a sweep keeps per point and cycle.
+      dynamics_fields: the overdamped solver's parameters the scene uses.
+      keeps_top: whether the record needs the state at maximum expansion.
+      CLI_DEFAULTS: the command line's defaults that differ from DEFAULTS,
+        ``{"run": {...}, "sweep": {...}}`` (also ``cycles``, ``chunk``, ``transient``;
+        a sweep's grid parameters as value lists, ``"a,b"`` or ``"start:stop:count"``).
+
+    Dataclass fields every scene has: ``n`` (disks), ``increments`` (quasistatic
+    increments per half cycle) and ``max_steps`` (FIRE steps per relaxation).
+    """
+
+    name: ClassVar[str]
+    Params: ClassVar[type]
+    Packing: ClassVar[type]
+    State: ClassVar[type]
+    Record: ClassVar[type]
+    Setup: ClassVar[type]
+    DEFAULTS: ClassVar[dict]
+    HELP: ClassVar[dict]
+    grid_names: ClassVar[tuple]
+    sweep_records: ClassVar[tuple]
+    dynamics_fields: ClassVar[tuple]
+    keeps_top: ClassVar[bool] = False
+    CLI_DEFAULTS: ClassVar[dict]
+
+    n: int
+    increments: int
+    max_steps: int
+
+    # ------------------------------------------------------------------ parameters
+
+    @abc.abstractmethod
+    def make_params(self, dtype=jnp.float64, **values):
+        """Validated Params as ``dtype`` scalars; unspecified fields take DEFAULTS.
+
+        Raises:
+          ValueError: naming the parameter and its allowed range.
+        """
+
+    @abc.abstractmethod
+    def validate(self, params, setup) -> None:
+        """Check a point's parameters against the run's setup before anything is computed.
+
+        Raises:
+          ValueError: naming the parameter and its allowed range.
+        """
+
+    # ------------------------------------------------------------------ preparation (host)
+
+    @abc.abstractmethod
+    def prepare(self, seed: int, params=None, setup=None) -> Prepared:
+        """A relaxed packing of seed ``seed`` (the state the loading starts from).
+
+        Raises:
+          SimulationError: if its relaxation fails.
+        """
+
+    @abc.abstractmethod
+    def allocate(self, state, packing, params, extra_capacity: int = 0) -> disks.Neighbors:
+        """A neighbor list sized for every box and radius the protocol of ``params`` reaches.
+
+        ``params`` may hold a batch of values (a sweep): the list serves them all.
+        """
+
+    @abc.abstractmethod
+    def neighbor_reach(self, packing):
+        """Per-disk reach of the list (:func:`jaxcreep.disks.pair_reach`), batch axes kept."""
+
+    @abc.abstractmethod
+    def occupied_area(self, packing) -> float:
+        """Area the disks fill (the box, or the layer), for sizing a shared list."""
+
+    def positions(self, state, packing):
+        """Cartesian positions (N, 2) of ``state``, for the file."""
+        return boxes.cartesian(state.s, self.box(state, packing))
+
+    # ------------------------------------------------------------------ compiled physics
+
+    @abc.abstractmethod
+    def box(self, state, packing):
+        """The box matrix (2, 2) of ``state`` at phase 0 (a neighbor list is rebuilt in it)."""
+
+    @abc.abstractmethod
+    def context(self, state, packing, params):
+        """What a cycle fixes at its start (a pytree; e.g. the depth profile of the amplitude)."""
+
+    @abc.abstractmethod
+    def system(self, packing, params, context, phase, x_start, compiled: bool) -> relax.System:
+        """The scene's :class:`jaxcreep.relax.System` at breathing phase ``phase`` in [0, 1].
+
+        Args:
+          packing, params, context: the packing, parameters and cycle context.
+          phase: lambda, 0 undeformed, 1 at maximum expansion (traced scalar).
+          x_start: the state at the start of the relaxation (flow detection).
+          compiled: give the System the compiled engine (the lists are native).
+        """
+
+    def finish(self, packing, state, nb):
+        """After each stage (e.g. a remap of the shift); returns (state, nb)."""
+        return state, nb
+
+    def relax_stage(self, packing, params, context, state, nb, phase, compiled, status0=0):
+        """One relaxation at ``phase`` from ``state``, finished (:meth:`finish`).
+
+        Returns:
+          :class:`jaxcreep.relax.Relaxed`.
+        """
+        system = self.system(packing, params, context, phase, state, compiled)
+        fire = relax.fire_params(params.dt_max, params.v0)
+        out = relax.relax(system, state, nb, fire, self.max_steps, status0)
+        state, nb = self.finish(packing, out.x, out.aux)
+        return out._replace(x=state, aux=nb, marked=state)
+
+    @abc.abstractmethod
+    def load(self, state, nb, packing, params, compiled: bool) -> relax.Relaxed:
+        """From a prepared state to the start of the cycles at ``params`` (compiled):
+        the stress applied, or the slope tilted."""
+
+    @abc.abstractmethod
+    def load_where(self, params, stage: int) -> str:
+        """Where a failure in stage ``stage`` of :meth:`load` happened, in words."""
+
+    @abc.abstractmethod
+    def record(self, packing, params, context, state, top, info, status, steps, failed):
+        """The Record of a cycle that ended at ``state`` (``top``: at maximum expansion).
+
+        ``status``, ``steps`` and ``failed`` (the increment or Euler step of a failure
+        new in this cycle, else -1) are the cycle's.
+        """
+
+    @abc.abstractmethod
+    def rate(self, params, dynamics, f, info):
+        """The overdamped solver's dx/dt from the forces (shaped like them)."""
+
+    @abc.abstractmethod
+    def euler_bound(self, state, nb, packing, params) -> float:
+        """2 / lambda_max of the pair Hessian for the coming cycle (host side)."""
+
+    def force_floor(self, packing, params) -> float:
+        """Smallest force tolerance the dtype can resolve in this box: 4 V0 l eps.
+
+        Fractional positions in [0, 1) resolve real positions to l eps (eps the
+        dtype's machine epsilon, l the larger box side); a contact of stiffness
+        2 V0 turns that into a force error of 2 V0 l eps, and a disk with several
+        contacts about twice that. float64 at l = 125: 1.1e-13; float32: 6e-5.
+        """
+        eps = float(jnp.finfo(packing.lengths.dtype).eps)
+        return 4.0 * float(params.v0) * float(jnp.max(packing.lengths)) * eps
+
+    # ------------------------------------------------------------------ files and figures
+
+    @abc.abstractmethod
+    def summarize(self, rows: dict, done: int, transient: int, packing, params, setup):
+        """The run's observables from its records (host side, numpy).
+
+        Args:
+          rows: record fields, each (P, C + 1, ...), rows past ``done`` unset.
+          done: completed cycles.
+          transient: cycles left out at the start.
+          packing, params: batched over the P points.
+          setup: the run's Setup.
+
+        Returns:
+          (per_point, common): ``{name: array}`` with a leading axis P, and
+          ``{name: array}`` shared by every point.
+        """
+
+    @abc.abstractmethod
+    def report(self, summary: dict) -> list[str]:
+        """Lines that the command line prints for a single run's summary."""
+
+    @abc.abstractmethod
+    def figure(self, runs, cycle=None, scale=None):
+        """A matplotlib Figure of one or more of this scene's files ``[(attrs, data)]``."""
+
+    # ------------------------------------------------------------------ helpers
+
+    def attrs(self) -> dict:
+        """The structure as file attributes (plain str, int, float, bool)."""
+        out = {}
+        for k, v in dataclasses.asdict(self).items():
+            out[k] = v if isinstance(v, (bool, int, float, str)) else str(v)
+        return out
