@@ -16,9 +16,11 @@ depth), for N > 2000 k copies side by side of the N = 2000 deposit), then one
 relaxation forced to take exactly ``--steps`` FIRE steps (tolerance 0) on a
 breathing stage (homogeneous: sigma = 0.004, scale 1.03; layered: g_x =
 0.0001, Delta_0 = 0.1, y_0 = 45, phase 0.5). Compile time is reported apart;
-the step time is the best of three runs. float32 rows show speed only
-(float32 cannot reach the default tolerances). For N <= 2000 also the wall
-time of one quasistatic cycle at the defaults (homogeneous sigma = 0.005,
+the step time is the best of five rounds in which every scene and dtype
+runs once (interleaved: the scenes are compared on the same machine state).
+float32 rows show speed only (float32 cannot reach the default tolerances).
+For N <= 2000 also the wall time of one quasistatic cycle at the defaults
+(homogeneous sigma = 0.005,
 Delta = 0.06; layered the stage's g_x, Delta_0, y_0).
 
 profile: where a FIRE step of the steps table spends its time: the pair
@@ -79,8 +81,7 @@ def _tiles(n):
 def _homogeneous(n, steps):
     """A relaxed packing; above 2000, k x k copies of a relaxed 2000 (n = 2000 k^2)."""
     if n <= 2000:
-        scene = hom.Homogeneous(n=n, max_steps=steps)
-        packing, state, nb, _ = scene.prepare(0)
+        packing, state, nb, _ = hom.Homogeneous(n=n).prepare(0)
     else:
         k = _tiles(n)
         packing, state, _, _ = hom.Homogeneous(n=2000).prepare(0)
@@ -90,7 +91,7 @@ def _homogeneous(n, steps):
         s = ((state.s[None] + offsets[:, None, :]) / k).reshape(n, 2)
         packing = hom.Packing(jnp.tile(packing.radii, k * k), packing.lengths * k)
         state = hom.ShearState(s, state.shift * k, state.wraps)
-        scene = hom.Homogeneous(n=n, max_steps=steps)
+    scene = hom.Homogeneous(n=n, max_steps=steps)
     params = dict(sigma=0.004, delta=0.03)
     nb = scene.allocate(state, packing, scene.make_params(**params))
     return scene, packing, state, nb, params, 1.0, dict(sigma=0.005, delta=0.06)
@@ -100,8 +101,7 @@ def _layered(n, steps):
     """A deposit on l_x = n / 16; above 2000, k copies side by side of the 2000 deposit."""
     stage = dict(gx=0.0001, delta0=0.1, y0=45.0, flow_distance=1e9)
     base = min(n, 2000)
-    scene = lay.Layered(n=base, max_steps=steps)
-    packing, state, _, _ = scene.prepare(0, setup=lay.Setup(lx=base / 16.0))
+    packing, state, _, _ = lay.Layered(n=base).prepare(0, setup=lay.Setup(lx=base / 16.0))
     if n > 2000:
         k = n // 2000
         if 2000 * k != n:
@@ -115,7 +115,7 @@ def _layered(n, steps):
             jnp.tile(packing.frozen, k),
         )
         state = lay.SlopeState(s, jnp.zeros(n, jnp.int32))
-        scene = lay.Layered(n=n, max_steps=steps)
+    scene = lay.Layered(n=n, max_steps=steps)
     nb = scene.allocate(state, packing, scene.make_params(**stage))
     return scene, packing, state, nb, stage, 0.5, stage
 
@@ -123,73 +123,78 @@ def _layered(n, steps):
 CASES = dict(homogeneous=_homogeneous, layered=_layered)
 
 
-def one_size(name, n, steps):
-    """Step cost of one scene at one N, both dtypes; returns rows of dicts."""
-    scene, packing, state, nb, values, phase, cycle_values = CASES[name](n, steps)
-    rows = []
-    for dtype in (jnp.float64, jnp.float32):
-        pk, st, nbd = _cast(packing, dtype), _cast(state, dtype), _cast(nb, dtype)
-        params = scene.make_params(dtype, **values, force_tol=1e-30)
-        if name == "homogeneous":
-            params = params._replace(stress_tol=jnp.asarray(1e-30, dtype))
-        ph = jnp.asarray(phase, dtype)
-        t0 = time.perf_counter()
-        fn = protocol.relax_at.lower(scene, st, nbd, pk, params, ph).compile()
-        t_compile = time.perf_counter() - t0
-        jax.block_until_ready(fn(st, nbd, pk, params, ph))
-        best = np.inf
-        for _ in range(3):
+def one_size(names, n, steps, repeats=5):
+    """Step cost of the scenes at one N, both dtypes, timed interleaved in this process (best
+    of ``repeats`` rounds, each round every scene and dtype once); returns rows of dicts."""
+    jobs, rows = [], []
+    for name in names:
+        scene, packing, state, nb, values, phase, cycle_values = CASES[name](n, steps)
+        for dtype in (jnp.float64, jnp.float32):
+            pk, st, nbd = _cast(packing, dtype), _cast(state, dtype), _cast(nb, dtype)
+            params = scene.make_params(dtype, **values, force_tol=1e-30)
+            if name == "homogeneous":
+                params = params._replace(stress_tol=jnp.asarray(1e-30, dtype))
+            ph = jnp.asarray(phase, dtype)
             t0 = time.perf_counter()
-            out = jax.block_until_ready(fn(st, nbd, pk, params, ph))
-            best = min(best, time.perf_counter() - t0)
-        us = best / int(out.steps) * 1e6
-        rows.append(
-            dict(
+            fn = protocol.relax_at.lower(scene, st, nbd, pk, params, ph).compile()
+            t_compile = time.perf_counter() - t0
+            args = (st, nbd, pk, params, ph)
+            jax.block_until_ready(fn(*args))
+            row = dict(
                 scene=name,
                 n=n,
                 dtype=jnp.dtype(dtype).name,
                 slots=int(nb.nbrs.idx.shape[-1]),
                 compile_s=round(t_compile, 2),
-                us_per_step=round(us, 1),
-                steps_per_s=round(1e6 / us),
-                particle_steps_per_s=round(n * 1e6 / us),
-                peak_mib=round(_peak_mib()),
             )
+            jobs.append((row, fn, args, [np.inf]))
+        if n <= 2000:  # one quasistatic cycle at the defaults (20 increments per half cycle)
+            scene = dataclasses.replace(scene, max_steps=100_000)
+            params = scene.make_params(**cycle_values)
+            loaded, _ = protocol.load(scene, state, nb, packing, params)
+            st, nb_s = loaded.x, loaded.aux
+            fn = protocol.run_cycles.lower(scene, st, nb_s, packing, params, 1).compile()
+            t0 = time.perf_counter()
+            out = jax.block_until_ready(fn(st, nb_s, packing, params))
+            row = jobs[-2][0]
+            row["cycle_s"] = round(time.perf_counter() - t0, 2)
+            row["cycle_steps"] = int(out[3].steps[0])
+            row["cycle_status"] = int(out[2])
+    for _ in range(repeats):
+        for _row, fn, args, best in jobs:
+            t0 = time.perf_counter()
+            out = jax.block_until_ready(fn(*args))
+            best[0] = min(best[0], (time.perf_counter() - t0) / int(out.steps))
+    for row, _, _, best in jobs:
+        us = best[0] * 1e6
+        row.update(
+            us_per_step=round(us, 1),
+            steps_per_s=round(1e6 / us),
+            particle_steps_per_s=round(n * 1e6 / us),
+            peak_mib=round(_peak_mib()),
         )
-    if n <= 2000:  # one quasistatic cycle at the defaults (20 increments per half cycle)
-        scene = dataclasses.replace(scene, max_steps=100_000)
-        params = scene.make_params(**cycle_values)
-        loaded, _ = protocol.load(scene, state, nb, packing, params)
-        st, nb_s = loaded.x, loaded.aux
-        fn = protocol.run_cycles.lower(scene, st, nb_s, packing, params, 1).compile()
-        t0 = time.perf_counter()
-        out = jax.block_until_ready(fn(st, nb_s, packing, params))
-        wall = time.perf_counter() - t0
-        rows[0]["cycle_s"] = round(wall, 2)
-        rows[0]["cycle_steps"] = int(out[3].steps[0])
-        rows[0]["cycle_status"] = int(out[2])
+        rows.append(row)
     return rows
 
 
 def steps_table(scenes, sizes, steps):
-    """The steps table: scenes interleaved size by size, so that their rows are measured
-    back to back (the machine's speed drifts)."""
+    """The steps table: one process per N in which the scenes are timed interleaved, so that
+    their rows are measured back to back (the machine's speed drifts)."""
     print(f"backend: {jax.default_backend()}, devices: {jax.devices()}")
     cols = ["scene", "n", "dtype", "slots", "compile_s", "us_per_step", "steps_per_s"]
     cols += ["particle_steps_per_s", "peak_mib"]
     print(" ".join(f"{c:>14}" for c in cols))
     cycles = []
     for n in sizes:
-        for name in scenes:
-            cmd = [sys.executable, __file__, "_one", name, str(n), str(steps)]
-            res = subprocess.run(cmd, capture_output=True, text=True)
-            if res.returncode:
-                print(f"{name} N={n} failed: {res.stderr[-1500:]}")
-                continue
-            for row in json.loads(res.stdout.strip().splitlines()[-1]):
-                print(" ".join(f"{row[c]!s:>14}" for c in cols), flush=True)
-                if "cycle_s" in row:
-                    cycles.append(row)
+        cmd = [sys.executable, __file__, "_one", ",".join(scenes), str(n), str(steps)]
+        res = subprocess.run(cmd, capture_output=True, text=True)
+        if res.returncode:
+            print(f"N={n} failed: {res.stderr[-1500:]}")
+            continue
+        for row in json.loads(res.stdout.strip().splitlines()[-1]):
+            print(" ".join(f"{row[c]!s:>14}" for c in cols), flush=True)
+            if "cycle_s" in row:
+                cycles.append(row)
     for row in cycles:
         print(
             f"one quasistatic cycle, {row['scene']} N={row['n']} (2 x 20 increments): "
@@ -411,7 +416,7 @@ def batch_table(n, batches, increments):
 
 def main():
     if len(sys.argv) > 1 and sys.argv[1] == "_one":
-        print(json.dumps(one_size(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]))))
+        print(json.dumps(one_size(sys.argv[2].split(","), int(sys.argv[3]), int(sys.argv[4]))))
         return
     if len(sys.argv) > 1 and sys.argv[1] == "_batch":
         print(json.dumps(batch_run(*(int(v) for v in sys.argv[2:5]))))

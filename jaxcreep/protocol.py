@@ -30,10 +30,21 @@ from . import disks, overdamped, relax, schedules
 from .status import SimulationError, Status
 
 
-def _rebuilt(scene, state, nb, packing):
-    """The list rebuilt at ``state`` in the undeformed box, and whether it is native."""
+def _rebuilt(scene, state, nb, packing, context=None):
+    """The list rebuilt at ``state`` in the undeformed box (with the scene's reach for the
+    cycle of ``context``, if it has one), and whether it is native."""
+    reach = None if context is None else scene.cycle_reach(packing, context)
+    nb = nb if reach is None else nb._replace(reach=reach)
     nb = disks.rebuild(state.s, nb, scene.box(state, packing))
     return nb, disks.native_lists(nb.nbrs)
+
+
+def _for_cycle(scene, state, nb, packing, context):
+    """The list for a cycle of ``context``: rebuilt with the scene's reach for it, if the
+    scene has one (a reach that follows the breathing amplitude); otherwise as it is."""
+    if scene.cycle_reach(packing, context) is None:
+        return nb
+    return _rebuilt(scene, state, nb, packing, context)[0]
 
 
 @functools.partial(jax.jit, static_argnames=("scene",))
@@ -50,14 +61,14 @@ def relax_at(scene, state, nb, packing, params, phase=0.0, status0=0) -> relax.R
     Returns:
       :class:`jaxcreep.relax.Relaxed` (finished: the homogeneous shift remapped).
     """
-    nb, compiled = _rebuilt(scene, state, nb, packing)
     context = scene.context(state, packing, params)
+    nb, compiled = _rebuilt(scene, state, nb, packing, context)
     phase = jnp.asarray(phase, packing.lengths.dtype)
     return scene.relax_stage(packing, params, context, state, nb, phase, compiled, status0)
 
 
 def _load(scene, state, nb, packing, params):
-    nb, compiled = _rebuilt(scene, state, nb, packing)
+    nb, compiled = _rebuilt(scene, state, nb, packing, scene.context(state, packing, params))
     out = scene.load(state, nb, packing, params, compiled)
     context = scene.context(out.x, packing, params)
     record = scene.record(
@@ -80,8 +91,9 @@ load = jax.jit(_load, static_argnames=("scene",))
 
 def _cycle(scene, carry, index, packing, params, active):
     state, nb, status = carry
-    compiled = disks.native_lists(nb.nbrs)
     context = scene.context(state, packing, params)
+    nb = _for_cycle(scene, state, nb, packing, context)
+    compiled = disks.native_lists(nb.nbrs)
     phases = schedules.breathing_phases(scene.increments, packing.lengths.dtype)
     skip = jnp.where(index < active, 0, relax.SKIP).astype(jnp.int32)
 
@@ -143,6 +155,7 @@ run_cycles = jax.jit(_run_cycles, static_argnames=("scene", "cycles"))
 def _overdamped_cycle(scene, carry, index, packing, params, dynamics, active):
     state, nb, status = carry
     context = scene.context(state, packing, params)
+    nb = _for_cycle(scene, state, nb, packing, context)
     skip = jnp.where(index < active, 0, relax.SKIP).astype(jnp.int32)
 
     def system_at(phase):

@@ -131,6 +131,16 @@ class Scene(abc.ABC):
     def neighbor_reach(self, packing):
         """Per-disk reach of the list (:func:`jaxcreep.disks.pair_reach`), batch axes kept."""
 
+    def cycle_reach(self, packing, context):
+        """The list's reach for a cycle of ``context`` (the list is then rebuilt with it at
+        the cycle's start), or None to keep the list's own (:meth:`neighbor_reach`).
+
+        Any reach works that is at least ``R_i + skin / 2`` with ``R_i`` the largest
+        contact radius disk i reaches in the cycle, while the pair contact distances stay
+        below the structure's interaction range (the rebuild test's bound).
+        """
+        return None
+
     @abc.abstractmethod
     def occupied_area(self, packing) -> float:
         """Area the disks fill (the box, or the layer), for sizing a shared list."""

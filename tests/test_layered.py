@@ -236,3 +236,22 @@ def test_layered_second_parameter_set_compiles_nothing(slope):
     before = protocol.load._cache_size()
     protocol.load(scene, state, nb, packing, p2)[0].status.block_until_ready()
     assert protocol.load._cache_size() == before
+
+
+def test_breathing_lists_miss_no_contact(slope):
+    """The list of a breathing cycle is built with each disk's own largest radius of that
+    cycle (Scene.cycle_reach); the cycle's equilibria at maximum expansion and at its end are
+    equilibria of the all-pairs numpy forces too (no contact missed)."""
+    scene, packing, state, nb, params = _tilted(slope, gx=0.0005, delta0=0.12, y0=20.0)
+    frozen, lx = np.asarray(packing.frozen), float(packing.lengths[0])
+    delta_i, _ = scene.context(state, packing, params)
+    _, _, status, rec = protocol.run_cycles(scene, state, nb, packing, params, 1)
+    assert int(status) == 0 and int(rec.steps[0]) > 0
+    assert float(jnp.max(delta_i)) > 0.1  # the top disks really breathe
+    for phase, (x, y) in ((1.0, (rec.x_max, rec.y_max)), (0.0, (rec.x, rec.y))):
+        radii_now = np.asarray(packing.radii * (1.0 + delta_i * phase))
+        r = np.stack([np.asarray(x[0]), np.asarray(y[0])], axis=1)
+        f, _, _ = reference.slope_forces(
+            r, radii_now, frozen, lx, 0.0005, 0.01, mass_radii=np.asarray(packing.radii)
+        )
+        assert np.abs(f).max() < 10 * float(params.force_tol)

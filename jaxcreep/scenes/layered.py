@@ -578,6 +578,12 @@ class Layered(Scene):
         """Contact radii grow to R_i (1 + Delta_i) <= R_i (1 + max_delta) while breathing."""
         return disks.pair_reach(packing.radii * (1.0 + self.max_delta), self.skin)
 
+    def cycle_reach(self, packing, context):
+        """R_i (1 + Delta_i) + skin / 2: each disk's own largest radius in the cycle (frozen
+        and deep disks do not breathe), not the R_i (1 + max_delta) the list is sized for."""
+        delta_i, _ = context
+        return disks.pair_reach(packing.radii * (1.0 + delta_i), self.skin)
+
     def occupied_area(self, packing) -> float:
         lx = float(np.asarray(packing.lengths)[..., 0].max())
         return lx * layer_height(self.n, lx, self.radius_ratio)
