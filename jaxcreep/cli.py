@@ -45,7 +45,7 @@ def _scene_options(p, cls, defaults: dict, lists=()):
             continue
         kind = int if f.default is dataclasses.MISSING else type(f.default)
         default = defaults.get(f.name, f.default)
-        extra = dict(choices=("compress_x", "stretch_x")) if f.name == "direction" else {}
+        extra = {"choices": cls.CHOICES[f.name]} if f.name in cls.CHOICES else {}
         p.add_argument(_flag(f.name), type=kind, default=default, help=cls.HELP[f.name], **extra)
     for name, value in cls.DEFAULTS.items():
         default = defaults.get(name, value)

@@ -286,8 +286,20 @@ def allocate_neighbors(
         pair count sets the capacity there.
 
     Returns:
-      A jax-md ``NeighborList``.
+      A jax-md ``NeighborList``: with a ``reach`` where the native kernels serve
+      the dtypes, one made for the native build (no jax-md cell list, capacity
+      from the native pair count), otherwise jax-md's own.
     """
+    n = s.shape[0]
+    if reach is not None and fmt == partition.OrderedSparse and native.available(s.dtype, "int32"):
+        # The native build needs no cell list: the list is made here, not by jax-md.
+        _, count = native.build(s, box, reach, jnp.zeros((2, 0), jnp.int32))
+        capacity = int(int(count) * capacity_multiplier) + n * extra_capacity
+        capacity = max(1, min(capacity, n * (n - 1) // 2))
+        error = partition.PartitionError(jnp.zeros((), jnp.uint8))
+        idx = jnp.full((2, capacity), n, jnp.int32)
+        nbrs = partition.NeighborList(idx, s, error, None, capacity, fmt, None, None, _native_only)
+        return build(s, nbrs, box, reach)
     fns = neighbor_fns(float(cutoff), fmt, float(capacity_multiplier))
     # Capacity from the pairs in the actual box (deformations preserve area, so the
     # count only fluctuates); cells from the most deformed box.
@@ -301,14 +313,15 @@ def allocate_neighbors(
     # static fields of the list, passed to it at every update).
     key = (float(cutoff), fmt, float(capacity_multiplier), s.shape, cell_size)
     canonical = _CANONICAL_CELL_FNS.setdefault(key, (nbrs.cell_list_fn, nbrs.cell_size))
-    nbrs = dataclasses.replace(nbrs, cell_list_fn=canonical[0], cell_size=canonical[1])
-    if reach is None or not native_lists(nbrs):
-        return nbrs
-    _, count = native.build(s, box, reach, jnp.zeros((2, 0), nbrs.idx.dtype))
-    capacity = int(int(count) * capacity_multiplier) + s.shape[0] * extra_capacity
-    capacity = max(1, min(capacity, s.shape[0] * (s.shape[0] - 1) // 2))
-    nbrs = with_layout(Neighbors(nbrs, box, reach), capacity, nbrs.cell_list_capacity).nbrs
-    return build(s, nbrs, box, reach)
+    return dataclasses.replace(nbrs, cell_list_fn=canonical[0], cell_size=canonical[1])
+
+
+def _native_only(position, nbrs, **kwargs):
+    """The ``update_fn`` of a list made for the native build, which jax-md cannot update."""
+    raise RuntimeError(
+        "this neighbor list was made for jaxcreep's native build (no jax-md cell list); "
+        "rebuild it with disks.build, or allocate it where the native kernels are off"
+    )
 
 
 def needs_rebuild(s, s_ref, box, box_ref, r_int, cutoff) -> jax.Array:

@@ -62,6 +62,7 @@ class Scene(abc.ABC):
       Setup: frozen dataclass of host-side run settings.
       DEFAULTS: default values of every Params field.
       HELP: a help line (with units) for every Params, Setup and structure field.
+      CHOICES: the allowed values of the structure fields that take one of a few.
       grid_names: the Params a sweep varies, in order.
       sweep_records: the Record fields a sweep keeps per point and cycle.
       dynamics_fields: the overdamped solver's parameters the scene uses.
@@ -82,6 +83,7 @@ class Scene(abc.ABC):
     Setup: ClassVar[type]
     DEFAULTS: ClassVar[dict]
     HELP: ClassVar[dict]
+    CHOICES: ClassVar[dict] = {}
     grid_names: ClassVar[tuple]
     sweep_records: ClassVar[tuple]
     dynamics_fields: ClassVar[tuple]

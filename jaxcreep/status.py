@@ -29,13 +29,13 @@ class Status(enum.IntFlag):
 _ADVICE = {
     Status.NOT_CONVERGED: (
         "the quasistatic solver hit max_steps before reaching its tolerances "
-        "(max|F| < force_tol, and |sigma_m - sigma| < stress_tol in the homogeneous scene); "
+        "(max|F| < force_tol, and |sigma_m - sigma| < stress_tol where a stress is held); "
         "raise max_steps or loosen the tolerances"
     ),
     Status.FLOWING: (
-        "the system flowed in one relaxation (homogeneous: the strain moved more than "
-        "flow_strain, sigma at or above sigma_c or a packing below jamming; layered: the disks "
-        "moved more than flow_distance on average, the slope above its rest angle)"
+        "the system flowed in one relaxation: it moved farther than its flow limit "
+        "(flow_strain, flow_distance), loaded at or above its yield stress or rest angle, "
+        "or a packing below jamming"
     ),
     Status.NAN: "a NaN or Inf appeared in positions, forces or shift",
     Status.NEIGHBOR_OVERFLOW: (

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import reference
 
-from jaxcreep import boxes, disks, protocol, schedules
+from jaxcreep import boxes, disks, native, protocol, schedules
 
 
 def _config(n=60, seed=1, shift=7.3, stretch=(1 / 1.1, 1.1)):
@@ -248,8 +248,9 @@ def test_native_build_overflow_condition_and_batch():
 
 
 def test_jax_md_lists_reach_the_same_equilibrium(small, monkeypatch):
-    """The fallback (jax-md's cell-list build, used without a compiler) and the native build
-    list other pairs in another order but relax to the same state."""
+    """The fallback (no compiled kernel: jax-md's cell-list build, the XLA pair sums and the
+    XLA loop, what a machine without a compiler or a GPU runs) and the native path list other
+    pairs in another order but relax to the same state."""
     scene, packing, state, nb = small
     params = scene.make_params(sigma=0.003, delta=0.03)
 
@@ -257,8 +258,10 @@ def test_jax_md_lists_reach_the_same_equilibrium(small, monkeypatch):
         return protocol.relax_at(scene, state, nb, packing, params, 1.0)
 
     native_out = relax(nb)
-    monkeypatch.setattr(disks, "native_lists", lambda nbrs: False)
-    fallback = relax(scene.allocate(state, packing, params))
+    monkeypatch.setattr(native, "available", lambda dtype, index_dtype: False)
+    fallback_nb = scene.allocate(state, packing, params)
+    assert fallback_nb.nbrs.update_fn is not nb.nbrs.update_fn  # jax-md's own list
+    fallback = relax(fallback_nb)
     assert fallback.aux.nbrs.idx.shape[1] > 1.3 * nb.nbrs.idx.shape[1]  # a uniform cutoff
     assert int(native_out.status) == int(fallback.status) == 0
     # Both converged to max|F| < 1e-8: equal states to far better than a contact's overlap.

@@ -1,5 +1,7 @@
 """The overdamped solver (the paper's dynamics): stability bound, fixed points, failures."""
 
+import dataclasses
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -137,8 +139,10 @@ def test_layered_overdamped_converges_to_quasistatic_with_the_period(slope):
     """The layered scene under dr/dt = F. Frozen disks never move; Delta0 = 0 leaves the
     tilted slope at rest; with breathing (Delta0 = 0.01) the advance of the top fifth over
     one cycle approaches the quasistatic cycle's as the period grows: ten times the period,
-    at least five times closer (measured: 8x and 9x on the two pair kernels' deposits,
-    whichever way the quasistatic cycle went, elastic or with a slip)."""
+    at least five times closer. The quasistatic reference takes 40 increments per half
+    cycle: with the tests' 6, a small slip that the overdamped cycle and finer increments
+    both find can be stepped over (measured on one deposit: 6 increments 2.4e-7, 40
+    increments 1.4e-3, overdamped at period 2e4 1.8e-3; ratios 8-9x with 40)."""
     scene, packing, state, nb = slope
     params = scene.make_params(gx=0.0005, delta0=0.0, y0=35.0)
     loaded, _ = protocol.load(scene, state, nb, packing, params)
@@ -150,7 +154,7 @@ def test_layered_overdamped_converges_to_quasistatic_with_the_period(slope):
 
     def run(delta0, period, solver=protocol.run_overdamped):
         p = params._replace(delta0=jnp.asarray(delta0))
-        extra = () if solver is protocol.run_cycles else (overdamped.make_dynamics(period=period),)
+        extra = () if period is None else (overdamped.make_dynamics(period=period),)
         _, _, status, rec = solver(scene, state, nb, packing, p, *extra, 1)
         assert int(status) == 0
         dx = np.asarray(rec.x[0]) - r0[:, 0]
@@ -160,7 +164,8 @@ def test_layered_overdamped_converges_to_quasistatic_with_the_period(slope):
     # At rest: the tilted slope is relaxed to max|F| < force_tol = 1e-8, so in t = 2000 at
     # unit mobility no disk can drift more than 2e-5 (measured: about 1e-6).
     assert abs(run(0.0, 2000.0)) < 1e-8 * 2000
-    quasistatic = run(0.01, None, protocol.run_cycles)
+    fine = dataclasses.replace(scene, increments=40)
+    quasistatic = run(0.01, None, lambda _, *a: protocol.run_cycles(fine, *a))
     short, long_ = run(0.01, 2000.0), run(0.01, 20000.0)
     assert abs(short - quasistatic) > 1e-4  # the lag is real at the short period
     assert abs(long_ - quasistatic) < abs(short - quasistatic) / 5

@@ -194,6 +194,7 @@ class Homogeneous(Scene):
         skin="neighbor-list skin (r_min)",
         capacity_multiplier="neighbor-list headroom at allocation",
     )
+    CHOICES: ClassVar[dict] = dict(direction=boxes.DIRECTIONS)
     grid_names: ClassVar[tuple] = ("sigma", "delta")
     sweep_records: ClassVar[tuple] = ("strain", "stress", "energy", "steps", "status")
     dynamics_fields: ClassVar[tuple] = ("eta", "dt", "period")
