@@ -161,16 +161,18 @@ def one_size(names, n, steps, repeats=5):
             row["cycle_steps"] = int(out[3].steps[0])
             row["cycle_status"] = int(out[2])
     for _ in range(repeats):
-        for _row, fn, args, best in jobs:
+        for row, fn, args, best in jobs:
             t0 = time.perf_counter()
             out = jax.block_until_ready(fn(*args))
-            best[0] = min(best[0], (time.perf_counter() - t0) / int(out.steps))
+            row["status"] = int(out.status)  # NOT_CONVERGED (1): the forced steps
+            best[0] = min(best[0], (time.perf_counter() - t0) / max(int(out.steps), 1))
+            row["steps"] = int(out.steps)
     for row, _, _, best in jobs:
-        us = best[0] * 1e6
+        us = best[0] * 1e6 if row["steps"] else float("nan")
         row.update(
             us_per_step=round(us, 1),
-            steps_per_s=round(1e6 / us),
-            particle_steps_per_s=round(n * 1e6 / us),
+            steps_per_s=round(1e6 / us) if row["steps"] else 0,
+            particle_steps_per_s=round(n * 1e6 / us) if row["steps"] else 0,
             peak_mib=round(_peak_mib()),
         )
         rows.append(row)
@@ -182,7 +184,7 @@ def steps_table(scenes, sizes, steps):
     their rows are measured back to back (the machine's speed drifts)."""
     print(f"backend: {jax.default_backend()}, devices: {jax.devices()}")
     cols = ["scene", "n", "dtype", "slots", "compile_s", "us_per_step", "steps_per_s"]
-    cols += ["particle_steps_per_s", "peak_mib"]
+    cols += ["particle_steps_per_s", "peak_mib", "steps", "status"]
     print(" ".join(f"{c:>14}" for c in cols))
     cycles = []
     for n in sizes:
