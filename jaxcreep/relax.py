@@ -224,10 +224,16 @@ def final_status(status, converged):
     return status | jnp.where(hit_cap, Status.NOT_CONVERGED.value, 0).astype(jnp.int32)
 
 
-def _relaxed(system: System, c: FireState) -> Relaxed:
-    status = final_status(c.status, system.converged(c.info))
+def finished(x, aux, info, steps, status, converged) -> Relaxed:
+    """The :class:`Relaxed` of one relaxation that stopped at ``x`` with ``status`` (its
+    ``NOT_CONVERGED`` added where it stopped unconverged, :func:`final_status`)."""
+    status = final_status(status, converged)
     failed = jnp.where(status != 0, 0, -1).astype(jnp.int32)
-    return Relaxed(c.x, c.aux, c.info, c.steps, status, failed, c.x)
+    return Relaxed(x, aux, info, steps, status, failed, x)
+
+
+def _relaxed(system: System, c: FireState) -> Relaxed:
+    return finished(c.x, c.aux, c.info, c.steps, c.status, system.converged(c.info))
 
 
 def relax(system: System, x, aux, fire: Fire, max_steps: int, status0=0) -> Relaxed:

@@ -32,7 +32,8 @@ from typing import Any, ClassVar, NamedTuple
 
 import jax.numpy as jnp
 
-from . import boxes, disks, relax
+from . import boxes, disks, native, relax
+from .status import Status
 
 
 class Prepared(NamedTuple):
@@ -72,7 +73,9 @@ class Scene(abc.ABC):
         a sweep's grid parameters as value lists, ``"a,b"`` or ``"start:stop:count"``).
 
     Dataclass fields every scene has: ``n`` (disks), ``increments`` (quasistatic
-    increments per half cycle) and ``max_steps`` (FIRE steps per relaxation).
+    increments per half cycle), ``max_steps`` (FIRE steps per relaxation), ``skin`` and
+    ``capacity_multiplier`` (its neighbor list); and the properties ``interaction_range``
+    (the largest contact distance it reaches) and ``cutoff`` (that plus the skin).
     """
 
     name: ClassVar[str]
@@ -187,6 +190,49 @@ class Scene(abc.ABC):
         out = relax.relax(system, state, nb, fire, self.max_steps, status0)
         state, nb = self.finish(packing, out.x, out.aux)
         return out._replace(x=state, aux=nb, marked=state)
+
+    def relax_in_engine(self, x, aux, max_steps, status0, p, q, counts, radii, disk, info_size):
+        """One relaxation from ``x`` in the compiled engine of this scene (``native/fire.h``
+        with the terms of ``scenes/<name>.cc``), for :attr:`System.engine`.
+
+        Args:
+          x, aux: the state (its ``s``) and the Neighbors.
+          max_steps: FIRE steps allowed (static).
+          status0: incoming status; nonzero takes no step.
+          p: the engine's parameters (a NamedTuple in the order of the C++ ``Params``).
+          q, counts: the extra coordinates (E,) and per-disk counts (N,) or (0,).
+          radii: contact radii (N,); disk: the per-disk data (D, N).
+          info_size: length of the info vector.
+
+        Returns:
+          (s, q, counts, Neighbors, info (info_size,), steps, status).
+        """
+        status0 = jnp.asarray(status0, jnp.int32) | disks.neighbor_status(aux.nbrs)
+        s, q, counts, idx, ref, box_ref, info, steps, status, _ = native.fire(
+            self.name,
+            x.s,
+            q,
+            counts,
+            aux.nbrs,
+            aux.box_ref,
+            aux.reach,
+            radii,
+            disk,
+            p,
+            status0,
+            info_size=info_size,
+            max_steps=max_steps,
+            r_int=float(self.interaction_range),
+            cutoff=float(self.cutoff),
+            nan_bit=Status.NAN.value,
+            flowing_bit=Status.FLOWING.value,
+            overflow_bit=Status.NEIGHBOR_OVERFLOW.value,
+            escaped_bit=Status.ESCAPED.value,
+            **relax.FIRE_CONSTANTS,
+        )
+        overflow = (status & Status.NEIGHBOR_OVERFLOW.value) != 0
+        nb = disks.Neighbors(disks.with_pairs(aux.nbrs, idx, ref, overflow), box_ref, aux.reach)
+        return s, q, counts, nb, info, steps, status
 
     @abc.abstractmethod
     def load(self, state, nb, packing, params, compiled: bool) -> relax.Relaxed:

@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax_md import partition
 
-from .. import _checks, boxes, disks, native, overdamped, protocol, relax
+from .. import _checks, boxes, disks, overdamped, protocol, relax
 from ..scene import Prepared, Scene
 from ..status import SimulationError, Status
 
@@ -312,29 +312,21 @@ class Homogeneous(Scene):
                 stretch[0],
                 stretch[1],
             )
-            status0 = jnp.asarray(status0, jnp.int32) | disks.neighbor_status(aux.nbrs)
-            s, shift, _, idx, ref, box_ref, info, steps, status, _ = native.fire(
-                "homogeneous",
-                x.s,
+            s, shift, _, nb, info, steps, status = self.relax_in_engine(
+                x,
+                aux,
+                max_steps,
+                status0,
+                p,
                 x.shift[None],
                 jnp.zeros(0, jnp.int32),
-                aux.nbrs,
-                aux.box_ref,
-                aux.reach,
                 radii,
                 jnp.zeros((0, self.n), x.s.dtype),
-                p,
-                status0,
-                info_size=4,
-                **self._engine_attrs(),
+                4,
             )
-            overflow = (status & Status.NEIGHBOR_OVERFLOW.value) != 0
-            nb = disks.Neighbors(disks.with_pairs(aux.nbrs, idx, ref, overflow), box_ref, aux.reach)
             info = Info(info[0], info[1], info[2], info[3] > 0)
             x = ShearState(s, shift[0], x.wraps)
-            status = relax.final_status(status, converged(info))
-            failed = jnp.where(status != 0, 0, -1).astype(jnp.int32)
-            return relax.Relaxed(x, nb, info, steps, status, failed, x)
+            return relax.finished(x, nb, info, steps, status, converged(info))
 
         return relax.System(
             forces,
@@ -345,18 +337,6 @@ class Homogeneous(Scene):
             velocity_like,
             energy,
             engine if compiled else None,
-        )
-
-    def _engine_attrs(self) -> dict:
-        return dict(
-            max_steps=self.max_steps,
-            r_int=float(self.interaction_range),
-            cutoff=float(self.cutoff),
-            nan_bit=Status.NAN.value,
-            flowing_bit=Status.FLOWING.value,
-            overflow_bit=Status.NEIGHBOR_OVERFLOW.value,
-            escaped_bit=Status.ESCAPED.value,
-            **relax.FIRE_CONSTANTS,
         )
 
     def finish(self, packing, state, nb):

@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import _checks, disks, native, overdamped, protocol, relax, schedules
+from .. import _checks, disks, overdamped, protocol, relax, schedules
 from ..scene import Prepared, Scene
 from ..status import SimulationError, Status
 
@@ -410,29 +410,20 @@ class Layered(Scene):
             )
             mass = jnp.pi * packing.radii**2
             disk = jnp.stack([mass, mobile.astype(mass.dtype)])
-            status0 = jnp.asarray(status0, jnp.int32) | disks.neighbor_status(aux.nbrs)
-            s, _, images, idx, ref, box_ref, info, steps, status, _ = native.fire(
-                "layered",
-                x.s,
+            s, _, images, nb, info, steps, status = self.relax_in_engine(
+                x,
+                aux,
+                max_steps,
+                status0,
+                p,
                 jnp.zeros(0, x.s.dtype),
                 x.images,
-                aux.nbrs,
-                aux.box_ref,
-                aux.reach,
                 radii_now,
                 disk,
-                p,
-                status0,
-                info_size=3,
-                **self._engine_attrs(),
+                3,
             )
-            overflow = (status & Status.NEIGHBOR_OVERFLOW.value) != 0
-            nb = disks.Neighbors(disks.with_pairs(aux.nbrs, idx, ref, overflow), box_ref, aux.reach)
             info = Info(info[0], info[1], info[2] > 0)
-            x = SlopeState(s, images)
-            status = relax.final_status(status, converged(info))
-            failed = jnp.where(status != 0, 0, -1).astype(jnp.int32)
-            return relax.Relaxed(x, nb, info, steps, status, failed, x)
+            return relax.finished(SlopeState(s, images), nb, info, steps, status, converged(info))
 
         return relax.System(
             forces,
@@ -443,18 +434,6 @@ class Layered(Scene):
             velocity_like,
             energy,
             engine if compiled else None,
-        )
-
-    def _engine_attrs(self) -> dict:
-        return dict(
-            max_steps=self.max_steps,
-            r_int=float(self.interaction_range),
-            cutoff=float(self.cutoff),
-            nan_bit=Status.NAN.value,
-            flowing_bit=Status.FLOWING.value,
-            overflow_bit=Status.NEIGHBOR_OVERFLOW.value,
-            escaped_bit=Status.ESCAPED.value,
-            **relax.FIRE_CONSTANTS,
         )
 
     def tilt_ratios(self, params):
