@@ -88,6 +88,12 @@ def _run_options(p, cls, defaults: dict):
         p.add_argument(
             _flag(name), type=float, default=DEFAULTS[name], help=f"overdamped: {texts[name]}"
         )
+    p.add_argument(
+        "--allow-kernel-change",
+        action="store_true",
+        help="resume a file written with the other kernels (compiled or XLA); the resumed run "
+        "then does not repeat an uninterrupted one bit for bit",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -101,7 +107,9 @@ def _setup_of(cls, a):
 
 
 def _solver_of(cls, a) -> dict:
-    return dict(solver=a.solver, **{k: getattr(a, k) for k in cls.dynamics_fields})
+    """The solver, its dynamics and the kernel-change permission of a run or sweep."""
+    values = {k: getattr(a, k) for k in cls.dynamics_fields}
+    return dict(solver=a.solver, allow_kernel_change=a.allow_kernel_change, **values)
 
 
 def _transient(cls, a, kind: str) -> int:
@@ -260,10 +268,13 @@ def _cmd_rest_angle(a):
         print(f"  gx/gy={ratio:.4f}: {text}, steps={steps}", flush=True)
 
     res = lay.rest_angle(
-        scene, prep.packing, prep.state, prep.nb, a.gy, a.step, params=params, progress=report
+        scene, prep.packing, prep.state, prep.nb, a.gy, a.step, a.max_ratio, params, report
     )
     print(f"time {time.perf_counter() - t0:.1f} s")
-    print(f"gx_over_gy = {res.gx_over_gy:.6g}")
+    if res.flowed:
+        print(f"gx_over_gy = {res.gx_over_gy:.6g}")
+    else:
+        print(f"gx_over_gy >= {res.gx_over_gy:.6g} (the slope never flowed up to that ratio)")
 
 
 def _cmd_sensitivity(a):
@@ -374,6 +385,7 @@ def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
     _scene_options(r, SCENES["layered"], dict(n=500))
     r.add_argument("--seed", type=int, default=0, help="seed of the deposit")
     r.add_argument("--step", type=float, default=0.005, help="increment of gx/gy")
+    r.add_argument("--max-ratio", type=float, default=0.5, help="largest gx/gy tried")
     r.set_defaults(func=_cmd_rest_angle)
 
     g = sub.add_parser(
@@ -381,7 +393,13 @@ def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
         help="d(delta eps)/d(sigma, Delta) by one of three estimators",
         formatter_class=fmt,
     )
-    g.add_argument("--estimator", choices=("smoothed", "implicit", "pathwise"), required=True)
+    g.add_argument(
+        "--estimator",
+        choices=("smoothed", "implicit", "pathwise"),
+        required=True,
+        help="smoothed: the ensemble mean's; implicit: the elastic response; pathwise: one "
+        "trajectory's (docs/sensitivity.md)",
+    )
     g.add_argument("--n", type=int, default=200, help="number of disks")
     g.add_argument("--sigma", type=float, default=0.0013, help="applied shear stress")
     g.add_argument("--delta", type=float, default=0.1, help="breathing amplitude Delta")
@@ -438,12 +456,19 @@ def main(argv=None) -> int:
     args = build_parser(scene if scene in SCENES else "homogeneous").parse_args(argv)
     try:
         args.func(args)
-    except ValueError as e:
+    except ValueError as e:  # a bad value, an incompatible or unusable file
         print(f"jaxcreep {args.command}: error: {e}", file=sys.stderr)
         return 2
-    except RuntimeError as e:
+    except (RuntimeError, ArithmeticError, OSError) as e:  # a failure while it ran
         print(f"jaxcreep {args.command}: failed: {e}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print(
+            f"jaxcreep {args.command}: interrupted; the last checkpoint is kept: run the same "
+            "command again to resume",
+            file=sys.stderr,
+        )
+        return 130
     return 0
 
 

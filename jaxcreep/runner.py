@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _checks, batch, disks, io, overdamped
+from . import _checks, batch, disks, io, native, overdamped
 from .status import STATUS_CODES, SimulationError
 
 SOLVERS = ("fire", "overdamped")
@@ -80,6 +80,8 @@ def run_attrs(scene, params, dynamics, setup, **extra) -> dict:
     attrs.update({k: float(v) for k, v in params._asdict().items()})
     if dynamics is not None:
         attrs.update({k: float(getattr(dynamics, k)) for k in scene.dynamics_fields})
+        # The cycle takes an even number of Euler steps: the period actually run.
+        attrs["period_used"] = float(overdamped.cycle_steps(dynamics)) * float(dynamics.dt)
     attrs.update(scene.attrs())
     for k, v in dataclasses.asdict(setup).items():
         attrs[k] = v if isinstance(v, (bool, int, float, str)) else str(v)
@@ -152,8 +154,15 @@ def execute(
     progress: bool = True,
     single: bool = False,
     extra_attrs: dict | None = None,
+    allow_kernel_change: bool = False,
 ) -> dict:
     """Run (or resume) the points of ``grid`` into one HDF5 file: the one driver.
+
+    The file is locked for the length of the run (:func:`jaxcreep.io.exclusive`):
+    a second run on it is refused. The kernels that ran (``"native"``: the
+    compiled engine; ``"xla"``: the XLA path) are a file attribute; a resume on
+    the other kernels would not repeat the uninterrupted run bit for bit and is
+    refused unless ``allow_kernel_change`` (recorded in ``kernel_changes``).
 
     Args:
       scene: the scene.
@@ -167,6 +176,7 @@ def execute(
       progress: show a tqdm bar.
       single: one point stored without the point axis; a failure raises.
       extra_attrs: more root attributes (checked on resume like the rest).
+      allow_kernel_change: resume a file written with the other kernels.
 
     Returns:
       ``dict(path, grid, completed_cycles, transient, cycles, status,
@@ -176,6 +186,8 @@ def execute(
 
     Raises:
       ValueError: bad parameters or an incompatible existing file.
+      FileProblem: the file is damaged, locked, unreadable or of another format.
+      WriteFailed: a checkpoint could not be written (the last one is intact).
       SimulationError: a single run's numerical failure (after writing everything
         done before it), or a neighbor list that keeps overflowing.
     """
@@ -208,7 +220,43 @@ def execute(
             attrs[f"{k}_values"] = ",".join(repr(float(v)) for v in dict.fromkeys(grid.params[k]))
         seeds = ",".join(str(int(k)) for k in dict.fromkeys(grid.seed))
         attrs.update(kind="sweep", points=points, seed_values=seeds, grid_key=_grid_key(grid))
+    attrs["kernel"] = "native" if native.available(jnp.result_type(common[0]), "int32") else "xla"
     out = Path(out)
+    with io.exclusive(out, jax.process_index() == 0):
+        return _execute(
+            scene,
+            out,
+            grid,
+            params,
+            setup,
+            cycles,
+            chunk,
+            transient,
+            dynamics,
+            progress,
+            single,
+            attrs,
+            allow_kernel_change,
+        )
+
+
+def _execute(
+    scene,
+    out,
+    grid,
+    params,
+    setup,
+    cycles,
+    chunk,
+    transient,
+    dynamics,
+    progress,
+    single,
+    attrs,
+    allow_kernel_change,
+):
+    """:func:`execute` once the file is locked."""
+    points = len(grid.seed)
     mesh = batch.make_mesh(points)
     size = batch.padded(points, mesh)
     pad = np.concatenate([np.arange(points), np.zeros(size - points, np.int64)])
@@ -220,10 +268,15 @@ def execute(
     writer = jax.process_index() == 0
     seeds = list(dict.fromkeys(int(k) for k in grid.seed))
 
-    resumed = io.resume(out, attrs)
+    required = [f"state/{k}" for k in scene.State._fields]
+    required += [f"packing/{k}" for k in scene.Packing._fields]
+    required += [f"cycles/{k}" for k in _kept(scene, single)] + [f"points/{k}" for k in _BOOK]
+    required += ["neighbors/max_occupancy", "neighbors/cell_capacity"]
+    resumed = io.resume(out, attrs, required, ignore=("kernel", "kernel_changes"))
     if resumed is not None:
         file_attrs, data = resumed
         done = int(file_attrs["completed_cycles"])
+        attrs = _kernel_checked(out, attrs, file_attrs, done, allow_kernel_change)
         lift = (lambda a: np.asarray(a)[None]) if single else np.asarray
         state = scene.State(*(jnp.asarray(lift(data[f"state/{k}"])) for k in scene.State._fields))
         packing = scene.Packing(
@@ -270,6 +323,8 @@ def execute(
         )
         return result, codes, layout
 
+    saved = [done] if resumed is not None else []
+
     def save(state_h, layout, done, failure=""):
         if not writer:
             return
@@ -296,7 +351,16 @@ def execute(
         a = dict(attrs, completed_cycles=int(done), status_codes=STATUS_CODES)
         if single:
             a.update(failure=failure, failure_status=status)
-        io.write_atomic(out, a, data)
+        try:
+            io.write_atomic(out, a, data)
+        except OSError as e:
+            last = f"{saved[0]} cycles done" if saved else "none written yet"
+            raise io.WriteFailed(
+                f"could not write the checkpoint {str(out)!r} ({e}); the file on disk is the last "
+                f"good checkpoint ({last}): fix the cause (disk space, permissions) and run the "
+                "same command again to resume"
+            ) from e
+        saved[:] = [done]
 
     if rows is None:
         (loaded, rec0), codes, layout = on_layout(
@@ -413,6 +477,27 @@ def execute(
     return result
 
 
+def _kernel_checked(out, attrs, file_attrs, done, allow: bool) -> dict:
+    """The run's attributes after checking that a resume runs on the kernels that wrote the
+    file (or recording the change where allowed).
+
+    Raises:
+      ValueError: for a change of kernels without ``allow``.
+    """
+    old, new = file_attrs.get("kernel"), attrs["kernel"]
+    changes = file_attrs.get("kernel_changes", "")
+    if old != new:
+        if not allow:
+            raise ValueError(
+                f"{str(out)!r} was run with the {old} kernels and this process runs the {new} "
+                "ones (JAXCREEP_NATIVE, a C++ compiler, the backend): a resume would not repeat "
+                "the uninterrupted run bit for bit; pass --allow-kernel-change "
+                "(allow_kernel_change=True) to go on anyway"
+            )
+        changes = f"{changes}cycle {done}: {old} -> {new}; "
+    return dict(attrs, kernel_changes=changes) if changes else attrs
+
+
 #: Per-point bookkeeping datasets (``points/<name>``).
 _BOOK = ("status", "failed_cycle", "failed_increment")
 
@@ -436,6 +521,7 @@ def run(
     dt=None,
     period=None,
     progress: bool = True,
+    allow_kernel_change: bool = False,
     **param_values,
 ) -> dict:
     """Prepare (or resume), load, cycle and checkpoint one run of ``scene`` into ``out``.
@@ -457,6 +543,7 @@ def run(
         ``period`` as :func:`jaxcreep.overdamped.make_dynamics`, dt checked
         against the Euler bound 2/lambda_max before cycling).
       progress: show a tqdm bar.
+      allow_kernel_change: resume a file written with the other kernels (native or XLA).
       **param_values: the scene's Params (the rest take its DEFAULTS).
 
     Returns:
@@ -483,4 +570,5 @@ def run(
         dynamics,
         progress,
         single=True,
+        allow_kernel_change=allow_kernel_change,
     )

@@ -122,6 +122,7 @@ def run(
     period=None,
     progress: bool = True,
     points: Grid | None = None,
+    allow_kernel_change: bool = False,
     **values,
 ) -> dict:
     """Run (or resume) a sweep of ``scene`` into one HDF5 file.
@@ -144,6 +145,7 @@ def run(
       progress: show a tqdm bar.
       points: an explicit :class:`Grid` (:func:`points_grid`) instead of the
         product of the lists in ``values`` and ``seeds``.
+      allow_kernel_change: resume a file written with the other kernels.
       **values: a list for each grid parameter to vary (:func:`make_grid`), a
         single value for any other Params field.
 
@@ -169,5 +171,15 @@ def run(
     setup = setup or scene.Setup()
     dynamics = runner.dynamics_for(solver, scene, eta, dt, period)
     return runner.execute(
-        scene, out, grid, base, setup, cycles, chunk, transient, dynamics, progress
+        scene,
+        out,
+        grid,
+        base,
+        setup,
+        cycles,
+        chunk,
+        transient,
+        dynamics,
+        progress,
+        allow_kernel_change=allow_kernel_change,
     )

@@ -10,6 +10,22 @@ import pytest
 jax.config.update("jax_enable_x64", True)
 
 
+def _compiled() -> bool:
+    from jaxcreep import native
+
+    return native.available("float64", "int32")
+
+
+#: Tests of the compiled kernels themselves: skipped, with the reason, where they are not
+#: built (no C++ compiler, JAXCREEP_NATIVE=0, another backend); the XLA path is tested
+#: everywhere.
+requires_native = pytest.mark.skipif(
+    not _compiled(),
+    reason="the compiled kernels are not built here (no C++ compiler, "
+    "JAXCREEP_NATIVE=0 or not a CPU): they have nothing to be tested against",
+)
+
+
 @pytest.fixture(scope="session")
 def small():
     """A relaxed stress-free packing of 100 disks (side 28), shared by the tests:

@@ -8,9 +8,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import requires_native
 
 from jaxcreep import disks, protocol, relax, schedules
 from jaxcreep.status import Status
+
+pytestmark = requires_native
 
 
 def _relax(scene, state, nb, packing, params, phase, compiled, status0=0):

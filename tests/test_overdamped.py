@@ -129,10 +129,16 @@ def test_overdamped_run_file_names_its_solver(tmp_path, run_kwargs):
     attrs, data = io.read(tmp_path / "od.h5")
     assert attrs["solver"] == "overdamped"
     assert (attrs["eta"], attrs["dt"], attrs["period"]) == (0.03, 0.1, 500.0)
+    assert attrs["period_used"] == pytest.approx(500.0, rel=1e-14)  # 5000 even steps of 0.1
     assert int(data["cycles/steps"][1]) == 5000 and int(res["cycles"]["status"][1]) == 0
     scene = kw["scene"]
     fire = runner.run_attrs(scene, scene.make_params(), None, scene.Setup())
     assert fire["solver"] == "fire" and "period" not in fire
+    # A period that is no even number of steps is run as the nearest one, and recorded so.
+    odd = runner.run_attrs(
+        scene, scene.make_params(), overdamped.make_dynamics(period=500.55), scene.Setup()
+    )
+    assert odd["period"] == 500.55 and odd["period_used"] == pytest.approx(500.6, rel=1e-14)
 
 
 def test_layered_overdamped_converges_to_quasistatic_with_the_period(slope):

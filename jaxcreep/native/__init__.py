@@ -55,14 +55,51 @@ _DTYPES |= {("float32", "int32"): "F32I32", ("float32", "int64"): "F32I64"}
 _KERNELS = ("Pairs", "Build", *(f"Fire_{p.stem}_" for p in _ENGINES))
 
 
-@functools.cache
-def _library():
-    if os.environ.get("JAXCREEP_NATIVE", "1") == "0":
-        return None
-    include = jax.ffi.include_dir()
+#: What falling back to the XLA path costs, for the warnings (docs/performance.md).
+_COST = (
+    "every relaxation runs in the XLA path instead, about 10x slower per FIRE step in the "
+    "homogeneous scene and 25x in the layered one (docs/performance.md)"
+)
+
+
+def _build(lib: Path, include: str) -> None:
+    """Compile the sources into ``lib`` (atomically: concurrent processes see a whole library or
+    none).
+
+    Raises:
+      OSError, subprocess.CalledProcessError: no compiler, or it failed.
+    """
+    tmp = lib.with_name(f"{lib.name}.{os.getpid()}.tmp")
+    cmd = [os.environ.get("CXX", "g++"), *_FLAGS, "-I", include, "-I", str(_HERE)]
+    cmd += [*map(str, _SOURCES), "-o", str(tmp)]
+    subprocess.run(cmd, check=True, capture_output=True, text=True)
+    os.replace(tmp, lib)
+
+
+def _register(lib: Path):
+    """Load ``lib`` and register its handlers with XLA.
+
+    Raises:
+      OSError, AttributeError: a library that cannot be loaded or lacks a handler.
+    """
+    handle = ctypes.cdll.LoadLibrary(str(lib))
+    targets = [
+        (kernel + suffix, jax.ffi.pycapsule(getattr(handle, kernel + suffix)))
+        for kernel in _KERNELS
+        for suffix in _DTYPES.values()
+    ]
+    for name, capsule in targets:
+        jax.ffi.register_ffi_target(name, capsule, platform="cpu")
+    return handle
+
+
+def library_path() -> Path:
+    """Where the compiled kernels are cached: ``$JAXCREEP_CACHE`` (default
+    ``~/.cache/jaxcreep``, the temporary directory for a read-only home), named by a
+    hash of the sources, the jaxlib headers and the flags."""
     key = hashlib.sha256(
         b"".join(p.read_bytes() for p in (*_SOURCES, *_HEADERS))
-        + " ".join((*_FLAGS, include, jax.__version__)).encode()
+        + " ".join((*_FLAGS, jax.ffi.include_dir(), jax.__version__)).encode()
     ).hexdigest()[:16]
     cache = Path(os.environ.get("JAXCREEP_CACHE", Path.home() / ".cache" / "jaxcreep"))
     try:
@@ -70,38 +107,36 @@ def _library():
     except OSError:  # a read-only home: build into the temporary directory instead
         cache = Path(tempfile.gettempdir()) / f"jaxcreep-{os.getuid()}"
         cache.mkdir(parents=True, exist_ok=True)
-    lib = cache / f"native_{key}.so"
-    if not lib.exists():
-        tmp = lib.with_name(f"{lib.name}.{os.getpid()}.tmp")
-        cmd = [
-            os.environ.get("CXX", "g++"),
-            *_FLAGS,
-            "-I",
-            include,
-            "-I",
-            str(_HERE),
-            *map(str, _SOURCES),
-            "-o",
-            str(tmp),
-        ]
+    return cache / f"native_{key}.so"
+
+
+@functools.cache
+def _library():
+    """The compiled kernels, built on first use and cached; None (with a warning that says
+    what it costs) where they cannot be built or loaded."""
+    include = jax.ffi.include_dir()
+    lib = library_path()
+    try:
+        if not lib.exists():
+            _build(lib, include)
         try:
-            subprocess.run(cmd, check=True, capture_output=True, text=True)
-        except (OSError, subprocess.CalledProcessError) as e:
-            detail = getattr(e, "stderr", "") or str(e)
+            return _register(lib)
+        except (OSError, AttributeError) as e:  # a corrupt or stale cached library
             warnings.warn(
-                f"jaxcreep: the native kernels were not built ({detail.strip()[-300:]}); "
-                "using the XLA pair sums and jax-md's neighbor lists",
+                f"jaxcreep: the cached kernels {lib} cannot be loaded ({e}); rebuilding them",
                 stacklevel=2,
             )
-            return None
-        os.replace(tmp, lib)  # atomic: concurrent processes see a whole library or none
-    handle = ctypes.cdll.LoadLibrary(str(lib))
-    for kernel in _KERNELS:
-        for suffix in _DTYPES.values():
-            name = kernel + suffix
-            capsule = jax.ffi.pycapsule(getattr(handle, name))
-            jax.ffi.register_ffi_target(name, capsule, platform="cpu")
-    return handle
+            lib.unlink(missing_ok=True)
+            _build(lib, include)
+            return _register(lib)
+    except (OSError, AttributeError, subprocess.CalledProcessError) as e:
+        detail = (getattr(e, "stderr", "") or str(e)).strip()[-300:]
+        warnings.warn(
+            f"jaxcreep: the compiled kernels were not built or loaded ({detail}); {_COST}. "
+            "Install a C++ compiler (g++, or set CXX) to get them back",
+            stacklevel=2,
+        )
+        return None
 
 
 def _loaded():
@@ -109,10 +144,22 @@ def _loaded():
         raise RuntimeError("jaxcreep.native: the kernels are not built (see available())")
 
 
+def enabled() -> bool:
+    """Whether the compiled kernels are asked for: ``JAXCREEP_NATIVE`` is not ``0``.
+
+    Read at every call, where the choice is made (an allocation, a compile), so setting it
+    in a running process acts on what is made after.
+    """
+    return os.environ.get("JAXCREEP_NATIVE", "1") != "0"
+
+
 def available(dtype, index_dtype) -> bool:
-    """Whether the native kernels serve these dtypes on the default backend."""
+    """Whether the native kernels serve these dtypes on the default backend (and are not
+    switched off by ``JAXCREEP_NATIVE=0``)."""
     key = (jnp.dtype(dtype).name, jnp.dtype(index_dtype).name)
-    return key in _DTYPES and jax.default_backend() == "cpu" and _library() is not None
+    if key not in _DTYPES or not enabled() or jax.default_backend() != "cpu":
+        return False
+    return _library() is not None
 
 
 def pairs(s, idx, box, radii, v0, live=True):

@@ -721,11 +721,19 @@ def top_advance(x, y, frozen, transient=0, fraction=0.2):
 
 
 class RestAngle(NamedTuple):
-    """Result of raising g_x: last stable ratio and the ratios tried."""
+    """Result of raising g_x.
+
+    Attributes:
+      gx_over_gy: the last stable ratio (a lower bound only where ``flowed`` is False).
+      ratios: the ratios tried.
+      stable: whether the slope held at each.
+      flowed: whether the slope flowed at all (False: stable up to ``max_ratio``).
+    """
 
     gx_over_gy: float
     ratios: np.ndarray
     stable: np.ndarray
+    flowed: bool
 
 
 def rest_angle(
@@ -746,9 +754,11 @@ def rest_angle(
     or the relaxation does not converge within ``max_steps``.
 
     Returns:
-      :class:`RestAngle`; ``gx_over_gy`` is the last stable ratio.
+      :class:`RestAngle`; ``gx_over_gy`` is the last stable ratio, and ``flowed`` says
+      whether the slope flowed at all below ``max_ratio``.
     """
     _checks.in_range("step", step, 0.0, 1.0, lo_open=True)
+    _checks.positive("max_ratio", max_ratio)
     params = params if params is not None else scene.make_params()
     params = params._replace(
         gy=jnp.asarray(gy, params.gy.dtype), delta0=jnp.zeros_like(params.delta0)
@@ -769,4 +779,5 @@ def rest_angle(
         state, nb = new_state, new_nb
         ratio = round(ratio + step, 12)
     ok = [r for r, s in zip(ratios, stable, strict=True) if s]
-    return RestAngle(max(ok) if ok else float("nan"), np.array(ratios), np.array(stable))
+    flowed = not all(stable)
+    return RestAngle(max(ok) if ok else float("nan"), np.array(ratios), np.array(stable), flowed)

@@ -1,0 +1,94 @@
+"""The command line at its edges: every option documented with its default, bad values named
+with exit status 2, failures with exit status 1 and a message, never a traceback."""
+
+import argparse
+
+import pytest
+
+from jaxcreep import runner
+from jaxcreep.cli import build_parser, main
+
+SUBCOMMANDS = ("homogeneous", "layered", "sweep", "critical-stress", "rest-angle", "sensitivity")
+
+
+@pytest.mark.parametrize("command", SUBCOMMANDS)
+def test_every_option_has_help_and_a_shown_default(command):
+    parser = build_parser()
+    action = next(a for a in parser._actions if a.dest == "command")
+    sub = action.choices[command]
+    assert sub.formatter_class is argparse.ArgumentDefaultsHelpFormatter
+    formatter = sub.formatter_class(sub.prog)
+    text = sub.format_help()
+    for opt in sub._actions:
+        if opt.dest == "help":
+            continue
+        assert opt.help, f"{command} {opt.option_strings} has no help line"
+        assert opt.option_strings[0] in text
+        if not opt.required and opt.default is not None:
+            assert "(default: %(default)s)" in formatter._get_help_string(opt), opt.dest
+
+
+def test_layered_sweep_has_its_own_grid_options(capsys):
+    with pytest.raises(SystemExit):
+        main(["sweep", "--scene", "layered", "--help"])
+    text = capsys.readouterr().out
+    assert "--gx" in text and "--delta0" in text and "--y0" in text and "--sigma " not in text
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["homogeneous", "--n", "100", "--cycles", "1", "--transient", "1"], "transient must be"),
+        (["homogeneous", "--n", "100", "--delta", "1.5"], "delta must be in"),
+        (["homogeneous", "--n", "100", "--chunk", "0"], "chunk must be"),
+        (
+            ["homogeneous", "--n", "100", "--solver", "overdamped", "--period", "0.1"],
+            "period must be in",
+        ),
+        (["layered", "--n", "120", "--lx", "5"], "lx must be at least"),
+        (["sweep", "--sigma", "0.1:0.2", "--n", "100"], "start:stop:count"),
+        (["rest-angle", "--n", "120", "--lx", "14", "--step", "0"], "step must be in"),
+        (["critical-stress", "--n", "100", "--sigma-step", "1"], "sigma_step must be in"),
+    ],
+)
+def test_bad_values_exit_2_naming_the_parameter(args, message, tmp_path, capsys):
+    out = ["--out", str(tmp_path / "x.h5"), "--quiet"] if args[0] in SUBCOMMANDS[:3] else []
+    assert main([*args, *out]) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "x.h5").exists()
+
+
+def test_plot_refuses_a_zero_scale_and_a_cycle_out_of_range(tmp_path, layered_kwargs, capsys):
+    path = tmp_path / "slope.h5"
+    runner.run(out=path, **dict(layered_kwargs, cycles=2))
+    png = str(tmp_path / "x.png")
+    assert main(["plot", str(path), "--out", png, "--scale", "0"]) == 2
+    assert "scale must be" in capsys.readouterr().err
+    for cycle in ("0", "3"):
+        assert main(["plot", str(path), "--out", png, "--cycle", cycle]) == 2
+        assert "cycle must be an integer in [1, 2]" in capsys.readouterr().err
+    assert main(["plot", str(path), "--out", png, "--cycle", "2"]) == 0
+
+
+def test_pathwise_failure_is_a_message_and_exit_1(capsys):
+    """Too few FIRE steps per increment: the estimator refuses to differentiate a truncated
+    relaxation; the command says so (exit status 1), no traceback."""
+    args = ["sensitivity", "--estimator", "pathwise", "--n", "100", "--seed", "3"]
+    args += ["--increments", "1", "--cycles", "1", "--steps", "20", "--sigma", "0.003"]
+    assert main(args) == 1
+    err = capsys.readouterr().err
+    assert "failed: pathwise: increment" in err and "raise steps" in err
+    assert "Traceback" not in err
+
+
+def test_rest_angle_that_never_flows_says_so(capsys):
+    args = ["rest-angle", "--n", "120", "--lx", "14", "--seed", "1", "--step", "0.02"]
+    assert main([*args, "--max-ratio", "0.04"]) == 0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last == "gx_over_gy >= 0.04 (the slope never flowed up to that ratio)"
+
+
+def test_a_conflicting_device_count_is_refused(monkeypatch, capsys):
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=3")
+    assert main(["sweep", "--cpu-devices", "2", "--out", "x.h5"]) == 2
+    assert "cpu_devices = 2 conflicts with XLA_FLAGS" in capsys.readouterr().err
