@@ -116,6 +116,23 @@ def shear_stress(grad_box, box):
     return grad_box[0, 1] / box[0, 0]
 
 
+def pressure(grad_box, box):
+    """P = -(1/2A) sum_pairs V'(d) d, the pair virial pressure.
+
+    With ``dU/dB = sum_pairs dV/dr (x) wrap(s_i - s_j)`` at fixed fractional
+    positions, ``sum_pairs V'(d) d = sum_pairs dV/dr . r = sum_ab (dU/dB)_ab B_ab``.
+
+    Args:
+      grad_box: dU/dB at fixed fractional positions, shape (2, 2).
+      box: upper-triangular box matrix, shape (2, 2); A = B00 B11.
+
+    Returns:
+      P, scalar (V0 / r_min^2 units, positive under compression).
+    """
+    virial = grad_box[0, 0] * box[0, 0] + grad_box[0, 1] * box[0, 1] + grad_box[1, 1] * box[1, 1]
+    return -virial / (2.0 * box[0, 0] * box[1, 1])
+
+
 def inverse(box):
     """Inverse of an upper-triangular 2x2 box matrix, in closed form.
 

@@ -249,6 +249,7 @@ def _cmd_critical(a):
         progress=report,
     )
     print(f"time {time.perf_counter() - t0:.1f} s")
+    print(f"p = {res.pressure:.6g}")
     print(f"sigma_c = {res.sigma_c:.6g}")
 
 

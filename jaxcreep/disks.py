@@ -11,9 +11,11 @@ The pair energy is Jagla's ``V_ij = V0 (d - R_i - R_j)^2`` for
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import math
+import warnings
 from typing import Any, NamedTuple
 
 import jax
@@ -25,6 +27,23 @@ from . import boxes, native
 from .paper import MEAN_R2 as MEAN_R2
 from .paper import PAPER_PACKING_FRACTION as PAPER_PACKING_FRACTION
 from .status import RECOVERABLE, SimulationError, Status
+
+
+@contextlib.contextmanager
+def _jax_md_scatter():
+    """jax-md 0.2.29's own FutureWarning, silenced where its list code runs: ``partition.py``
+    line 978 (``prune_neighbor_list_sparse``) scatters its int64 pair indices into an int32
+    array (``out_idx.at[index].set(receiver_idx)``), which a future JAX will refuse. The
+    indices are below N, so the cast is exact; the filter names the message and module."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings(
+            "ignore",
+            message="scatter inputs have incompatible types: cannot safely cast value from "
+            "dtype=int64 to dtype=int32",
+            category=FutureWarning,
+            module=r"jax\._src\.ops\.scatter",
+        )
+        yield
 
 
 def sample_radii(key: jax.Array, n: int, ratio: float = 2.0, dtype=jnp.float64) -> jax.Array:
@@ -171,8 +190,21 @@ def energy_and_gradients(s, neighbor, box, radii, v0=1.0, live=True):
     return _pairs_xla(s, neighbor.idx, box, radii, v0)
 
 
-def _pairs_xla(s, idx, box, radii, v0):
-    """The XLA version of :func:`energy_and_gradients` on the pair slots ``idx`` (2, M)."""
+class _Pairs(NamedTuple):
+    """The geometry of the pair slots ``idx`` (2, M): indices, wrapped fractional and real
+    separations, distances and overlaps (0 where a slot holds no contact)."""
+
+    i: jax.Array
+    j: jax.Array
+    dsx: jax.Array
+    dsy: jax.Array
+    drx: jax.Array
+    dry: jax.Array
+    d: jax.Array
+    overlap: jax.Array
+
+
+def _pair_geometry(s, idx, box, radii) -> _Pairs:
     n = s.shape[0]
     i, j = idx[0], idx[1]  # empty slots hold n
     zero = jnp.zeros((1,), s.dtype)
@@ -190,6 +222,38 @@ def _pairs_xla(s, idx, box, radii, v0):
     touching = (i < n) & ~(d2 >= contact * contact)
     d = jnp.sqrt(jnp.where(touching, d2, 1.0))
     overlap = jnp.where(touching, d - contact, 0.0)
+    return _Pairs(i, j, dsx, dsy, drx, dry, d, overlap)
+
+
+def pair_virials(s, neighbor, box, radii, v0=1.0):
+    """Each disk's share of the pair virial, w_i = -(1/4) sum_j V'(d_ij) d_ij.
+
+    The 2D virial pressure is P = -(1/2A) sum_pairs V'(d) d; each pair's term is split
+    evenly between its two disks, so ``sum_i w_i / A`` is the P of
+    :func:`jaxcreep.boxes.pressure` for a box of area A, and the sum over the disks of a
+    region divided by its area is that region's pressure. With
+    V = V0 (d - R_i - R_j)^2 on overlap, V'(d) d = 2 V0 (d - R_i - R_j) d.
+
+    Args:
+      s: fractional positions, shape (N, 2).
+      neighbor: jax-md ``OrderedSparse`` neighbor list over ``s``.
+      box: box matrix, shape (2, 2).
+      radii: contact radii, shape (N,).
+      v0: energy scale V0.
+
+    Returns:
+      Shape (N,), V0 units (energy), positive under compression.
+    """
+    n = s.shape[0]
+    p = _pair_geometry(s, neighbor.idx, box, radii)
+    w = -0.5 * v0 * p.overlap * p.d  # -(1/4) V'(d) d
+    return (jax.ops.segment_sum(w, p.i, n + 1) + jax.ops.segment_sum(w, p.j, n + 1))[:n]
+
+
+def _pairs_xla(s, idx, box, radii, v0):
+    """The XLA version of :func:`energy_and_gradients` on the pair slots ``idx`` (2, M)."""
+    n = s.shape[0]
+    i, j, dsx, dsy, drx, dry, d, overlap = _pair_geometry(s, idx, box, radii)
     coef = 2.0 * v0 * overlap / d
     gx, gy = coef * drx, coef * dry
     g = jnp.stack([gx, gy], 1)
@@ -303,10 +367,11 @@ def allocate_neighbors(
     fns = neighbor_fns(float(cutoff), fmt, float(capacity_multiplier))
     # Capacity from the pairs in the actual box (deformations preserve area, so the
     # count only fluctuates); cells from the most deformed box.
-    sized = fns.allocate(s, box=box, extra_capacity=extra_capacity)
-    probe = fns.allocate(s, box=allocation_box, extra_capacity=extra_capacity)
-    probe = dataclasses.replace(probe, max_occupancy=sized.max_occupancy)
-    nbrs = fns.update(s, probe, box=box)
+    with _jax_md_scatter():
+        sized = fns.allocate(s, box=box, extra_capacity=extra_capacity)
+        probe = fns.allocate(s, box=allocation_box, extra_capacity=extra_capacity)
+        probe = dataclasses.replace(probe, max_occupancy=sized.max_occupancy)
+        nbrs = fns.update(s, probe, box=box)
     nbrs = dataclasses.replace(nbrs, reference_position=s)
     cell_size = None if nbrs.cell_size is None else float(np.asarray(nbrs.cell_size))
     # The closure depends on the cell size and multiplier only (the capacities are
@@ -428,9 +493,15 @@ def with_pairs(nbrs, idx, reference_position, overflow):
     return dataclasses.replace(nbrs, idx=idx, reference_position=reference_position, error=error)
 
 
+def _update(nbrs, s, box):
+    """jax-md's rebuild of its own list (traced: its warning is silenced at trace time)."""
+    with _jax_md_scatter():
+        return nbrs.update(s, box=box)
+
+
 @jax.custom_batching.custom_vmap
 def _rebuild_if(need, s, nbrs, box):
-    return jax.lax.cond(need, lambda n: n.update(s, box=box), lambda n: n, nbrs)
+    return jax.lax.cond(need, lambda n: _update(n, s, box), lambda n: n, nbrs)
 
 
 @_rebuild_if.def_vmap
@@ -447,7 +518,7 @@ def _rebuild_if_batched(axis_size, in_batched, need, s, nbrs, box):
 
     def one(k, nbrs):
         def rebuild_k(nbrs):
-            new = jax.tree.map(lambda a: a[k], nbrs).update(s[k], box=box[k])
+            new = _update(jax.tree.map(lambda a: a[k], nbrs), s[k], box[k])
             return jax.tree.map(lambda a, v: a.at[k].set(v), nbrs, new)
 
         return jax.lax.cond(need[k], rebuild_k, lambda n: n, nbrs)

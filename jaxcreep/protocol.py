@@ -76,6 +76,7 @@ def _load(scene, state, nb, packing, params):
         params,
         context,
         out.x,
+        out.aux,
         out.x,
         out.info,
         out.status,
@@ -130,7 +131,7 @@ def _recorded(
     """The carry and record of a finished cycle; a failure counts only if it is new."""
     status = status & ~relax.SKIP
     failed = jnp.where((status != 0) & (status_in == 0), failed, -1).astype(jnp.int32)
-    record = scene.record(packing, params, context, state, top, info, status, steps, failed)
+    record = scene.record(packing, params, context, state, nb, top, info, status, steps, failed)
     return (state, nb, status), record
 
 

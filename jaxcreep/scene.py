@@ -244,8 +244,9 @@ class Scene(abc.ABC):
         """Where a failure in stage ``stage`` of :meth:`load` happened, in words."""
 
     @abc.abstractmethod
-    def record(self, packing, params, context, state, top, info, status, steps, failed):
-        """The Record of a cycle that ended at ``state`` (``top``: at maximum expansion).
+    def record(self, packing, params, context, state, nb, top, info, status, steps, failed):
+        """The Record of a cycle that ended at ``state`` with neighbors ``nb`` (a valid list
+        there, for observables of the end state) and ``top`` at maximum expansion.
 
         ``status``, ``steps`` and ``failed`` (the increment or Euler step of a failure
         new in this cycle, else -1) are the cycle's.

@@ -83,3 +83,27 @@ def slope_forces(r, radii, frozen, lx, gx, gy, v0=1.0, mass_radii=None, wall_sti
     f[frozen] = 0.0
     wall_mobile = np.array([0.0, wall[~frozen].sum()])
     return f, from_buffer, wall_mobile
+
+
+def pressure(r, radii, lx, ly, shift, v0=1.0):
+    """P = -(1/2A) sum_pairs V'(d) d over every overlapping pair (all images)."""
+    total = 0.0
+    for i, j, dv in pairs(r, radii, lx, ly, shift):
+        d = np.linalg.norm(dv)
+        total += 2 * v0 * (d - radii[i] - radii[j]) * d
+    return -total / (2 * lx * ly)
+
+
+def slope_virials(r, radii, lx, v0=1.0):
+    """Per-disk shares w_i = -(1/4) sum_j V'(d_ij) d_ij of a strip periodic in x only (the
+    2D virial's 1/2, and half of each pair to each disk)."""
+    w = np.zeros(len(r))
+    for i in range(len(r)):
+        for j in range(i + 1, len(r)):
+            for kx in (-1, 0, 1):
+                d = np.linalg.norm(r[i] - r[j] - np.array([kx * lx, 0.0]))
+                if d < radii[i] + radii[j]:
+                    term = -0.5 * v0 * (d - radii[i] - radii[j]) * d
+                    w[i] += term
+                    w[j] += term
+    return w

@@ -195,6 +195,9 @@ def test_flowing_is_reported_not_returned(small, tmp_path, run_kwargs):
     attrs, data = io.read(tmp_path / "f.h5")
     assert attrs["failure_status"] & Status.FLOWING
     assert int(data["points/failed_cycle"]) == 0
+    # The same command again does not resume a failed run: it says why it failed.
+    with pytest.raises(SimulationError, match="relaxation at sigma = 0.05 before cycling"):
+        runner.run(out=tmp_path / "f.h5", **dict(run_kwargs, sigma=0.05, flow_strain=0.2))
     assert attrs["failure"].startswith("relaxation at sigma")
 
 
@@ -202,9 +205,10 @@ def test_critical_stress_cli_prints_sigma_c(capsys):
     from jaxcreep.cli import main
 
     assert main(["critical-stress", "--n", "100", "--seed", "3", "--sigma-step", "0.002"]) == 0
-    last = capsys.readouterr().out.strip().splitlines()[-1]
+    *_, p_line, last = capsys.readouterr().out.strip().splitlines()
     assert last.startswith("sigma_c = ")
     assert 0.0 < float(last.split("=")[1]) < 0.02
+    assert p_line.startswith("p = ") and 0.0 < float(p_line.split("=")[1]) < 1.0
 
 
 def test_cli_rejects_bad_input(capsys, tmp_path):

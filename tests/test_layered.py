@@ -102,9 +102,10 @@ def test_no_downslope_gravity_no_mean_advance(slope):
     mirrored = lay.SlopeState(
         jnp.stack([jnp.mod(1.0 - state.s[:, 0], 1.0), state.s[:, 1]], axis=1), -state.images
     )
-    # Breathing from y0 = 20 (buffer below 10): on this deposit one cycle with y0 >= 35 stays
-    # elastic (moves below 1e-5), which would leave the mirror test little to compare.
-    params = scene.make_params(gx=0.0, delta0=0.12, y0=20.0)
+    # The strongest breathing from just above the buffer (y0 = 12, Delta0 = 0.15): weaker
+    # settings can leave a deposit's cycle elastic (moves of 1e-6 at y0 = 20, Delta0 = 0.12
+    # on the XLA path's deposit), which would leave the mirror test little to compare.
+    params = scene.make_params(gx=0.0, delta0=0.15, y0=12.0)
     adv = []
     for st in (state, mirrored):
         _, _, status, rec = protocol.run_cycles(scene, st, nb, packing, params, 1)
@@ -156,6 +157,19 @@ def test_profile_recomputed_from_the_file(layered_run, layered_kwargs):
             atol=1e-15,
         )
     assert data["packing/radii"].shape == (120,) and data["state/positions"].shape == (120, 2)
+    # The pressure profile: the disks' virial shares in each bin over its area, cycle ends
+    # after the transient; the shares themselves against the all-pairs numpy sum.
+    virial, radii = data["cycles/virial"], data["packing/radii"]
+    r_end = np.stack([x[3], y[3]], axis=1)
+    np.testing.assert_allclose(
+        virial[3], reference.slope_virials(r_end, radii, 14.0), rtol=1e-10, atol=1e-12
+    )
+    for b, yc in enumerate(centers):
+        ends = []
+        for c in range(t + 1, 4):
+            inside = (y[c] >= yc - w / 2) & (y[c] < yc + w / 2)
+            ends.append(virial[c][inside].sum() / (14.0 * w))
+        np.testing.assert_allclose(data["summary/pressure"][b], np.mean(ends), rtol=1e-12)
     # The surface advance: the top fifth of the mobile disks by height at each cycle's start.
     per_cycle = []
     for c in range(t, 3):

@@ -145,6 +145,28 @@ def test_closed_form_gradients_equal_autodiff(shift, kernel):
     np.testing.assert_allclose(g_box, g_box_ad, rtol=0, atol=1e-12 * float(jnp.abs(g_box_ad).max()))
 
 
+def test_pressure_is_the_numpy_virial(small):
+    """The pair virial pressure P = -(1/2A) sum V'(d) d of a state held at sigma in a sheared,
+    deformed box: the XLA forces' Info, the engine's (where built) and the sum of the
+    per-disk shares (disks.pair_virials) against the all-pairs numpy sum."""
+    scene, packing, state, nb = small
+    params = scene.make_params(sigma=0.004, delta=0.1)
+    out = protocol.relax_at(scene, state, nb, packing, params, 0.5)
+    assert int(out.status) == 0
+    box = boxes.box_matrix(packing.lengths, out.x.shift, boxes.deformation(jnp.asarray(1.05)))
+    r = np.asarray(boxes.cartesian(out.x.s, box))
+    lx, ly, shift = float(box[0, 0]), float(box[1, 1]), float(box[0, 1])
+    ref = reference.pressure(r, np.asarray(packing.radii), lx, ly, shift)
+    assert 0.05 < ref < 1.0  # a jammed packing, compressed
+    xla = scene.system(packing, params, (), 0.5, out.x, False).forces(out.x, out.aux, True)[1]
+    # float64 sums of O(300) terms of O(0.1): 1e-12 relative.
+    np.testing.assert_allclose(float(xla.pressure), ref, rtol=1e-12)
+    if native.available("float64", "int32"):
+        np.testing.assert_allclose(float(out.info.pressure), ref, rtol=1e-12)
+    w = disks.pair_virials(out.x.s, out.aux.nbrs, box, packing.radii)
+    np.testing.assert_allclose(float(jnp.sum(w)) / (lx * ly), ref, rtol=1e-12)
+
+
 @requires_native
 def test_native_kernel_derivative_and_batch_equal_the_xla_version():
     """The compiled kernel's custom_vjp (for jax.grad through the solver) and its vmap rule

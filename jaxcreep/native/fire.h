@@ -21,7 +21,8 @@
 //   failure(q, finite, k)                   status bits after an evaluation (not overflow);
 //   converged(max_force)                    the end of the relaxation;
 //   displace_begin(box), displace_disk(i, s, counts, ex, ey), displace_extra(q, dq);
-//   energy(u_pairs, s, counts), write_info(energy, max_force, finite, info).
+//   energy(u_pairs, s, counts), write_info(energy, max_force, finite, g_box, box, info)
+//                                           (g_box: the full dU/dB of the end state).
 // A scene instantiates its handlers with JAXCREEP_FIRE_ENGINE(name, Terms): symbols
 // Fire_<name>_F64I32 etc., registered by jaxcreep.native.
 //
@@ -265,7 +266,7 @@ static void relax(const Replica<T, I>& r, int64_t n, int64_t m, const FireConsta
   const T u = pair_terms(s, r.idx, box.a, box.b, box.c, r.radii, v0, n, m, f.data(), g_box,
                          used);
   const T energy = terms.energy(u, s, counts);
-  terms.write_info(energy, max_force, finite && std::isfinite(energy), r.info);
+  terms.write_info(energy, max_force, finite && std::isfinite(energy), g_box, box, r.info);
   *r.steps = static_cast<int32_t>(steps);
   *r.status = status;
   *r.builds = builds;

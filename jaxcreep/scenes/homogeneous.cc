@@ -6,7 +6,7 @@
 
 template <typename T>
 struct HomogeneousTerms {
-  static constexpr int64_t kExtra = 1, kDisk = 0, kCounts = 0, kInfo = 4;
+  static constexpr int64_t kExtra = 1, kDisk = 0, kCounts = 0, kInfo = 5;
   // homogeneous.py's _Engine, field by field.
   struct Params {
     T sigma, v0, force_tol, stress_tol, flow_strain, dt_start, dt_max, lx, ly, ax, ay;
@@ -57,11 +57,14 @@ struct HomogeneousTerms {
     s[2 * i + 1] = jaxcreep::wrap_unit(s[2 * i + 1] + i11 * ey);
   }
   T energy(T u_pairs, const T*, const int32_t*) const { return u_pairs; }
-  void write_info(T energy, T max_force, bool finite, T* info) const {
+  // boxes.pressure: P = -(g00 a + g01 b + g11 c) / (2 a c).
+  void write_info(T energy, T max_force, bool finite, const T* g_box,
+                  const jaxcreep::Box<T>& bx, T* info) const {
     info[0] = energy;
     info[1] = sigma_m;
     info[2] = max_force;
     info[3] = finite ? T(1) : T(0);
+    info[4] = -(g_box[0] * bx.a + g_box[1] * bx.b + g_box[3] * bx.c) / (T(2) * bx.a * bx.c);
   }
 };
 

@@ -86,12 +86,14 @@ class ShearState(NamedTuple):
 
 
 class Info(NamedTuple):
-    """Per-relaxation observables at the final state."""
+    """Per-relaxation observables at the final state: U, sigma_m, max |F|, whether all is
+    finite, and the pair virial pressure P = -(1/2A) sum V'(d) d (:func:`boxes.pressure`)."""
 
     energy: jax.Array
     sigma_m: jax.Array
     max_force: jax.Array
     finite: jax.Array
+    pressure: jax.Array
 
 
 class CycleRecord(NamedTuple):
@@ -103,6 +105,7 @@ class CycleRecord(NamedTuple):
 
     strain: jax.Array
     stress: jax.Array
+    pressure: jax.Array
     energy: jax.Array
     status: jax.Array
     steps: jax.Array
@@ -119,7 +122,8 @@ class Setup:
       packing_fraction: nominal N pi <R^2> / l^2 of the random placement
         (default: the paper's, 0.938).
       critical: also measure sigma_c of every seed (the descending-stress
-        protocol, :func:`critical_stress`) into ``seeds/sigma_c``.
+        protocol, :func:`critical_stress`) into ``seeds/sigma_c``, with the pressure of
+        the arrested state in ``seeds/pressure_c``.
     """
 
     packing_fraction: float = disks.PAPER_PACKING_FRACTION
@@ -196,7 +200,7 @@ class Homogeneous(Scene):
     )
     CHOICES: ClassVar[dict] = dict(direction=boxes.DIRECTIONS)
     grid_names: ClassVar[tuple] = ("sigma", "delta")
-    sweep_records: ClassVar[tuple] = ("strain", "stress", "energy", "steps", "status")
+    sweep_records: ClassVar[tuple] = ("strain", "stress", "pressure", "energy", "steps", "status")
     dynamics_fields: ClassVar[tuple] = ("eta", "dt", "period")
     CLI_DEFAULTS: ClassVar[dict] = dict(
         run=dict(n=500, sigma=0.007, delta=0.06, cycles=12, chunk=4, transient=2),
@@ -270,7 +274,8 @@ class Homogeneous(Scene):
             f_shift = work * (params.sigma - sigma_m)
             max_force = jnp.sqrt(jnp.max(jnp.sum(f * f, axis=-1)))
             finite = jnp.isfinite(u) & jnp.all(jnp.isfinite(f)) & jnp.isfinite(x.shift)
-            return (f, f_shift), Info(u, sigma_m, max_force, finite)
+            pressure = boxes.pressure(g_box, box)
+            return (f, f_shift), Info(u, sigma_m, max_force, finite, pressure)
 
         def displace(x, dx):
             s = x.s + boxes.apply(boxes.inverse(box_of(x)), dx[0])
@@ -322,9 +327,9 @@ class Homogeneous(Scene):
                 jnp.zeros(0, jnp.int32),
                 radii,
                 jnp.zeros((0, self.n), x.s.dtype),
-                4,
+                5,
             )
-            info = Info(info[0], info[1], info[2], info[3] > 0)
+            info = Info(info[0], info[1], info[2], info[3] > 0, info[4])
             x = ShearState(s, shift[0], x.wraps)
             return relax.finished(x, nb, info, steps, status, converged(info))
 
@@ -358,10 +363,11 @@ class Homogeneous(Scene):
     def load_where(self, params, stage: int) -> str:
         return f"relaxation at sigma = {float(params.sigma):g} before cycling"
 
-    def record(self, packing, params, context, state, top, info, status, steps, failed):
+    def record(self, packing, params, context, state, nb, top, info, status, steps, failed):
         return CycleRecord(
             strain=boxes.strain(state.shift, state.wraps, packing.lengths),
             stress=info.sigma_m,
+            pressure=info.pressure,
             energy=info.energy,
             status=status,
             steps=steps,
@@ -431,7 +437,8 @@ class Homogeneous(Scene):
             raise SimulationError(status, "preparation (relaxation after random placement)")
         seed_data = {}
         if setup.critical:
-            seed_data["sigma_c"] = critical_stress(self, packing, state, nb, params=params).sigma_c
+            found = critical_stress(self, packing, state, nb, params=params)
+            seed_data.update(sigma_c=found.sigma_c, pressure_c=found.pressure)
         return Prepared(packing, state, nb, seed_data)
 
     def neighbor_reach(self, packing):
@@ -524,6 +531,7 @@ class CriticalStress(NamedTuple):
       arrested: whether each relaxation converged.
       strain: strain after each relaxation.
       state, nb: the arrested configuration at sigma_c.
+      pressure: its pair virial pressure P (so that sigma_c / P is the bulk friction).
     """
 
     sigma_c: float
@@ -532,6 +540,7 @@ class CriticalStress(NamedTuple):
     strain: np.ndarray
     state: Any
     nb: Any
+    pressure: float
 
 
 def critical_stress(
@@ -576,7 +585,13 @@ def critical_stress(
                     f"sigma_start={sigma_start} does not make the system flow; raise sigma_start"
                 )
             return CriticalStress(
-                sigma, np.array(sigmas), np.array(arrested), np.array(strains), state, nb
+                sigma,
+                np.array(sigmas),
+                np.array(arrested),
+                np.array(strains),
+                state,
+                nb,
+                float(info.pressure),
             )
         sigma = round(sigma - sigma_step, 12)
     raise RuntimeError("the system flowed down to sigma = 0: it is not rigid (below jamming?)")

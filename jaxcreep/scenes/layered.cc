@@ -88,7 +88,8 @@ struct LayeredTerms {
     }
     return u_pairs + u;
   }
-  void write_info(T energy, T max_force, bool finite, T* info) const {
+  void write_info(T energy, T max_force, bool finite, const T*, const jaxcreep::Box<T>&,
+                  T* info) const {
     info[0] = energy;
     info[1] = max_force;
     info[2] = finite ? T(1) : T(0);

@@ -106,7 +106,9 @@ class CycleRecord(NamedTuple):
 
     ``x``, ``y``: unwrapped positions at the cycle's end, (N,) each;
     ``x_max``, ``y_max``: at maximum expansion (lambda = 1); ``surface``: the
-    surface height measured at the cycle's start; status and FIRE steps;
+    surface height measured at the cycle's start; ``virial``: each disk's share of
+    the pair virial at the cycle's end (:func:`jaxcreep.disks.pair_virials`, (N,));
+    status and FIRE steps;
     ``failed_increment``: first failing increment or -1.
     """
 
@@ -115,6 +117,7 @@ class CycleRecord(NamedTuple):
     x_max: jax.Array
     y_max: jax.Array
     surface: jax.Array
+    virial: jax.Array
     status: jax.Array
     steps: jax.Array
     failed_increment: jax.Array
@@ -248,7 +251,7 @@ class Layered(Scene):
         surface_bins="x bins for measuring the surface height",
     )
     grid_names: ClassVar[tuple] = ("gx", "delta0", "y0")
-    sweep_records: ClassVar[tuple] = ("x", "y", "surface", "steps", "status")
+    sweep_records: ClassVar[tuple] = ("x", "y", "surface", "virial", "steps", "status")
     dynamics_fields: ClassVar[tuple] = ("dt", "period")
     CLI_DEFAULTS: ClassVar[dict] = dict(
         run=dict(n=500, gx=0.0008, delta0=0.1, cycles=10, chunk=2, transient=2),
@@ -493,10 +496,13 @@ class Layered(Scene):
             "above its rest angle"
         )
 
-    def record(self, packing, params, context, state, top, info, status, steps, failed):
+    def record(self, packing, params, context, state, nb, top, info, status, steps, failed):
         r, r_max = unwrapped(state, packing), unwrapped(top, packing)
+        virial = disks.pair_virials(
+            state.s, nb.nbrs, self.box(state, packing), packing.radii, params.v0
+        )
         return CycleRecord(
-            r[:, 0], r[:, 1], r_max[:, 0], r_max[:, 1], context[1], status, steps, failed
+            r[:, 0], r[:, 1], r_max[:, 0], r_max[:, 1], context[1], virial, status, steps, failed
         )
 
     def rate(self, params, dynamics, f, info):
@@ -586,9 +592,10 @@ class Layered(Scene):
 
     def summarize(self, rows, done, transient, packing, params, setup):
         """The creep profile of every point (:func:`creep_profile`, common height bins), the
-        breathing amplitude Delta(y) at the bin centres (surface: its mean over cycles), and
-        the surface advance ``top_du`` (:func:`top_advance`) with its standard error; NaN
-        for a point that failed or flowed."""
+        breathing amplitude Delta(y) at the bin centres (surface: its mean over cycles), the
+        surface advance ``top_du`` (:func:`top_advance`) with its standard error, and the
+        pressure profile (:func:`pressure_profile`) on the same bins; NaN for a point that
+        failed or flowed."""
         if done <= transient:
             return {}, {}
         frozen = np.asarray(packing.frozen)
@@ -607,9 +614,18 @@ class Layered(Scene):
                 surface[:, None],
             )
         )
+        lx = np.asarray(packing.lengths)[:, 0]
+        pressure = pressure_profile(
+            rows["y"][:, : done + 1],
+            rows["virial"][:, : done + 1],
+            lx,
+            transient,
+            y,
+            setup.bin_width,
+        )
         # A point that flowed or failed has no creep profile.
         failed = np.any(rows["status"][:, : done + 1] != 0, axis=1)
-        per_point = dict(du=du, du_err=err, top_du=top, top_du_err=top_err)
+        per_point = dict(du=du, du_err=err, top_du=top, top_du_err=top_err, pressure=pressure)
         per_point = {
             k: np.where(failed.reshape(-1, *[1] * (v.ndim - 1)), np.nan, v)
             for k, v in per_point.items()
@@ -690,6 +706,38 @@ def creep_profile(x, y, frozen, transient=0, bin_width=5.0):
     else:
         err = np.full_like(du, np.nan)
     return (centers, du[0], err[0]) if single else (centers, du, err)
+
+
+def pressure_profile(y, virial, lx, transient, centers, bin_width):
+    """The pair virial pressure p(y) in height bins, averaged over the cycle ends after
+    ``transient``.
+
+    In each bin, p = sum over the disks whose centre lies in it of their virial share
+    w_i = -(1/4) sum_j V'(d_ij) d_ij (:func:`jaxcreep.disks.pair_virials`), over the bin's
+    area l_x w.
+
+    Args:
+      y: heights at the cycle boundaries, shape (P, C + 1, N).
+      virial: the disks' virial shares at those instants, shape (P, C + 1, N).
+      lx: strip widths, shape (P,).
+      transient: cycles left out (their ends are not counted).
+      centers: bin centres, shape (B,), ``bin_width`` apart.
+      bin_width: bin width w.
+
+    Returns:
+      Shape (P, B).
+    """
+    y, virial = np.asarray(y)[:, transient + 1 :], np.asarray(virial)[:, transient + 1 :]
+    # The bins of creep_profile: [k w, (k + 1) w) with centre (k + 1/2) w.
+    bins = np.rint(np.asarray(centers) / bin_width - 0.5).astype(np.int64)
+    out = np.zeros((y.shape[0], len(bins)))
+    for p in range(y.shape[0]):
+        for c in range(y.shape[1]):
+            k = np.floor(y[p, c] / bin_width).astype(np.int64)
+            inside = (k >= 0) & (k <= bins.max())
+            sums = np.bincount(k[inside], weights=virial[p, c][inside], minlength=bins.max() + 1)
+            out[p] += sums[bins] / (lx[p] * bin_width)
+    return out / y.shape[1]
 
 
 def top_advance(x, y, frozen, transient=0, fraction=0.2):
