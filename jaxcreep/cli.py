@@ -83,7 +83,12 @@ def _run_options(p, cls, defaults: dict):
     )
     from .overdamped import DEFAULTS
 
-    texts = dict(eta="shift feedback rate", dt="Euler time step", period="cycle duration")
+    texts = dict(
+        eta="shift feedback rate",
+        dt="Euler time step",
+        period="duration of the two ramps of a cycle",
+        hold="longest hold at each extreme, until nothing moves (0: no hold)",
+    )
     for name in cls.dynamics_fields:
         p.add_argument(
             _flag(name), type=float, default=DEFAULTS[name], help=f"overdamped: {texts[name]}"

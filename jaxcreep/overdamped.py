@@ -42,15 +42,21 @@ class Dynamics(NamedTuple):
     Attributes:
       eta: feedback rate of the shift (the paper: 0.03; unused in the layered scene).
       dt: Euler time step (time units at V0 = 1 and unit mobility).
-      period: duration of one breathing cycle; the cycle takes round(period / dt) steps.
+      period: duration of the two ramps of one breathing cycle; they take
+        round(period / dt) steps.
+      hold: the longest hold at each extreme of the cycle (time units): as in the
+        paper, the deformation is held until nothing moves any more (the scene's
+        convergence test: max |F| below force_tol and, in the box, |sigma_m - sigma|
+        below stress_tol); a hold that reaches ``hold`` sets NOT_CONVERGED. 0: no hold.
     """
 
     eta: Any
     dt: Any
     period: Any
+    hold: Any
 
 
-DEFAULTS = dict(eta=0.03, dt=0.1, period=1e4)
+DEFAULTS = dict(eta=0.03, dt=0.1, period=1e4, hold=1e5)
 
 
 def make_dynamics(dtype=jnp.float64, **values) -> Dynamics:
@@ -63,6 +69,7 @@ def make_dynamics(dtype=jnp.float64, **values) -> Dynamics:
     _checks.positive("eta", v["eta"])
     _checks.positive("dt", v["dt"])
     _checks.in_range("period", v["period"], 2.0 * float(v["dt"]), lo_open=True)
+    _checks.in_range("hold", v["hold"], 0.0)
     return Dynamics(**{k: jnp.asarray(v[k], dtype) for k in Dynamics._fields})
 
 
@@ -142,53 +149,85 @@ def cycle(
     dynamics: Dynamics,
     status,
 ) -> Euler:
-    """One breathing cycle of explicit Euler, as two ``while_loop`` halves.
+    """One breathing cycle of explicit Euler: a ramp up, a hold, a ramp down, a hold.
+
+    The paper's protocol: the breathing phase goes 0 -> 1 at a constant rate over
+    half the period, the deformation is held until nothing moves any more (the
+    scene's convergence test, at most ``dynamics.hold``), then it goes back and is
+    held again. A hold that reaches its bound sets ``NOT_CONVERGED``.
 
     Args:
       system_at: ``phase -> relax.System`` (the scene at breathing phase in [0, 1]).
       rate: ``(f, info) -> dx/dt``, shaped like the forces.
       x0, aux0: start coordinates and neighbors (if no step runs, the info
         returned is zeros of the scene's info structure).
-      dynamics: traced dt and period (eta enters through ``rate``).
+      dynamics: traced dt, period and hold (eta enters through ``rate``).
       status: incoming status; nonzero runs nothing.
 
     Returns:
-      :class:`Euler`. The phase at step k (1-based) is the triangle wave at
-      k dt over round(period / dt) dt, so the last step lands on phase 0.
+      :class:`Euler` (``half``: at the end of the first hold; ``steps``: the ramps'
+      and the holds' steps). The phase at ramp step k (1-based) is the triangle wave
+      at k dt over round(period / dt) dt, so the last ramp step lands on phase 0.
     """
     n_steps = cycle_steps(dynamics)
     total = n_steps.astype(dynamics.dt.dtype) * dynamics.dt
+    cap = jnp.round(dynamics.hold / dynamics.dt).astype(jnp.int32)
 
-    def until(stop):
-        return lambda c: (c[0] < stop) & (c[3] == 0)
+    def step(c, system, live, stop_if=None):
+        """Forces at x, then x moved by dt times the rate, unless ``stop_if(info)`` (then x
+        stays: the state has converged). Returns the carry and whether it stopped."""
+        k, x, aux, st, _, r_prev, run, held = c
+        aux = system.refresh(x, aux)
+        f, info = system.forces(x, aux, live)
+        r = rate(f, info)
+        moved = system.displace(x, jax.tree.map(lambda v: dynamics.dt * v, r))
+        done = jnp.zeros((), bool) if stop_if is None else stop_if(info)
+        x = jax.tree.map(lambda a, b: jnp.where(done, b, a), moved, x)
+        run = jnp.where(_overshoots(r, r_prev), run + 1, 0)
+        st = st | system.failure(x, info, aux)
+        st = st | jnp.where(run >= UNSTABLE_RUN, Status.UNSTABLE.value, 0).astype(jnp.int32)
+        return (k, x, aux, st, info, r, run, held), done
 
-    def steps_to(stop, c):
+    def ramp_to(stop, c):
+        def cond(c):
+            return (c[0] < stop) & (c[3] == 0)
+
         def body(c):
-            k, x, aux, st, _, r_prev, run = c
-            t = (k + 1).astype(total.dtype) * dynamics.dt
-            system = system_at(1.0 - jnp.abs(1.0 - 2.0 * t / total))
-            aux = system.refresh(x, aux)
-            f, info = system.forces(x, aux, until(stop)(c))
-            r = rate(f, info)
-            x = system.displace(x, jax.tree.map(lambda v: dynamics.dt * v, r))
-            run = jnp.where(_overshoots(r, r_prev), run + 1, 0)
-            st = st | system.failure(x, info, aux)
-            st = st | jnp.where(run >= UNSTABLE_RUN, Status.UNSTABLE.value, 0).astype(jnp.int32)
-            return k + 1, x, aux, st, info, r, run
+            t = (c[0] + 1).astype(total.dtype) * dynamics.dt
+            c, _ = step(c, system_at(1.0 - jnp.abs(1.0 - 2.0 * t / total)), cond(c))
+            return (c[0] + 1, *c[1:])
 
-        return jax.lax.while_loop(until(stop), body, c)
+        return jax.lax.while_loop(cond, body, c)
+
+    def hold(phase, c):
+        system = system_at(phase)
+
+        def cond(h):
+            c, done, n = h
+            return (c[3] == 0) & ~done & (n < cap)
+
+        def body(h):
+            c, _, n = h
+            c, done = step(c, system, cond(h), system.converged)
+            held = c[7] + jnp.where(done, 0, 1)
+            return (*c[:7], held), done, n + 1
+
+        c, done, _ = jax.lax.while_loop(cond, body, (c, jnp.zeros((), bool), zero))
+        capped = (cap > 0) & ~done & (c[3] == 0)
+        st = c[3] | jnp.where(capped, Status.NOT_CONVERGED.value, 0).astype(jnp.int32)
+        return (*c[:3], st, *c[4:])
 
     zero = jnp.zeros((), jnp.int32)
     start = system_at(jnp.zeros_like(total))
     r0 = start.velocity_like(x0)
     info_shape = jax.eval_shape(lambda: start.forces(x0, aux0, True)[1])  # no evaluation
     info0 = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), info_shape)
-    c = (zero, x0, aux0, jnp.asarray(status, jnp.int32), info0, r0, zero)
-    c = steps_to(n_steps // 2, c)
+    c = (zero, x0, aux0, jnp.asarray(status, jnp.int32), info0, r0, zero, zero)
+    c = hold(jnp.ones_like(total), ramp_to(n_steps // 2, c))
     half = c[1]
-    k, x, aux, st, info, _, _ = steps_to(n_steps, c)
-    failed = jnp.where((st != 0) & (status == 0), k, -1)
-    return Euler(x, aux, info, half, k, st, failed)
+    k, x, aux, st, info, _, _, held = hold(jnp.zeros_like(total), ramp_to(n_steps, c))
+    failed = jnp.where((st != 0) & (status == 0), k + held, -1)
+    return Euler(x, aux, info, half, k + held, st, failed)
 
 
 def _overshoots(r, r_prev):

@@ -54,13 +54,13 @@ class Grid(NamedTuple):
     seed: np.ndarray
 
 
-def dynamics_for(solver: str, scene, eta=None, dt=None, period=None):
+def dynamics_for(solver: str, scene, eta=None, dt=None, period=None, hold=None):
     """Validated :class:`jaxcreep.overdamped.Dynamics` for ``solver = "overdamped"``, None
     for ``"fire"`` (the quasistatic solver). Unset values take the defaults."""
     _checks.choice("solver", solver, SOLVERS)
     if solver == "fire":
         return None
-    given = dict(eta=eta, dt=dt, period=period)
+    given = dict(eta=eta, dt=dt, period=period, hold=hold)
     values = {k: v for k, v in given.items() if v is not None and k in scene.dynamics_fields}
     return overdamped.make_dynamics(**values)
 
@@ -520,6 +520,7 @@ def run(
     eta=None,
     dt=None,
     period=None,
+    hold=None,
     progress: bool = True,
     allow_kernel_change: bool = False,
     **param_values,
@@ -540,7 +541,7 @@ def run(
       setup: the scene's Setup (default: its defaults).
       solver: ``"fire"`` (quasistatic: 2 increments FIRE relaxations per cycle) or
         ``"overdamped"`` (the paper's dynamics, explicit Euler; ``eta``, ``dt``,
-        ``period`` as :func:`jaxcreep.overdamped.make_dynamics`, dt checked
+        ``period``, ``hold`` as :func:`jaxcreep.overdamped.make_dynamics`, dt checked
         against the Euler bound 2/lambda_max before cycling).
       progress: show a tqdm bar.
       allow_kernel_change: resume a file written with the other kernels (native or XLA).
@@ -556,7 +557,7 @@ def run(
     """
     seed = _checks.integer("seed", seed, lo=0)
     setup = setup or scene.Setup()
-    dynamics = dynamics_for(solver, scene, eta, dt, period)
+    dynamics = dynamics_for(solver, scene, eta, dt, period, hold)
     grid = Grid({}, np.array([seed]))
     return execute(
         scene,

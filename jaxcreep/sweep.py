@@ -120,6 +120,7 @@ def run(
     eta=None,
     dt=None,
     period=None,
+    hold=None,
     progress: bool = True,
     points: Grid | None = None,
     allow_kernel_change: bool = False,
@@ -141,7 +142,7 @@ def run(
       transient: cycles left out of the summary.
       setup: the scene's Setup (homogeneous ``critical=True`` also measures
         sigma_c of every seed into ``seeds/sigma_c``).
-      solver, eta, dt, period: as :func:`jaxcreep.runner.run`.
+      solver, eta, dt, period, hold: as :func:`jaxcreep.runner.run`.
       progress: show a tqdm bar.
       points: an explicit :class:`Grid` (:func:`points_grid`) instead of the
         product of the lists in ``values`` and ``seeds``.
@@ -169,7 +170,7 @@ def run(
             raise ValueError(f"give either points or lists of {sorted(lists)}, not both")
         grid = points
     setup = setup or scene.Setup()
-    dynamics = runner.dynamics_for(solver, scene, eta, dt, period)
+    dynamics = runner.dynamics_for(solver, scene, eta, dt, period, hold)
     return runner.execute(
         scene,
         out,

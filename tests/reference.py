@@ -63,8 +63,10 @@ def slope_forces(r, radii, frozen, lx, gx, gy, v0=1.0, mass_radii=None, wall_sti
     from_buffer = np.zeros(2)
     for i in range(n):
         for j in range(i + 1, n):
+            base = r[i] - r[j]
+            base[0] -= lx * np.round(base[0] / lx)  # unwrapped x may differ by many l_x
             for kx in (-1, 0, 1):
-                d = r[i] - r[j] - np.array([kx * lx, 0.0])
+                d = base - np.array([kx * lx, 0.0])
                 dist = np.linalg.norm(d)
                 sig = radii[i] + radii[j]
                 if dist < sig:
@@ -100,8 +102,10 @@ def slope_virials(r, radii, lx, v0=1.0):
     w = np.zeros(len(r))
     for i in range(len(r)):
         for j in range(i + 1, len(r)):
+            base = r[i] - r[j]
+            base[0] -= lx * np.round(base[0] / lx)  # unwrapped x may differ by many l_x
             for kx in (-1, 0, 1):
-                d = np.linalg.norm(r[i] - r[j] - np.array([kx * lx, 0.0]))
+                d = np.linalg.norm(base - np.array([kx * lx, 0.0]))
                 if d < radii[i] + radii[j]:
                     term = -0.5 * v0 * (d - radii[i] - radii[j]) * d
                     w[i] += term

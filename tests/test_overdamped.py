@@ -5,6 +5,7 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import reference
 
 from jaxcreep import boxes, io, overdamped, protocol, runner
 from jaxcreep.scenes import layered as lay
@@ -56,20 +57,21 @@ def test_other_parameter_values_compile_nothing(held):
     scene, packing, state, nb, params = held
     args = (scene, state, nb, packing)
     protocol.run_overdamped(*args, params, overdamped.make_dynamics(dt=0.1, period=50.0), 1)
+    # (hold = 0 below: the ramps only, whose step count is known)
     before = protocol.run_overdamped._cache_size()
     p = scene.make_params(sigma=0.002, delta=0.01)
-    dyn = overdamped.make_dynamics(eta=0.05, dt=0.08, period=80.0)
+    dyn = overdamped.make_dynamics(eta=0.05, dt=0.08, period=80.0, hold=0.0)
     _, _, status, rec = protocol.run_overdamped(*args, p, dyn, 1)
     assert int(status) == 0 and int(rec.steps[0]) == 1000
     assert protocol.run_overdamped._cache_size() == before
 
 
 def test_small_breathing_stays_in_its_basin(held):
-    """Delta = 0.002 (elastic): the overdamped cycle ends off the minimum (it lags the box
-    along slow modes), but a relaxation brings it back to the very start; no event."""
+    """Delta = 0.002 (elastic), no hold: the overdamped cycle ends off the minimum (it lags
+    the box along slow modes), but a relaxation brings it back to the very start; no event."""
     scene, packing, state, nb, params = held
     p = scene.make_params(sigma=0.003, delta=0.002)
-    dyn = overdamped.make_dynamics(dt=0.1, period=2000.0)
+    dyn = overdamped.make_dynamics(dt=0.1, period=2000.0, hold=0.0)  # no hold: the lag
     st, _, status, rec = protocol.run_overdamped(scene, state, nb, packing, p, dyn, 1)
     assert int(status) == 0
     strain0 = float(boxes.strain(state.shift, state.wraps, packing.lengths))
@@ -89,7 +91,7 @@ def test_unstable_time_step_is_detected_not_returned(held, factor, unstable):
     scene, packing, state, nb, params = held
     bound = scene.euler_bound(state, nb, packing, params)
     p = scene.make_params(sigma=0.003, delta=0.02)
-    dyn = overdamped.make_dynamics(dt=factor * bound, period=2000 * bound)
+    dyn = overdamped.make_dynamics(dt=factor * bound, period=2000 * bound, hold=0.0)
     _, _, status, rec = protocol.run_overdamped(scene, state, nb, packing, p, dyn, 1)
     if unstable:
         assert int(status) & Status.UNSTABLE
@@ -125,10 +127,10 @@ def test_stiff_contacts_move_the_bound_and_the_runner_refuses(held, tmp_path):
 
 def test_overdamped_run_file_names_its_solver(tmp_path, run_kwargs):
     kw = dict(run_kwargs, cycles=1, transient=0)
-    res = runner.run(out=tmp_path / "od.h5", solver="overdamped", period=500.0, **kw)
+    res = runner.run(out=tmp_path / "od.h5", solver="overdamped", period=500.0, hold=0.0, **kw)
     attrs, data = io.read(tmp_path / "od.h5")
     assert attrs["solver"] == "overdamped"
-    assert (attrs["eta"], attrs["dt"], attrs["period"]) == (0.03, 0.1, 500.0)
+    assert (attrs["eta"], attrs["dt"], attrs["period"], attrs["hold"]) == (0.03, 0.1, 500.0, 0.0)
     assert attrs["period_used"] == pytest.approx(500.0, rel=1e-14)  # 5000 even steps of 0.1
     assert int(data["cycles/steps"][1]) == 5000 and int(res["cycles"]["status"][1]) == 0
     scene = kw["scene"]
@@ -144,7 +146,8 @@ def test_overdamped_run_file_names_its_solver(tmp_path, run_kwargs):
 def test_layered_overdamped_converges_to_quasistatic_with_the_period(slope):
     """The layered scene under dr/dt = F. Frozen disks never move; Delta0 = 0 leaves the
     tilted slope at rest; with breathing (Delta0 = 0.01) the advance of the top fifth over
-    one cycle approaches the quasistatic cycle's as the period grows: ten times the period,
+    one cycle without holds approaches the quasistatic cycle's as the period grows: ten times
+    the period,
     at least five times closer. The quasistatic reference takes 40 increments per half
     cycle: with the tests' 6, a small slip that the overdamped cycle and finer increments
     both find can be stepped over (measured on one deposit: 6 increments 2.4e-7, 40
@@ -160,7 +163,7 @@ def test_layered_overdamped_converges_to_quasistatic_with_the_period(slope):
 
     def run(delta0, period, solver=protocol.run_overdamped):
         p = params._replace(delta0=jnp.asarray(delta0))
-        extra = () if period is None else (overdamped.make_dynamics(period=period),)
+        extra = () if period is None else (overdamped.make_dynamics(period=period, hold=0.0),)
         _, _, status, rec = solver(scene, state, nb, packing, p, *extra, 1)
         assert int(status) == 0
         dx = np.asarray(rec.x[0]) - r0[:, 0]
@@ -175,3 +178,27 @@ def test_layered_overdamped_converges_to_quasistatic_with_the_period(slope):
     short, long_ = run(0.01, 2000.0), run(0.01, 20000.0)
     assert abs(short - quasistatic) > 1e-4  # the lag is real at the short period
     assert abs(long_ - quasistatic) < abs(short - quasistatic) / 5
+
+
+def test_hold_ends_at_equilibrium(held):
+    """The paper's protocol: each extreme is held until nothing moves. After an elastic
+    cycle (Delta = 0.002) with holds, the state is an equilibrium of the all-pairs numpy
+    forces at the held stress, and the same as the start (the cycle returns to its minimum);
+    without holds it is not. A hold bound too short to converge says NOT_CONVERGED."""
+    scene, packing, state, nb, params = held
+    p = scene.make_params(sigma=0.003, delta=0.002)
+    dyn = overdamped.make_dynamics(dt=0.1, period=2000.0, hold=2e5)
+    st, _, status, rec = protocol.run_overdamped(scene, state, nb, packing, p, dyn, 1)
+    assert int(status) == 0 and int(rec.steps[0]) > 20000  # the holds took steps
+    box = np.asarray(boxes.box_matrix(packing.lengths, st.shift, jnp.ones(2)))
+    r = np.asarray(boxes.cartesian(st.s, box))
+    _, f, sxy = reference.energy_forces_stress(
+        r, np.asarray(packing.radii), box[0, 0], box[1, 1], box[0, 1]
+    )
+    assert np.abs(f).max() < 2 * float(p.force_tol)  # converged to max|F| < force_tol
+    assert abs(sxy - 0.003) < 2 * float(p.stress_tol)
+    strain0 = float(boxes.strain(state.shift, state.wraps, packing.lengths))
+    assert abs(float(rec.strain[0]) - strain0) < 1e-6
+    short = dyn._replace(hold=jnp.asarray(5.0))  # 50 steps of hold: not enough
+    _, _, status, _ = protocol.run_overdamped(scene, state, nb, packing, p, short, 1)
+    assert int(status) == Status.NOT_CONVERGED

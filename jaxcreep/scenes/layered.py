@@ -252,7 +252,7 @@ class Layered(Scene):
     )
     grid_names: ClassVar[tuple] = ("gx", "delta0", "y0")
     sweep_records: ClassVar[tuple] = ("x", "y", "surface", "virial", "steps", "status")
-    dynamics_fields: ClassVar[tuple] = ("dt", "period")
+    dynamics_fields: ClassVar[tuple] = ("dt", "period", "hold")
     CLI_DEFAULTS: ClassVar[dict] = dict(
         run=dict(n=500, gx=0.0008, delta0=0.1, cycles=10, chunk=2, transient=2),
         sweep=dict(
