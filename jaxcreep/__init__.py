@@ -32,6 +32,8 @@ _LAZY = {
     "run": ("runner", "run"),
     "run_sweep": ("sweep", "run"),
     "critical_stress": ("scenes.homogeneous", "critical_stress"),
+    "static_yield": ("scenes.homogeneous", "static_yield"),
+    "failure_height": ("scenes.layered", "failure_height"),
     "rest_angle": ("scenes.layered", "rest_angle"),
     "creep_profile": ("scenes.layered", "creep_profile"),
     "SimulationError": ("status", "SimulationError"),

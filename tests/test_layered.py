@@ -269,3 +269,29 @@ def test_breathing_lists_miss_no_contact(slope):
             r, radii_now, frozen, lx, 0.0005, 0.01, mass_radii=np.asarray(packing.radii)
         )
         assert np.abs(f).max() < 10 * float(params.force_tol)
+
+
+def test_failure_height_of_a_constructed_slide():
+    """A block sliding on a plane at y = 30 over a still base (with noise), and a shear band
+    from 30 to 40: the failure height is found within a bin, at half the top displacement."""
+    rng = np.random.default_rng(0)
+    y = rng.uniform(10.0, 70.0, 4000)
+    slide = np.where(y > 30.0, 1.0, 0.0) + rng.normal(0.0, 0.02, y.size)
+    assert abs(lay.failure_height(y, slide, bin_width=2.0) - 30.0) < 2.0
+    band = np.clip((y - 30.0) / 10.0, 0.0, 1.0)
+    assert abs(lay.failure_height(y, band, bin_width=1.0) - 35.0) < 1.0
+    with pytest.raises(ValueError, match="dx must hold a displacement"):
+        lay.failure_height(y, np.zeros_like(y))
+
+
+def test_rest_angle_keeps_the_failed_state(slope):
+    """rest_angle returns the last stable state and where the flowing relaxation ended; the
+    slope gave way above the buffer."""
+    scene, packing, state, nb = slope
+    res = lay.rest_angle(scene, packing, state, nb, gy=0.01, step=0.1)
+    assert res.flowed and res.failed is not None
+    mobile = ~np.asarray(packing.frozen)
+    r0 = np.asarray(lay.unwrapped(res.state, packing))
+    r1 = np.asarray(lay.unwrapped(res.failed, packing))
+    height = lay.failure_height(r0[mobile, 1], (r1 - r0)[mobile, 0], bin_width=5.0)
+    assert 10.0 <= height <= r0[:, 1].max()

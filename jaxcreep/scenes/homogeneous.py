@@ -543,6 +543,32 @@ class CriticalStress(NamedTuple):
     pressure: float
 
 
+def _stress_ramp(scene, packing, state, nb, sigmas, params, progress, until_flow: bool):
+    """Relax at each stress of ``sigmas`` in turn, each from the previous relaxation's end,
+    until one arrests (``until_flow`` False) or flows (True).
+
+    Returns:
+      (stresses tried, arrested flags, strains, the last arrested (sigma, state, nb,
+      pressure) or None, whether the ramp stopped on its condition).
+    """
+    tried, arrested, strains, held = [], [], [], None
+    for sigma in sigmas:
+        p = params._replace(sigma=jnp.asarray(sigma, params.sigma.dtype))
+        state, nb, info, steps, status = protocol.relax_state(
+            scene, state, packing, p, nb, where=f"stress ramp at sigma={sigma}"
+        )
+        tried.append(sigma)
+        arrested.append(status == 0)
+        strains.append(float(boxes.strain(state.shift, state.wraps, packing.lengths)))
+        if progress is not None:
+            progress(sigma, status, strains[-1], steps)
+        if status == 0:
+            held = (sigma, state, nb, float(info.pressure))
+        if (status != 0) == until_flow:
+            return tried, arrested, strains, held, True
+    return tried, arrested, strains, held, False
+
+
 def critical_stress(
     scene: Homogeneous,
     packing,
@@ -553,7 +579,8 @@ def critical_stress(
     params: Params | None = None,
     progress=None,
 ) -> CriticalStress:
-    """sigma_c from above: flow at ``sigma_start``, lower in steps until the shift arrests.
+    """sigma_c from above (the dynamic yield stress): flow at ``sigma_start``, lower in steps
+    until the shift arrests.
 
     At each stress FIRE relaxes (positions and shift) for up to
     ``scene.max_steps`` steps; the system is flowing if the strain moves by
@@ -567,31 +594,60 @@ def critical_stress(
     _checks.positive("sigma_start", sigma_start)
     _checks.in_range("sigma_step", sigma_step, 0.0, sigma_start, lo_open=True)
     params = params if params is not None else scene.make_params()
-    sigmas, arrested, strains = [], [], []
-    sigma = float(sigma_start)
-    while sigma > 0:
-        p = params._replace(sigma=jnp.asarray(sigma, params.sigma.dtype))
-        state, nb, info, steps, status = protocol.relax_state(
-            scene, state, packing, p, nb, where=f"critical stress at sigma={sigma}"
+    count = int(np.floor(sigma_start / sigma_step + 1e-9))
+    sigmas = [round(sigma_start - k * sigma_step, 12) for k in range(count)]
+    tried, arrested, strains, held, stopped = _stress_ramp(
+        scene, packing, state, nb, [s for s in sigmas if s > 0], params, progress, False
+    )
+    if not stopped:
+        raise RuntimeError("the system flowed down to sigma = 0: it is not rigid (below jamming?)")
+    if len(tried) == 1:
+        raise RuntimeError(
+            f"sigma_start={sigma_start} does not make the system flow; raise sigma_start"
         )
-        sigmas.append(sigma)
-        arrested.append(status == 0)
-        strains.append(float(boxes.strain(state.shift, state.wraps, packing.lengths)))
-        if progress is not None:
-            progress(sigma, status, strains[-1], steps)
-        if status == 0:
-            if len(sigmas) == 1:
-                raise RuntimeError(
-                    f"sigma_start={sigma_start} does not make the system flow; raise sigma_start"
-                )
-            return CriticalStress(
-                sigma,
-                np.array(sigmas),
-                np.array(arrested),
-                np.array(strains),
-                state,
-                nb,
-                float(info.pressure),
-            )
-        sigma = round(sigma - sigma_step, 12)
-    raise RuntimeError("the system flowed down to sigma = 0: it is not rigid (below jamming?)")
+    sigma, state, nb, pressure = held
+    return CriticalStress(
+        sigma, np.array(tried), np.array(arrested), np.array(strains), state, nb, pressure
+    )
+
+
+def static_yield(
+    scene: Homogeneous,
+    packing,
+    state,
+    nb=None,
+    sigma_step=0.0005,
+    sigma_max=0.2,
+    params: Params | None = None,
+    progress=None,
+) -> CriticalStress:
+    """The static yield stress: load an arrested packing (the sigma = 0 one) in steps of
+    ``sigma_step`` until it flows; the last stress that held, and its state.
+
+    The way a slope is loaded when g_x is raised, against :func:`critical_stress`'s
+    descent from flow (the dynamic yield).
+
+    Returns:
+      :class:`CriticalStress` with ``sigma_c`` the last stress that held (and the
+      pressure of that state).
+
+    Raises:
+      ValueError: for bad arguments; RuntimeError if it holds up to ``sigma_max``, or
+        flows at the first step.
+    """
+    _checks.positive("sigma_step", sigma_step)
+    _checks.in_range("sigma_max", sigma_max, sigma_step)
+    params = params if params is not None else scene.make_params()
+    count = int(np.floor(sigma_max / sigma_step + 1e-9))
+    sigmas = [round(k * sigma_step, 12) for k in range(1, count + 1)]
+    tried, arrested, strains, held, stopped = _stress_ramp(
+        scene, packing, state, nb, sigmas, params, progress, True
+    )
+    if not stopped:
+        raise RuntimeError(f"the packing held up to sigma_max = {sigma_max}; raise sigma_max")
+    if held is None:
+        raise RuntimeError(f"the packing flowed at sigma = {sigma_step}; lower sigma_step")
+    sigma, state, nb, pressure = held
+    return CriticalStress(
+        sigma, np.array(tried), np.array(arrested), np.array(strains), state, nb, pressure
+    )

@@ -776,12 +776,17 @@ class RestAngle(NamedTuple):
       ratios: the ratios tried.
       stable: whether the slope held at each.
       flowed: whether the slope flowed at all (False: stable up to ``max_ratio``).
+      state, nb: the last stable state and its neighbors.
+      failed: the end of the relaxation that flowed (None if none did).
     """
 
     gx_over_gy: float
     ratios: np.ndarray
     stable: np.ndarray
     flowed: bool
+    state: Any
+    nb: Any
+    failed: Any
 
 
 def rest_angle(
@@ -811,7 +816,7 @@ def rest_angle(
     params = params._replace(
         gy=jnp.asarray(gy, params.gy.dtype), delta0=jnp.zeros_like(params.delta0)
     )
-    ratios, stable = [], []
+    ratios, stable, failed = [], [], None
     ratio = 0.0
     while ratio <= max_ratio + 1e-12:
         p = params._replace(gx=jnp.asarray(ratio * gy, params.gy.dtype))
@@ -823,9 +828,50 @@ def rest_angle(
         if progress is not None:
             progress(ratio, status, steps)
         if status:
+            failed = new_state
             break
         state, nb = new_state, new_nb
         ratio = round(ratio + step, 12)
     ok = [r for r, s in zip(ratios, stable, strict=True) if s]
-    flowed = not all(stable)
-    return RestAngle(max(ok) if ok else float("nan"), np.array(ratios), np.array(stable), flowed)
+    best = max(ok) if ok else float("nan")
+    return RestAngle(
+        best, np.array(ratios), np.array(stable), failed is not None, state, nb, failed
+    )
+
+
+def failure_height(y, dx, bin_width=5.0, fraction=0.5):
+    """The height at which a slope gave way, from its disks' x displacements in a relaxation
+    that flowed.
+
+    The mean displacement in height bins (``bin_width``) rises from about zero below the
+    failure to the sliding layer's above it; the failure height is where it first reaches
+    ``fraction`` of its largest bin value, interpolated linearly between bin centres.
+
+    Args:
+      y: heights of the mobile disks (at the start of the relaxation), shape (N,).
+      dx: their x displacements over it, shape (N,).
+      bin_width: bin width (r_min).
+      fraction: share of the largest binned displacement that marks the failure.
+
+    Returns:
+      The failure height (r_min).
+
+    Raises:
+      ValueError: if nothing moved (no failure to locate).
+    """
+    y, dx = np.asarray(y, np.float64), np.asarray(dx, np.float64)
+    edges = np.arange(y.min(), y.max() + bin_width, bin_width)
+    k = np.clip(np.digitize(y, edges) - 1, 0, len(edges) - 2)
+    counts = np.bincount(k, minlength=len(edges) - 1)
+    full = counts > 0
+    mean = np.bincount(k, weights=dx, minlength=len(edges) - 1)[full] / counts[full]
+    centers = (0.5 * (edges[:-1] + edges[1:]))[full]
+    top = mean.max()
+    if not top > 0:
+        raise ValueError("dx must hold a displacement downslope (> 0) to locate a failure")
+    level = fraction * top
+    j = int(np.argmax(mean >= level))
+    if j == 0:
+        return float(centers[0])
+    t = (level - mean[j - 1]) / (mean[j] - mean[j - 1])
+    return float(centers[j - 1] + t * (centers[j] - centers[j - 1]))
