@@ -336,6 +336,13 @@ def _cmd_plot(a):
     print(f"wrote {a.out}")
 
 
+def _cmd_export(a):
+    from .export import export
+
+    export(a.file, a.out, a.format, a.cycle)
+    print(f"wrote {a.out}")
+
+
 def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
     """The parser; ``sweep_scene`` chooses the options of ``sweep`` (its ``--scene``)."""
     from .scenes import SCENES
@@ -435,6 +442,27 @@ def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
         help="displacement magnification (default: 1 homogeneous, 10 layered)",
     )
     q.set_defaults(func=_cmd_plot)
+
+    e = sub.add_parser(
+        "export",
+        help="a configuration to LAMMPS (data file) or OVITO (extxyz)",
+        formatter_class=fmt,
+    )
+    e.add_argument("file", help="a single run's file")
+    e.add_argument(
+        "--format",
+        choices=("lammps-data", "extxyz"),
+        required=True,
+        help="lammps-data: atom_style sphere, 2D, triclinic; extxyz: extended XYZ",
+    )
+    e.add_argument(
+        "--cycle",
+        type=int,
+        default=None,
+        help="the end of this cycle (0: after loading); default the last checkpoint",
+    )
+    e.add_argument("--out", required=True, help="output path")
+    e.set_defaults(func=_cmd_export)
     return p
 
 

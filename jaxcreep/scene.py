@@ -294,6 +294,16 @@ class Scene(abc.ABC):
         """Lines that the command line prints for a single run's summary."""
 
     @abc.abstractmethod
+    def frame(self, attrs, data, cycle=None):
+        """One configuration of a single-run file: (positions (N, 2) in the box, radii (N,),
+        box matrix (2, 2)); ``cycle`` (0 .. completed) the end of that cycle, None the last
+        checkpoint.
+
+        Raises:
+          ValueError: for a sweep file or a cycle out of range.
+        """
+
+    @abc.abstractmethod
     def figure(self, runs, cycle=None, scale=None):
         """A matplotlib Figure of one or more of this scene's files ``[(attrs, data)]``."""
 

@@ -506,6 +506,18 @@ class Homogeneous(Scene):
         )
         return lines
 
+    def frame(self, attrs, data, cycle=None):
+        """The Lees-Edwards box [[l_x, shift], [0, l_y]] (the square box at a cycle's end)."""
+        c = _frame_cycle(attrs, cycle)
+        lx, ly = (float(v) for v in data["packing/lengths"])
+        if c is None:
+            positions, shift = data["state/positions"], float(data["state/shift"])
+        else:
+            positions, shift = data["cycles/positions"][c], float(data["cycles/shift"][c])
+        box = np.array([[lx, shift], [0.0, ly]])
+        wrapped = np.asarray(boxes.fractional(jnp.asarray(positions), jnp.asarray(box)))
+        return wrapped @ box.T, np.asarray(data["packing/radii"]), box
+
     def figure(self, runs, cycle=None, scale=None):
         from .. import plots
 
@@ -517,6 +529,19 @@ class Homogeneous(Scene):
         return plots.homogeneous_figure(
             attrs, data, cycle=cycle, scale=1.0 if scale is None else scale
         )
+
+
+def _frame_cycle(attrs, cycle) -> int | None:
+    """A cycle index of a single-run file, checked (0 .. completed cycles); None stays None.
+
+    Raises:
+      ValueError: for a sweep file (it holds one configuration per point, no cycles).
+    """
+    if attrs.get("kind") == "sweep":
+        raise ValueError("a sweep file holds no per-cycle configurations; export a single run")
+    if cycle is None:
+        return None
+    return _checks.integer("cycle", cycle, lo=0, hi=int(attrs["completed_cycles"]))
 
 
 # ----------------------------------------------------------------------------- host protocols

@@ -641,6 +641,19 @@ class Layered(Scene):
             lines.append(f"{yi:6.1f} {d:10.5f} {e:8.5f}")
         return lines
 
+    def frame(self, attrs, data, cycle=None):
+        """The fixed box diag(l_x, l_y), x wrapped into it."""
+        from .homogeneous import _frame_cycle
+
+        c = _frame_cycle(attrs, cycle)
+        lx, ly = (float(v) for v in data["packing/lengths"])
+        if c is None:
+            r = np.asarray(data["state/positions"])
+        else:
+            r = np.stack([data["cycles/x"][c], data["cycles/y"][c]], axis=1)
+        r = np.stack([np.mod(r[:, 0], lx), r[:, 1]], axis=1)
+        return r, np.asarray(data["packing/radii"]), np.diag([lx, ly])
+
     def figure(self, runs, cycle=None, scale=None):
         from .. import plots
 
