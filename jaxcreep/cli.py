@@ -273,8 +273,22 @@ def _cmd_rest_angle(a):
         text = "stable" if status == 0 else describe(status).split(" (")[0]
         print(f"  gx/gy={ratio:.4f}: {text}, steps={steps}", flush=True)
 
+    dynamics = None
+    if a.solver == "overdamped":
+        from . import overdamped
+
+        dynamics = overdamped.make_dynamics(dt=a.dt, hold=a.hold)
     res = lay.rest_angle(
-        scene, prep.packing, prep.state, prep.nb, a.gy, a.step, a.max_ratio, params, report
+        scene,
+        prep.packing,
+        prep.state,
+        prep.nb,
+        a.gy,
+        a.step,
+        a.max_ratio,
+        params,
+        report,
+        dynamics,
     )
     print(f"time {time.perf_counter() - t0:.1f} s")
     if res.flowed:
@@ -399,6 +413,22 @@ def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=0, help="seed of the deposit")
     r.add_argument("--step", type=float, default=0.005, help="increment of gx/gy")
     r.add_argument("--max-ratio", type=float, default=0.5, help="largest gx/gy tried")
+    r.add_argument(
+        "--solver",
+        choices=("fire", "overdamped"),
+        default="fire",
+        help="fire: FIRE relaxes each ratio; overdamped: each ratio held under the paper's "
+        "dynamics until nothing moves",
+    )
+    from .overdamped import DEFAULTS as OVERDAMPED
+
+    r.add_argument("--dt", type=float, default=OVERDAMPED["dt"], help="overdamped: Euler time step")
+    r.add_argument(
+        "--hold",
+        type=float,
+        default=OVERDAMPED["hold"],
+        help="overdamped: longest hold at one ratio (time units); reaching it is unstable",
+    )
     r.set_defaults(func=_cmd_rest_angle)
 
     g = sub.add_parser(

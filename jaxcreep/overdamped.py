@@ -141,6 +141,82 @@ class Euler(NamedTuple):
     failed_step: Any
 
 
+def _step(dynamics, rate, c, system, live, stop_if=None):
+    """Forces at x, then x moved by dt times the rate, unless ``stop_if(info)`` (then x
+    stays: the state has converged). The carry ``c`` is (k, x, aux, status, info, previous
+    rate, overshoot run, held steps); returns it and whether it stopped."""
+    k, x, aux, st, _, r_prev, run, held = c
+    aux = system.refresh(x, aux)
+    f, info = system.forces(x, aux, live)
+    r = rate(f, info)
+    moved = system.displace(x, jax.tree.map(lambda v: dynamics.dt * v, r))
+    done = jnp.zeros((), bool) if stop_if is None else stop_if(info)
+    x = jax.tree.map(lambda a, b: jnp.where(done, b, a), moved, x)
+    run = jnp.where(_overshoots(r, r_prev), run + 1, 0)
+    st = st | system.failure(x, info, aux)
+    st = st | jnp.where(run >= UNSTABLE_RUN, Status.UNSTABLE.value, 0).astype(jnp.int32)
+    return (k, x, aux, st, info, r, run, held), done
+
+
+def _hold(dynamics, rate, system, c):
+    """Euler steps on a fixed ``system`` until it converges (the state then stays), a
+    failure, or ``dynamics.hold`` time units, which sets NOT_CONVERGED."""
+    cap = jnp.round(dynamics.hold / dynamics.dt).astype(jnp.int32)
+
+    def cond(h):
+        c, done, n = h
+        return (c[3] == 0) & ~done & (n < cap)
+
+    def body(h):
+        c, _, n = h
+        c, done = _step(dynamics, rate, c, system, cond(h), system.converged)
+        held = c[7] + jnp.where(done, 0, 1)
+        return (*c[:7], held), done, n + 1
+
+    zero = jnp.zeros((), jnp.int32)
+    c, done, _ = jax.lax.while_loop(cond, body, (c, jnp.zeros((), bool), zero))
+    capped = (cap > 0) & ~done & (c[3] == 0)
+    st = c[3] | jnp.where(capped, Status.NOT_CONVERGED.value, 0).astype(jnp.int32)
+    return (*c[:3], st, *c[4:])
+
+
+def _start(system, x0, aux0, status):
+    """The carry of :func:`_step` at ``x0`` (info zeros of the scene's info structure)."""
+    zero = jnp.zeros((), jnp.int32)
+    info_shape = jax.eval_shape(lambda: system.forces(x0, aux0, True)[1])  # no evaluation
+    info0 = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), info_shape)
+    r0 = system.velocity_like(x0)
+    return (zero, x0, aux0, jnp.asarray(status, jnp.int32), info0, r0, zero, zero)
+
+
+def _result(c, half, status) -> Euler:
+    k, x, aux, st, info, _, _, held = c
+    failed = jnp.where((st != 0) & (status == 0), k + held, -1)
+    return Euler(x, aux, info, half, k + held, st, failed)
+
+
+def settle(system, rate: Callable, x0, aux0, dynamics: Dynamics, status=0) -> Euler:
+    """Overdamped motion on a fixed ``system`` (one phase, one load) until nothing moves.
+
+    Explicit Euler steps until the scene's convergence test holds (the state is then an
+    equilibrium), a failure (FLOWING, UNSTABLE, ...) is detected, or ``dynamics.hold``
+    time units have passed, which sets NOT_CONVERGED. The overdamped counterpart of a
+    FIRE relaxation: what the paper's progressive tilt does at each of its steps.
+
+    Args:
+      system: the scene's :class:`jaxcreep.relax.System`.
+      rate: ``(f, info) -> dx/dt``, shaped like the forces.
+      x0, aux0: start coordinates and neighbors.
+      dynamics: traced dt and hold (``period`` unused).
+      status: incoming status; nonzero runs nothing.
+
+    Returns:
+      :class:`Euler` (``half`` is the end state).
+    """
+    c = _hold(dynamics, rate, system, _start(system, x0, aux0, status))
+    return _result(c, c[1], status)
+
+
 def cycle(
     system_at: Callable,
     rate: Callable,
@@ -171,22 +247,6 @@ def cycle(
     """
     n_steps = cycle_steps(dynamics)
     total = n_steps.astype(dynamics.dt.dtype) * dynamics.dt
-    cap = jnp.round(dynamics.hold / dynamics.dt).astype(jnp.int32)
-
-    def step(c, system, live, stop_if=None):
-        """Forces at x, then x moved by dt times the rate, unless ``stop_if(info)`` (then x
-        stays: the state has converged). Returns the carry and whether it stopped."""
-        k, x, aux, st, _, r_prev, run, held = c
-        aux = system.refresh(x, aux)
-        f, info = system.forces(x, aux, live)
-        r = rate(f, info)
-        moved = system.displace(x, jax.tree.map(lambda v: dynamics.dt * v, r))
-        done = jnp.zeros((), bool) if stop_if is None else stop_if(info)
-        x = jax.tree.map(lambda a, b: jnp.where(done, b, a), moved, x)
-        run = jnp.where(_overshoots(r, r_prev), run + 1, 0)
-        st = st | system.failure(x, info, aux)
-        st = st | jnp.where(run >= UNSTABLE_RUN, Status.UNSTABLE.value, 0).astype(jnp.int32)
-        return (k, x, aux, st, info, r, run, held), done
 
     def ramp_to(stop, c):
         def cond(c):
@@ -194,40 +254,17 @@ def cycle(
 
         def body(c):
             t = (c[0] + 1).astype(total.dtype) * dynamics.dt
-            c, _ = step(c, system_at(1.0 - jnp.abs(1.0 - 2.0 * t / total)), cond(c))
+            phase = 1.0 - jnp.abs(1.0 - 2.0 * t / total)
+            c, _ = _step(dynamics, rate, c, system_at(phase), cond(c))
             return (c[0] + 1, *c[1:])
 
         return jax.lax.while_loop(cond, body, c)
 
-    def hold(phase, c):
-        system = system_at(phase)
-
-        def cond(h):
-            c, done, n = h
-            return (c[3] == 0) & ~done & (n < cap)
-
-        def body(h):
-            c, _, n = h
-            c, done = step(c, system, cond(h), system.converged)
-            held = c[7] + jnp.where(done, 0, 1)
-            return (*c[:7], held), done, n + 1
-
-        c, done, _ = jax.lax.while_loop(cond, body, (c, jnp.zeros((), bool), zero))
-        capped = (cap > 0) & ~done & (c[3] == 0)
-        st = c[3] | jnp.where(capped, Status.NOT_CONVERGED.value, 0).astype(jnp.int32)
-        return (*c[:3], st, *c[4:])
-
-    zero = jnp.zeros((), jnp.int32)
-    start = system_at(jnp.zeros_like(total))
-    r0 = start.velocity_like(x0)
-    info_shape = jax.eval_shape(lambda: start.forces(x0, aux0, True)[1])  # no evaluation
-    info0 = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), info_shape)
-    c = (zero, x0, aux0, jnp.asarray(status, jnp.int32), info0, r0, zero, zero)
-    c = hold(jnp.ones_like(total), ramp_to(n_steps // 2, c))
+    c = _start(system_at(jnp.zeros_like(total)), x0, aux0, status)
+    c = _hold(dynamics, rate, system_at(jnp.ones_like(total)), ramp_to(n_steps // 2, c))
     half = c[1]
-    k, x, aux, st, info, _, _, held = hold(jnp.zeros_like(total), ramp_to(n_steps, c))
-    failed = jnp.where((st != 0) & (status == 0), k + held, -1)
-    return Euler(x, aux, info, half, k + held, st, failed)
+    c = _hold(dynamics, rate, system_at(jnp.zeros_like(total)), ramp_to(n_steps, c))
+    return _result(c, half, status)
 
 
 def _overshoots(r, r_prev):

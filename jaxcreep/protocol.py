@@ -9,12 +9,13 @@ static layout (a run resumed from a checkpoint repeats the uninterrupted one
 bit for bit; a batched point repeats its single run).
 
 - :func:`relax_at`: one relaxation at a breathing phase.
+- :func:`settle_at`: the same equilibrium reached by the overdamped dynamics.
 - :func:`load`: from a prepared packing to the start of the cycles (the
   scene's loading: the stress applied, the slope tilted).
 - :func:`run_cycles`: quasistatic breathing cycles, one ``lax.scan``.
 - :func:`run_overdamped`: the paper's overdamped dynamics, one ``lax.scan``.
-- :func:`relax_state`: :func:`relax_at` on the host with neighbor-list
-  reallocation and the precision check.
+- :func:`relax_state`: :func:`relax_at` (or :func:`settle_at`) on the host with
+  neighbor-list reallocation and the precision check.
 
 Shapes: N disks; C cycles of 2 ``scene.increments`` stages.
 """
@@ -26,7 +27,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from . import disks, overdamped, relax, schedules
+from . import _checks, disks, overdamped, relax, schedules
 from .status import SimulationError, Status
 
 
@@ -65,6 +66,28 @@ def relax_at(scene, state, nb, packing, params, phase=0.0, status0=0) -> relax.R
     nb, compiled = _rebuilt(scene, state, nb, packing, context)
     phase = jnp.asarray(phase, packing.lengths.dtype)
     return scene.relax_stage(packing, params, context, state, nb, phase, compiled, status0)
+
+
+@functools.partial(jax.jit, static_argnames=("scene",))
+def settle_at(scene, state, nb, packing, params, dynamics, phase=0.0) -> relax.Relaxed:
+    """:func:`relax_at` by the overdamped dynamics: explicit Euler at fixed phase and load
+    until nothing moves (:func:`jaxcreep.overdamped.settle`; at most ``dynamics.hold``
+    time units, then NOT_CONVERGED). The XLA path (no compiled engine); the caller checks
+    ``dynamics.dt`` against :meth:`Scene.euler_bound`.
+
+    Returns:
+      :class:`jaxcreep.relax.Relaxed` (``steps``: Euler steps).
+    """
+    context = scene.context(state, packing, params)
+    nb, _ = _rebuilt(scene, state, nb, packing, context)
+    phase = jnp.asarray(phase, packing.lengths.dtype)
+    system = scene.system(packing, params, context, phase, state, False)
+    out = overdamped.settle(
+        system, lambda f, info: scene.rate(params, dynamics, f, info), state, nb, dynamics
+    )
+    x, nb = scene.finish(packing, out.x, out.aux)
+    failed = jnp.where(out.status != 0, 0, -1).astype(jnp.int32)
+    return relax.Relaxed(x, nb, out.info, out.steps, out.status, failed, x)
 
 
 def _load(scene, state, nb, packing, params):
@@ -203,7 +226,9 @@ def _run_overdamped(
 run_overdamped = jax.jit(_run_overdamped, static_argnames=("scene", "cycles"))
 
 
-def relax_state(scene, state, packing, params, nb=None, phase=0.0, where="relaxation"):
+def relax_state(
+    scene, state, packing, params, nb=None, phase=0.0, where="relaxation", dynamics=None
+):
     """:func:`relax_at` on the host side, reallocating the neighbor list on overflow.
 
     Args:
@@ -211,10 +236,14 @@ def relax_state(scene, state, packing, params, nb=None, phase=0.0, where="relaxa
       nb: neighbors (default: :meth:`Scene.allocate` for ``params``).
       phase: breathing phase.
       where: prefix of error messages.
+      dynamics: :class:`jaxcreep.overdamped.Dynamics` to reach the equilibrium by the
+        overdamped dynamics (:func:`settle_at`, its time step checked against the
+        scene's Euler bound) instead of FIRE.
 
     Returns:
       (state, nb, info, steps, status): status may carry FLOWING or
-      NOT_CONVERGED, which the caller interprets; NaN and escapes raise.
+      NOT_CONVERGED (and, overdamped, UNSTABLE), which the caller interprets; NaN and
+      escapes raise.
 
     Raises:
       ValueError: if ``params.force_tol`` is below what the dtype resolves
@@ -224,8 +253,15 @@ def relax_state(scene, state, packing, params, nb=None, phase=0.0, where="relaxa
     check_precision(scene, packing, params)
     nb = scene.allocate(state, packing, params) if nb is None else nb
 
+    if dynamics is not None:
+        _checks.positive("hold", float(dynamics.hold))  # the longest settling time
+        overdamped.check_time_step(dynamics.dt, scene.euler_bound(state, nb, packing, params))
+
     def run(nb):
-        out = relax_at(scene, state, nb, packing, params, phase)
+        if dynamics is None:
+            out = relax_at(scene, state, nb, packing, params, phase)
+        else:
+            out = settle_at(scene, state, nb, packing, params, dynamics, phase)
         return out.status, out
 
     status, out, _ = disks.with_reallocation(run, disks.grown, nb, where)

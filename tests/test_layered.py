@@ -295,3 +295,33 @@ def test_rest_angle_keeps_the_failed_state(slope):
     r1 = np.asarray(lay.unwrapped(res.failed, packing))
     height = lay.failure_height(r0[mobile, 1], (r1 - r0)[mobile, 0], bin_width=5.0)
     assert 10.0 <= height <= r0[:, 1].max()
+
+
+def test_overdamped_rest_angle_settles_each_ratio_to_equilibrium(slope):
+    """The paper's progressive tilt: each ratio held under explicit Euler until nothing moves.
+    The last stable state is an equilibrium of the all-pairs numpy forces at that ratio; the
+    next ratio flowed downslope; a hold too short to settle is unstable (NOT_CONVERGED)."""
+    from jaxcreep import overdamped
+    from jaxcreep.status import Status
+
+    scene, packing, state, nb = slope
+    dyn = overdamped.make_dynamics(dt=0.1, hold=1e5)
+    res = lay.rest_angle(scene, packing, state, nb, gy=0.01, step=0.05, dynamics=dyn)
+    assert res.flowed and res.gx_over_gy > 0
+    params = scene.make_params()
+    r = np.asarray(lay.unwrapped(res.state, packing))
+    frozen = np.asarray(packing.frozen)
+    f, _, _ = reference.slope_forces(
+        r, np.asarray(packing.radii), frozen, float(packing.lengths[0]),
+        res.gx_over_gy * 0.01, 0.01,
+    )  # fmt: skip
+    assert np.abs(f[~frozen]).max() < 2 * float(params.force_tol)
+    dx = np.asarray(lay.unwrapped(res.failed, packing))[~frozen, 0] - r[~frozen, 0]
+    assert dx.mean() > float(params.flow_distance)
+    seen = []
+    short = dyn._replace(hold=jnp.asarray(5.0))  # 50 Euler steps: not enough to settle
+    lay.rest_angle(
+        scene, packing, state, nb, gy=0.01, step=0.05, dynamics=short,
+        progress=lambda ratio, status, steps: seen.append((ratio, status)),
+    )  # fmt: skip
+    assert seen[-1][1] & Status.NOT_CONVERGED and len(seen) >= 2

@@ -812,12 +812,16 @@ def rest_angle(
     max_ratio=0.5,
     params: Params | None = None,
     progress=None,
+    dynamics=None,
 ) -> RestAngle:
     """Raise g_x / g_y in steps of ``step`` until no stable configuration exists.
 
     At each ratio FIRE relaxes from the previous equilibrium; the slope is
     unstable when the mobile disks move more than ``flow_distance`` on average
-    or the relaxation does not converge within ``max_steps``.
+    or the relaxation does not converge within ``max_steps``. With ``dynamics``
+    (:class:`jaxcreep.overdamped.Dynamics`) each ratio is instead held under the
+    overdamped dynamics until nothing moves (the paper's progressive tilt; no inertia),
+    at most ``dynamics.hold`` time units (then NOT_CONVERGED, counted as unstable).
 
     Returns:
       :class:`RestAngle`; ``gx_over_gy`` is the last stable ratio, and ``flowed`` says
@@ -834,7 +838,7 @@ def rest_angle(
     while ratio <= max_ratio + 1e-12:
         p = params._replace(gx=jnp.asarray(ratio * gy, params.gy.dtype))
         new_state, new_nb, info, steps, status = protocol.relax_state(
-            scene, state, packing, p, nb, where=f"rest angle at gx/gy={ratio}"
+            scene, state, packing, p, nb, where=f"rest angle at gx/gy={ratio}", dynamics=dynamics
         )
         ratios.append(ratio)
         stable.append(status == 0)
