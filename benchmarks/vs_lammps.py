@@ -5,6 +5,7 @@ stops):
   python benchmarks/vs_lammps.py check [--n 500]
   python benchmarks/vs_lammps.py speed [--sizes 500 2000 8000] [--steps 1000]
   python benchmarks/vs_lammps.py iterations [--n 2000] [--tol 1e-8]
+  python benchmarks/vs_lammps.py shear [--n 500] [--sigma 0.001] [--tol 1e-8]
 
 The packing is jaxcreep's relaxed homogeneous packing of seed 0 (throughput.py's: for
 N > 2000, k x k tiles of the N = 2000 one) in its Lees-Edwards box, every disk then moved
@@ -24,6 +25,12 @@ sigma = 0, positions and Lees-Edwards shift), best of three, one core each.
 iterations: the displaced packing relaxed to max |F_i| < tol: LAMMPS in its fixed box
 (``min_modify norm max``), jaxcreep's engine at sigma = 0 (the shift also relaxes; the
 stress criterion left out).
+shear: the relaxed packing (not displaced) relaxed at shear stress sigma with the shift free:
+jaxcreep's engine (FIRE, the shift a degree of freedom of H = U - sigma A eps) against
+LAMMPS's ``fix box/relax xy -sigma`` (pxy = -sigma_m) with ``min_style cg``: LAMMPS's FIRE
+refuses a box degree of freedom ("Cannot use a damped dynamics min style with fix
+box/relax"), so the two sides here run different minimizers; compared: the shift's change,
+the energy and the stress reached, iterations and seconds.
 
 Each subcommand prints one block and appends it, with the machine, date, commit and LAMMPS
 version, to benchmarks/results/lammps_<subcommand>.txt.
@@ -96,13 +103,21 @@ def _box(state, packing):
     return np.asarray(boxes.box_matrix(packing.lengths, state.shift, jnp.ones(2)))
 
 
-def _setup(lmp, state, packing, skin=1.0, v0=1.0):
-    """The packing in LAMMPS (a data file in a temporary folder), gran/hooke, 2D."""
+def _setup(lmp, state, packing, skin=1.0, v0=1.0, per_disk=False):
+    """The packing in LAMMPS (a data file in a temporary folder), 2D.
+
+    The pair style is ``gran/hooke`` (forces only: it tallies no energy), or with
+    ``per_disk`` ``harmonic/cut`` with one atom type per disk and r_c = R_i + R_j for each
+    pair of types (the energy V0 (d - R_i - R_j)^2 too; N^2 / 2 coefficients, so small N).
+    """
     box = _box(state, packing)
     r = np.asarray(boxes.cartesian(state.s, jnp.asarray(box)))
+    radii = np.asarray(packing.radii)
+    n = radii.shape[0]
     folder = Path(tempfile.mkdtemp(prefix="jaxcreep-lammps-"))
-    lammps_data(folder / "packing.data", r, np.asarray(packing.radii), box)
-    for line in [
+    lammps_data(folder / "packing.data", r, radii, box)
+    data = f"read_data {folder / 'packing.data'}"
+    head = [
         "units lj",
         "dimension 2",
         "atom_style sphere",
@@ -110,16 +125,30 @@ def _setup(lmp, state, packing, skin=1.0, v0=1.0):
         "atom_modify map array sort 0 0.0",
         "comm_modify vel yes",
         "newton off",
-        f"read_data {folder / 'packing.data'}",
-        f"pair_style gran/hooke {2.0 * v0!r} 0.0 0.0 0.0 0.0 0",
-        "pair_coeff * *",
-        f"neighbor {skin!r} bin",
-        "neigh_modify delay 0 every 1 check yes",
-        "fix flat all enforce2d",
-        "compute p all pressure NULL virial",
-        "thermo_style custom step pe c_p[4]",
-    ]:
-        lmp.command(line)
+    ]
+    if per_disk:
+        lmp.commands_list([*head, f"{data} extra/atom/types {n - 1}", "pair_style harmonic/cut"])
+        lmp.commands_list([f"set atom {i + 1} type {i + 1}" for i in range(n)])
+        lmp.commands_list(
+            [
+                f"pair_coeff {i + 1} {j + 1} {v0!r} {float(radii[i] + radii[j])!r}"
+                for i in range(n)
+                for j in range(i, n)
+            ]
+        )
+    else:
+        lmp.commands_list(
+            [*head, data, f"pair_style gran/hooke {2.0 * v0!r} 0.0 0.0 0.0 0.0 0", "pair_coeff * *"]
+        )
+    lmp.commands_list(
+        [
+            f"neighbor {skin!r} bin",
+            "neigh_modify delay 0 every 1 check yes",
+            "fix flat all enforce2d",
+            "compute p all pressure NULL virial",
+            "thermo_style custom step pe c_p[4]",
+        ]
+    )
     return box
 
 
@@ -163,12 +192,12 @@ def _cpu():
     return "unknown CPU"
 
 
-def _fresh(state, packing):
+def _fresh(state, packing, per_disk=False):
     """A new LAMMPS instance holding the packing; (lmp, box) or None."""
     lmp = _lammps()
     if lmp is None:
         return None
-    return lmp, _setup(lmp, state, packing)
+    return lmp, _setup(lmp, state, packing, per_disk=per_disk)
 
 
 def check(a):
@@ -311,15 +340,65 @@ def iterations(a):
     _record("iterations", [head, *lines], lmp)
 
 
+def shear(a):
+    """One relaxation at shear stress sigma with the shift free, both codes."""
+    scene, packing, state, nb = _packing(a.n)
+    made = _fresh(state, packing, per_disk=True)
+    if made is None:
+        return
+    lmp, box = made
+    lmp.command("run 0")
+    energy_0 = float(lmp.get_thermo("pe")) * lmp.get_natoms()  # lj units: pe per atom
+    f_j, info_0 = _jaxcreep_forces(scene, state, nb, packing)
+    force_diff = np.abs(_forces(lmp) - f_j).max()
+    lmp.command("min_style cg")
+    lmp.command("min_modify norm max")
+    lmp.command(f"fix br all box/relax xy {-a.sigma!r} vmax 0.001")
+    lmp.command("run 0")
+    t0 = time.perf_counter()
+    lmp.command(f"minimize 0.0 {a.tol!r} 1000000 10000000")
+    wall_l = time.perf_counter() - t0
+    its = int(lmp.get_thermo("step"))
+    lmp.command("unfix br")
+    lmp.command("run 0")  # the thermo of the end state
+    shift_l = float(lmp.extract_box()[2]) - box[0, 1]
+    fmax_l = float(np.linalg.norm(_forces(lmp), axis=1).max())
+    sigma_l = -float(lmp.numpy.extract_compute("p", 0, 1)[3])
+    energy_l = float(lmp.get_thermo("pe")) * lmp.get_natoms()
+    params = scene.make_params(sigma=a.sigma, force_tol=a.tol, stress_tol=a.tol)
+    fn = protocol.relax_at.lower(scene, state, nb, packing, params, 0.0).compile()
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn(state, nb, packing, params, 0.0))
+    wall_j = time.perf_counter() - t0
+    shift_j = float(out.x.shift - state.shift)
+    _record(
+        "shear",
+        [
+            f"N = {a.n}, sigma = {a.sigma}, tol {a.tol} (max |F_i|; jaxcreep also "
+            "|sigma_m - sigma|), from the relaxed packing at its own shift",
+            f"start: energy LAMMPS harmonic/cut {energy_0!r}, jaxcreep {float(info_0.energy)!r};"
+            f" largest force difference {force_diff:.2e}",
+            f"LAMMPS CG + fix box/relax xy: {its} iterations, {wall_l:.2f} s, shift change "
+            f"{shift_l:.9f}, sigma_m {sigma_l:.6e}, energy {energy_l:.9f}, end max |F_i| "
+            f"{fmax_l:.2e}",
+            f"jaxcreep engine (FIRE): {int(out.steps)} steps, {wall_j:.2f} s, shift change "
+            f"{shift_j:.9f}, sigma_m {float(out.info.sigma_m):.6e}, energy "
+            f"{float(out.info.energy):.9f}, status {int(out.status)}",
+        ],
+        lmp,
+    )
+
+
 def main():
     p = argparse.ArgumentParser()
-    p.add_argument("what", choices=("check", "speed", "iterations"))
+    p.add_argument("what", choices=("check", "speed", "iterations", "shear"))
     p.add_argument("--n", type=int, default=500)
     p.add_argument("--sizes", type=int, nargs="+", default=[500, 2000, 8000])
     p.add_argument("--steps", type=int, default=1000)
     p.add_argument("--tol", type=float, default=1e-8)
+    p.add_argument("--sigma", type=float, default=0.001)
     a = p.parse_args()
-    dict(check=check, speed=speed, iterations=iterations)[a.what](a)
+    dict(check=check, speed=speed, iterations=iterations, shear=shear)[a.what](a)
 
 
 if __name__ == "__main__":
