@@ -20,7 +20,9 @@ and cycles, with its standard error):
   half cycle 5 .. 120, float32 against float64 (at force_tol 3e-5, above the
   float32 floor), and (part overdamped) the paper's dynamics with period
   1e3 .. 1e5 at dt = 0.1, dt 0.025 .. 0.1 at period 1e4, and the feedback
-  rate eta 0.3 and 3 (the paper: 0.03) at period 1e4.
+  rate eta 0.3 and 3 (the paper: 0.03) at period 1e4, all without holds (hold = 0); then
+  (solver overdamped-hold) the paper's protocol, each extreme held until nothing moves
+  (hold 1e5), at periods 1e4 and 1e3.
 - critical: sigma_c by the descending-stress protocol at N = 200, seeds 0-5;
   knobs sigma_step 0.002 .. 0.00025 and force_tol.
 - layered: surface advance per cycle (mean x advance of the top fifth of the
@@ -223,7 +225,7 @@ def part_overdamped(table):
         return lambda: f"{fixed}; mean sigma_m at cycle ends {work.sigma_m:.4g}"
 
     def period_row(period):
-        work = _homogeneous_work(dynamics=overdamped.make_dynamics(period=period))
+        work = _homogeneous_work(dynamics=overdamped.make_dynamics(period=period, hold=0.0))
         _measure(table, "overdamped", "period", period, work, ref=ref, note=note(work, "dt=0.1"))
 
     for period in (1e3, 3e3, 1e4, 3e4):
@@ -231,13 +233,19 @@ def part_overdamped(table):
     # Not an accuracy knob of the paper's model (eta = 0.03 is), but the test of why the
     # rate lags: with a faster feedback the stress is held through the cycle.
     for eta in (0.3, 3.0):
-        work = _homogeneous_work(dynamics=overdamped.make_dynamics(eta=eta, period=1e4))
+        dynamics = overdamped.make_dynamics(eta=eta, period=1e4, hold=0.0)
+        work = _homogeneous_work(dynamics=dynamics)
         _measure(
             table, "overdamped", "eta", eta, work, ref=ref, note=note(work, "dt=0.1 period=1e4")
         )
     for dt in (0.05, 0.025):
-        work = _homogeneous_work(dynamics=overdamped.make_dynamics(dt=dt, period=1e4))
+        work = _homogeneous_work(dynamics=overdamped.make_dynamics(dt=dt, period=1e4, hold=0.0))
         _measure(table, "overdamped", "dt", dt, work, ref=ref, note=note(work, "period=1e4"))
+    # The paper's protocol: each extreme held until nothing moves (at most hold = 1e5).
+    for period in (1e4, 1e3):
+        work = _homogeneous_work(dynamics=overdamped.make_dynamics(period=period))
+        fixed = "dt=0.1 hold=1e5"
+        _measure(table, "overdamped-hold", "period", period, work, ref=ref, note=note(work, fixed))
     period_row(1e5)
 
 

@@ -1,0 +1,110 @@
+"""Where the FIRE steps of a quasistatic cycle go (counts, not times: independent of load).
+
+Usage: python benchmarks/fire_steps.py [--n 2000] [--seed 0] [--sigma 0.005] [--delta 0.06]
+
+One homogeneous cycle of 2 x 20 increments at the defaults (force_tol = stress_tol = 1e-8),
+each increment relaxed by the compiled engine (``protocol.relax_at``) from the previous
+increment's end, as the cycle does. Per increment: the FIRE steps to the default tolerance,
+and from the same start the steps to a loose tolerance (1e-3: the share of the steps spent in
+the convergence tail). Then the same cycle with each increment started from a linear
+extrapolation of the last two relaxed states (fractional positions by minimum image, and the
+shift; scaled by the ratio of the phase increments, so -1 at the turn), the warm start that
+removes the linear elastic response of an increment when no plastic event intervenes.
+Appends the output, with date and commit, to benchmarks/results/fire_steps.txt.
+"""
+
+import argparse
+import datetime
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from jaxcreep import protocol  # noqa: E402
+from jaxcreep.scenes import homogeneous as hom  # noqa: E402
+
+PHASES = np.concatenate([np.arange(1, 21), np.arange(19, -1, -1)]) / 20.0
+
+
+def _predicted(history, phase):
+    """Linear extrapolation of the last two relaxed states to ``phase`` (None: no history,
+    or the shift was remapped in between)."""
+    if len(history) < 2:
+        return None
+    (l1, x1), (l0, x0) = history[-1], history[-2]
+    if int(x1.wraps) != int(x0.wraps):
+        return None
+    c = (phase - l1) / (l1 - l0)
+    ds = x1.s - x0.s
+    s = x1.s + c * (ds - jnp.round(ds))
+    return x1._replace(s=s - jnp.floor(s), shift=x1.shift + c * (x1.shift - x0.shift))
+
+
+def cycle(scene, packing, params, state, nb, predict=False, loose=None):
+    """Steps per increment (and with ``loose`` params, steps to them from the same start)."""
+    history, steps, tail = [(0.0, state)], [], []
+    for phase in PHASES:
+        start = (_predicted(history, phase) if predict else None) or state
+        if loose is not None:
+            tail.append(int(protocol.relax_at(scene, start, nb, packing, loose, phase).steps))
+        out = protocol.relax_at(scene, start, nb, packing, params, phase)
+        if int(out.status):
+            raise RuntimeError(f"increment at phase {phase}: status {int(out.status)}")
+        state, nb = out.x, out.aux
+        history.append((float(phase), state))
+        steps.append(int(out.steps))
+    return np.array(steps), np.array(tail), state
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--n", type=int, default=2000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--sigma", type=float, default=0.005)
+    p.add_argument("--delta", type=float, default=0.06)
+    a = p.parse_args()
+    scene = hom.Homogeneous(n=a.n)
+    packing, state, nb, _ = scene.prepare(a.seed)
+    params = scene.make_params(sigma=a.sigma, delta=a.delta)
+    loose = scene.make_params(sigma=a.sigma, delta=a.delta, force_tol=1e-3, stress_tol=1e-3)
+    out = protocol.relax_at(scene, state, nb, packing, params, 0.0)
+    state, nb = out.x, out.aux
+    plain, tail, end = cycle(scene, packing, params, state, nb, loose=loose)
+    warm, _, end_w = cycle(scene, packing, params, state, nb, predict=True)
+    commit = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+        cwd=Path(__file__).parent,
+    ).stdout.strip()  # fmt: skip
+    quiet = plain <= np.percentile(plain, 25)
+    lines = [
+        f"# python benchmarks/fire_steps.py {' '.join(sys.argv[1:])}",
+        f"# {datetime.date.today()}, commit {commit}, jax {jax.__version__}",
+        f"N = {a.n}, seed {a.seed}, sigma {a.sigma}, Delta {a.delta}, 2 x 20 increments, "
+        "tolerance 1e-8",
+        f"steps per increment: {' '.join(map(str, plain))}",
+        f"total {plain.sum()}, median {np.median(plain):.0f}, min {plain.min()}, max "
+        f"{plain.max()}; the quietest quarter of the increments (<= {np.percentile(plain, 25):.0f}"
+        f" steps) holds {plain[quiet].sum() / plain.sum():.0%} of the steps",
+        f"steps to 1e-3 from the same starts: total {tail.sum()} "
+        f"({tail.sum() / plain.sum():.0%} of the steps to 1e-8)",
+        f"extrapolated warm start: total {warm.sum()} ({warm.sum() / plain.sum():.2f} x); per "
+        f"increment: {' '.join(map(str, warm))}",
+        f"shift change over the cycle: {float(end.shift - state.shift):.4f} (plain), "
+        f"{float(end_w.shift - state.shift):.4f} (warm start; mod l_x = "
+        f"{float(packing.lengths[0]):.3f})",
+    ]
+    text = "\n".join(lines) + "\n"
+    print(text)
+    out_file = Path(__file__).parent / "results" / "fire_steps.txt"
+    with out_file.open("a") as f:
+        f.write(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
