@@ -4,7 +4,7 @@ sequential runs.
 Usage:
   python benchmarks/throughput.py steps [--scenes homogeneous layered] [--sizes 500 2000 8000]
                                         [--steps 1000]
-  python benchmarks/throughput.py batch [--n 500] [--batches 1 4 16 64] [--increments 5]
+  python benchmarks/throughput.py batch [--n 500] [--batches 1 4 16 64] [--increments 20]
   python benchmarks/throughput.py profile [--profile-n 2000] [--scene homogeneous]
   python benchmarks/throughput.py            # steps and batch, with the defaults
 
@@ -31,16 +31,19 @@ builds in 1000 steps, for the XLA loop and for the compiled engine.
 
 batch: one seed's relaxed packing of N disks (homogeneous), B replicas at B
 stresses in [0.002, 0.006], Delta = 0.06, one quasistatic cycle. Sequential:
-the B replicas one after another through one compiled single-replica
-program. Batched: the sweep's program (vmap inside shard_map) on 1 device,
-then on as many CPU devices as cores (``--xla_force_host_platform_device_count``,
-in a child process). Walls are the best of two runs; the ratios are FIRE steps
-per second against the sequential run's (a batch's few-ulp differences can
+the B replicas through one compiled single-replica program, on as many
+threads as cores (each thread runs its share of the replicas one after
+another: the baseline uses the cores the batch uses). Batched: the sweep's
+program (vmap inside shard_map) on 1 device, then on as many CPU devices as
+cores (``--xla_force_host_platform_device_count``, in a child process). Walls
+are the median and range of five runs; the ratios are FIRE steps per second
+(medians) against the sequential run's (a batch's few-ulp differences can
 send a chaotic replica along another path: column "steps" says "same" when
 the step counts agree).
 """
 
 import argparse
+import concurrent.futures
 import dataclasses
 import json
 import os
@@ -334,8 +337,14 @@ def _stack(trees):
     return jax.tree.map(lambda *a: jnp.stack(a), *trees)
 
 
-def batch_run(n, b, increments, repeats=2):
-    """Batched cycle of b replicas on all local devices (best of ``repeats``); returns a dict."""
+def _spread(walls):
+    """Median and (min, max) of repeated walls, seconds."""
+    walls = np.sort(np.asarray(walls))
+    return float(np.median(walls)), float(walls[0]), float(walls[-1])
+
+
+def batch_run(n, b, increments, repeats=5):
+    """Batched cycle of b replicas on all local devices; walls of ``repeats`` runs."""
     scene, packing, states, nb, params = _replicas(n, b, increments)
     devices = jax.device_count()
     mesh = batch.make_mesh(b)
@@ -346,42 +355,47 @@ def batch_run(n, b, increments, repeats=2):
     t0 = time.perf_counter()
     fn = batch.run.lower(scene, *args, None, status, active, 1, mesh).compile()
     t_compile = time.perf_counter() - t0
-    wall = np.inf
+    walls = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         out = jax.block_until_ready(fn(*args, None, status, active))
-        wall = min(wall, time.perf_counter() - t0)
+        walls.append(time.perf_counter() - t0)
     steps = np.asarray(out[3].steps)[:, 0]
     return dict(
         devices=devices,
         b=b,
-        compile_s=round(t_compile, 2),
-        wall_s=round(wall, 2),
-        replica_cycles_per_s=round(b / wall, 3),
+        compile_s=t_compile,
+        walls=walls,
         steps_sum=int(steps.sum()),
         statuses=int(np.bitwise_or.reduce(np.asarray(out[2]))),
         peak_mib=round(_peak_mib()),
     )
 
 
-def sequential_run(n, b, increments, repeats=2):
+def sequential_run(n, b, increments, workers, repeats=5):
+    """The b replicas through one compiled single-replica program, ``workers`` threads each
+    taking every workers-th replica in turn (the same cores as the batch); walls of
+    ``repeats`` runs."""
     scene, packing, states, nb, params = _replicas(n, b, increments)
     fn = protocol.run_cycles.lower(scene, states[0], nb, packing, params[0], 1).compile()
-    wall = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        steps = []
-        for st, p in zip(states, params, strict=True):
-            out = jax.block_until_ready(fn(st, nb, packing, p))
-            steps.append(int(out[3].steps[0]))
-        wall = min(wall, time.perf_counter() - t0)
-    return dict(
-        wall_s=round(wall, 2), replica_cycles_per_s=round(b / wall, 3), steps_sum=sum(steps)
-    )
+
+    def share(k):
+        return [
+            int(jax.block_until_ready(fn(states[i], nb, packing, params[i]))[3].steps[0])
+            for i in range(k, b, workers)
+        ]
+
+    walls = []
+    with concurrent.futures.ThreadPoolExecutor(workers) as pool:
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            shares = list(pool.map(share, range(workers)))
+            walls.append(time.perf_counter() - t0)
+    return dict(walls=walls, steps_sum=sum(sum(x) for x in shares))
 
 
 def batch_table(n, batches, increments):
-    """Walls (best of two) and throughput ratios in FIRE steps per second.
+    """Walls (median and range of five runs) and throughput ratios in FIRE steps per second.
 
     A batch computes its reductions in other orders than a replica alone (a
     few ulp), which chaotic trajectories can amplify into other step counts;
@@ -389,12 +403,21 @@ def batch_table(n, batches, increments):
     the wall ratio when the step counts agree, column "steps").
     """
     cores = os.cpu_count() or 1
-    print(f"N = {n}, one cycle of 2 x {increments} increments, Delta = 0.06, {cores} cores")
-    head = f"{'B':>4} {'sequential s':>13} {'steps':>12} {'1-device s':>11} {'x':>6}"
-    head += f" {f'{cores}-device s':>11} {'x':>6} {'compile s':>10} {'peak MiB':>9}"
+    print(
+        f"N = {n}, one cycle of 2 x {increments} increments, Delta = 0.06, {cores} cores; "
+        f"walls: median [min, max] of 5 runs; ratio: steps per second against the "
+        f"sequential baseline on {cores} threads (medians)"
+    )
+    head = f"{'B':>4} {'sequential s':>22} {'steps':>12} {'1-device s':>22} {'x':>5}"
+    head += f" {f'{cores}-device s':>22} {'x':>5} {'compile s':>10} {'peak MiB':>9}"
     print(head)
+
+    def walls(w):
+        med, lo, hi = _spread(w)
+        return f"{med:.3f} [{lo:.3f}, {hi:.3f}]"
+
     for b in batches:
-        seq = sequential_run(n, b, increments)
+        seq = sequential_run(n, b, increments, min(cores, b))
         one = batch_run(n, b, increments)
         many = None
         if b % cores == 0:  # the batch must split evenly over the devices
@@ -404,14 +427,18 @@ def batch_table(n, batches, increments):
             if res.returncode:
                 raise RuntimeError(res.stderr[-2000:])
             many = json.loads(res.stdout.strip().splitlines()[-1])
-        rate = seq["steps_sum"] / seq["wall_s"]
+        rate = seq["steps_sum"] / _spread(seq["walls"])[0]
+
+        def ratio(r, rate=rate):
+            return r["steps_sum"] / _spread(r["walls"])[0] / rate
+
         same = "same" if one["steps_sum"] == seq["steps_sum"] else f"{one['steps_sum']}"
-        line = f"{b:>4} {seq['wall_s']:>13.2f} {seq['steps_sum']:>6} {same:>5}"
-        line += f" {one['wall_s']:>11.2f} {one['steps_sum'] / one['wall_s'] / rate:>6.2f}"
+        line = f"{b:>4} {walls(seq['walls']):>22} {seq['steps_sum']:>6} {same:>5}"
+        line += f" {walls(one['walls']):>22} {ratio(one):>5.2f}"
         if many:
-            line += f" {many['wall_s']:>11.2f} {many['steps_sum'] / many['wall_s'] / rate:>6.2f}"
+            line += f" {walls(many['walls']):>22} {ratio(many):>5.2f}"
         else:
-            line += f" {'-':>11} {'-':>6}"
+            line += f" {'-':>22} {'-':>5}"
         line += f" {one['compile_s']:>10.2f} {one['peak_mib']:>9}"
         print(line, flush=True)
 
@@ -431,7 +458,7 @@ def main():
     p.add_argument("--steps", type=int, default=1000)
     p.add_argument("--n", type=int, default=500)
     p.add_argument("--batches", type=int, nargs="+", default=[1, 4, 16, 64])
-    p.add_argument("--increments", type=int, default=5)
+    p.add_argument("--increments", type=int, default=20)
     p.add_argument("--profile-n", type=int, default=2000)
     a = p.parse_args()
     if a.what in ("steps", "both"):
