@@ -16,9 +16,10 @@ Panels: (a) du(y) for every g_x/g_y at y_0 = --ratio-y0 (the paper's Fig. 5 and 
 (b) du(y) for every y_0 at g_x/g_y = --collapse-ratio (default: the largest ratio with every
 y_0 present); (c) the local strain rate d(du)/dy (centred differences of the seed-mean
 profile) against the local breathing amplitude Delta(y) for the curves of (b), bins above
-y_0 only (the paper's collapse). The CSV holds every point's profile with its error and the
-local Delta; the printed table the surface advance (top_advance, the mean x advance per cycle
-of the top fifth of the mobile disks) per point.
+y_0 only (the paper's collapse); (d) every seed's surface advance (top fifth of the mobile
+disks) summed from the first cycle, for the curves of (a) (the arrest). The CSV holds every
+point's profile with its error and the local Delta; the printed table the surface advance
+(top_advance, the mean x advance per cycle of the top fifth of the mobile disks) per point.
 """
 
 import argparse
@@ -58,6 +59,13 @@ def profiles(paths):
             raise SystemExit(f"{path}: {done} cycles done, none after the transient {transient}")
         y, du, err = lay.creep_profile(d["x"], d["y"], d["packing/frozen"], transient, width)
         top, top_err = lay.top_advance(d["x"], d["y"], d["packing/frozen"], transient)
+        per_cycle = np.stack(
+            [
+                lay.top_advance(d["x"][:, c : c + 2], d["y"][:, c : c + 2], d["packing/frozen"])[0]
+                for c in range(done)
+            ],
+            axis=1,
+        )
         surface = np.nanmean(d["surface"][:, 1:], axis=1)
         failed = np.any(d["status"] != 0, axis=1) | (d["points/status"] != 0)
         keys = np.stack([d["points/gx"] / gy, d["points/delta0"], d["points/y0"]], axis=1)
@@ -67,6 +75,7 @@ def profiles(paths):
             seeds = int(sel.sum())
             entry = dict(file=str(path), gy=gy, cycles=done - transient, seeds=seeds, y=y)
             entry["failed"] = int(failed[sel].sum())
+            entry["advance"] = np.cumsum(per_cycle[sel], axis=1)  # (seeds, cycles)
             if entry["failed"]:
                 out[k] = entry
                 continue
@@ -123,11 +132,15 @@ def figure(table, ratio_y0, collapse_ratio, out):
     import matplotlib.pyplot as plt
 
     ok = {k: e for k, e in table.items() if not e["failed"]}
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8))
+    fig, axes = plt.subplots(1, 4, figsize=(20, 4.8))
     for (ratio, _, y0), e in ok.items():
         if np.isclose(y0, ratio_y0):
-            axes[0].errorbar(e["du"], e["y"], xerr=e["err"], marker="o", ms=3, capsize=2,
-                             label=f"$g_x/g_y$ = {ratio:.3f}")  # fmt: skip
+            line = axes[0].errorbar(e["du"], e["y"], xerr=e["err"], marker="o", ms=3, capsize=2,
+                                    label=f"$g_x/g_y$ = {ratio:.3f}")  # fmt: skip
+            cycles = np.arange(1, e["advance"].shape[1] + 1)
+            for k, adv in enumerate(e["advance"]):
+                axes[3].plot(cycles, adv, color=line[0].get_color(),
+                             label=f"$g_x/g_y$ = {ratio:.3f}" if k == 0 else None)  # fmt: skip
     axes[0].set(xlabel=r"$\delta u$ per cycle", ylabel="height y",
                 title=rf"(a) $y_0$ = {ratio_y0:g}, $\Delta_0$ = 0.1")  # fmt: skip
     curves = {k: e for k, e in ok.items() if np.isclose(k[0], collapse_ratio)}
@@ -141,8 +154,11 @@ def figure(table, ratio_y0, collapse_ratio, out):
                 title=rf"(b) $g_x/g_y$ = {collapse_ratio:.3f}")  # fmt: skip
     axes[2].set(xlabel=r"local $\Delta(y)$", ylabel=r"$d(\delta u)/dy$ per cycle",
                 title="(c) local strain rate against local breathing")  # fmt: skip
+    axes[3].set(xlabel="cycle", ylabel="surface advance since the tilt", yscale="symlog",
+                title=rf"(d) surface advance, every seed, $y_0$ = {ratio_y0:g}")  # fmt: skip
+    for ax in axes[:2]:
+        ax.axvline(0.0, color="0.6", lw=0.8)
     for ax in axes:
-        ax.axvline(0.0, color="0.6", lw=0.8) if ax is not axes[2] else None
         ax.legend(fontsize=8)
     gys = sorted({e["gy"] for e in table.values()})
     fig.suptitle(f"layered sweeps, g_y = {', '.join(f'{g:g}' for g in gys)}; "

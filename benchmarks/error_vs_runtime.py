@@ -22,7 +22,7 @@ and cycles, with its standard error):
   1e3 .. 1e5 at dt = 0.1, dt 0.025 .. 0.1 at period 1e4, and the feedback
   rate eta 0.3 and 3 (the paper: 0.03) at period 1e4, all without holds (hold = 0); then
   (solver overdamped-hold) the paper's protocol, each extreme held until nothing moves
-  (hold at most 1e5, ended at stress_tol 1e-6), at period 1e4.
+  (hold at most 1e5, ended at force_tol = stress_tol = 1e-5), at period 1e4.
 - critical: sigma_c by the descending-stress protocol at N = 200, seeds 0-5;
   knobs sigma_step 0.002 .. 0.00025 and force_tol.
 - layered: surface advance per cycle (mean x advance of the top fifth of the
@@ -158,9 +158,9 @@ def _prepared(seed):
     return _PREPARED[seed]
 
 
-def _homogeneous_work(increments=20, tol=1e-8, dtype=jnp.float64, dynamics=None, stress_tol=None):
+def _homogeneous_work(increments=20, tol=1e-8, dtype=jnp.float64, dynamics=None):
     """delta eps samples (cycles after the transient, every seed), the first cycle's delta eps
-    of each seed, seconds, compile seconds (stress_tol: default ``tol``)."""
+    of each seed, seconds, compile seconds."""
 
     def work():
         scene = hom.Homogeneous(n=N, increments=increments)
@@ -171,11 +171,7 @@ def _homogeneous_work(increments=20, tol=1e-8, dtype=jnp.float64, dynamics=None,
                 packing, state = _cast(packing, dtype), _cast(state, dtype)
                 nb = _cast(nb, dtype)
             params = scene.make_params(
-                dtype,
-                sigma=SIGMA,
-                delta=DELTA,
-                force_tol=tol,
-                stress_tol=tol if stress_tol is None else stress_tol,
+                dtype, sigma=SIGMA, delta=DELTA, force_tol=tol, stress_tol=tol
             )
             if dynamics is None:
                 args = (packing, params, CYCLES)
@@ -245,14 +241,14 @@ def part_overdamped(table):
     for dt in (0.05, 0.025):
         work = _homogeneous_work(dynamics=overdamped.make_dynamics(dt=dt, period=1e4, hold=0.0))
         _measure(table, "overdamped", "dt", dt, work, ref=ref, note=note(work, "period=1e4"))
-    # The paper's protocol: each extreme held until nothing moves. At eta = 0.03 the
-    # feedback relaxes |sigma_m - sigma| with a time of order 1e4, so 1e-8 needs holds past
-    # 1e5 (seed 1 stops NOT_CONVERGED at hold = 1e5); the hold ends at stress_tol = 1e-6.
+    # The paper's protocol: each extreme held until nothing moves. Overdamped motion reaches
+    # max|F| = 1e-8 only after times of order ln(F0 / tol) / lambda_min, past hold = 1e5
+    # (seed 1 stops NOT_CONVERGED there at tolerances 1e-8 and at stress_tol 1e-6); "nothing
+    # moves" is taken as every disk slower than 1e-5 (force_tol = stress_tol = 1e-5; the
+    # quasistatic delta eps at 1e-4 and at 1e-6 is within error of the reference).
     for period in (1e4,):
-        work = _homogeneous_work(
-            dynamics=overdamped.make_dynamics(period=period, hold=1e5), stress_tol=1e-6
-        )
-        fixed = "dt=0.1 hold=1e5 stress_tol=1e-6"
+        work = _homogeneous_work(tol=1e-5, dynamics=overdamped.make_dynamics(period=period))
+        fixed = "dt=0.1 hold=1e5 force_tol=stress_tol=1e-5"
         _measure(table, "overdamped-hold", "period", period, work, ref=ref, note=note(work, fixed))
     period_row(1e5)
 
