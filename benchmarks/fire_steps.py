@@ -5,11 +5,15 @@ Usage: python benchmarks/fire_steps.py [--n 2000] [--seed 0] [--sigma 0.005] [--
 One homogeneous cycle of 2 x 20 increments at the defaults (force_tol = stress_tol = 1e-8),
 each increment relaxed by the compiled engine (``protocol.relax_at``) from the previous
 increment's end, as the cycle does. Per increment: the FIRE steps to the default tolerance,
-and from the same start the steps to a loose tolerance (1e-3: the share of the steps spent in
-the convergence tail). Then the same cycle with each increment started from a linear
-extrapolation of the last two relaxed states (fractional positions by minimum image, and the
-shift; scaled by the ratio of the phase increments, so -1 at the turn), the warm start that
-removes the linear elastic response of an increment when no plastic event intervenes.
+and from the same start the steps to a loose tolerance (1e-3: the share of the steps spent
+in the convergence tail). From each loose end also an L-BFGS tail (optax.lbfgs, memory 20,
+its zoom line search; coordinates: the real-space displacements and the shift change, the
+energy H = U - sigma A eps on the loose end's neighbor list) to the default tolerance,
+counted in energy and gradient evaluations (iterations plus line-search steps). Then the
+same cycle with each increment started from a linear extrapolation of the last two relaxed
+states (fractional positions by minimum image, and the shift; scaled by the ratio of the
+phase increments, so -1 at the turn), the warm start that removes the linear elastic
+response of an increment when no plastic event intervenes.
 Appends the output, with date and commit, to benchmarks/results/fire_steps.txt.
 """
 
@@ -25,8 +29,9 @@ jax.config.update("jax_enable_x64", True)
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+import optax  # noqa: E402
 
-from jaxcreep import protocol  # noqa: E402
+from jaxcreep import boxes, protocol  # noqa: E402
 from jaxcreep.scenes import homogeneous as hom  # noqa: E402
 
 PHASES = np.concatenate([np.arange(1, 21), np.arange(19, -1, -1)]) / 20.0
@@ -46,20 +51,59 @@ def _predicted(history, phase):
     return x1._replace(s=s - jnp.floor(s), shift=x1.shift + c * (x1.shift - x0.shift))
 
 
+def lbfgs_tail(scene, packing, params, phase, start, nb, max_iterations=20_000):
+    """Energy and gradient evaluations of L-BFGS from ``start`` to the default tolerances."""
+    stretch = boxes.deformation(1.0 + params.delta * phase, scene.direction)
+    work = packing.lengths[0] * stretch[0] / stretch[1]
+    system = scene.system(packing, params, (), jnp.asarray(phase), start, False)
+
+    def energy(w):
+        u, dshift = w
+        shift = start.shift + dshift
+        box = boxes.box_matrix(packing.lengths, shift, stretch)
+        s = start.s + boxes.apply(boxes.inverse(box), u)
+        return system.energy(start._replace(s=s, shift=shift), nb)
+
+    opt = optax.lbfgs(memory_size=20)
+
+    @jax.jit
+    def step(w, state):
+        value, grad = optax.value_and_grad_from_state(energy)(w, state=state)
+        updates, state = opt.update(grad, state, w, value=value, grad=grad, value_fn=energy)
+        w = optax.apply_updates(w, updates)
+        g_u, g_shift = jax.grad(energy)(w)
+        done = (jnp.sqrt(jnp.max(jnp.sum(g_u**2, -1))) < params.force_tol) & (
+            jnp.abs(g_shift) / work < params.stress_tol
+        )
+        return w, state, optax.tree_utils.tree_get(state, "num_linesearch_steps"), done
+
+    w = (jnp.zeros_like(start.s), jnp.zeros_like(start.shift))
+    state, evaluations = opt.init(w), 0
+    for _ in range(max_iterations):
+        w, state, searched, done = step(w, state)
+        evaluations += 1 + int(searched)
+        if done:
+            return evaluations
+    raise RuntimeError(f"L-BFGS did not converge in {max_iterations} iterations")
+
+
 def cycle(scene, packing, params, state, nb, predict=False, loose=None):
-    """Steps per increment (and with ``loose`` params, steps to them from the same start)."""
-    history, steps, tail = [(0.0, state)], [], []
+    """Steps per increment; with ``loose`` params also, from the same start, the steps to
+    them and the L-BFGS evaluations from there to ``params``' tolerances."""
+    history, steps, tail, lbfgs = [(0.0, state)], [], [], []
     for phase in PHASES:
         start = (_predicted(history, phase) if predict else None) or state
         if loose is not None:
-            tail.append(int(protocol.relax_at(scene, start, nb, packing, loose, phase).steps))
+            first = protocol.relax_at(scene, start, nb, packing, loose, phase)
+            tail.append(int(first.steps))
+            lbfgs.append(lbfgs_tail(scene, packing, params, phase, first.x, first.aux))
         out = protocol.relax_at(scene, start, nb, packing, params, phase)
         if int(out.status):
             raise RuntimeError(f"increment at phase {phase}: status {int(out.status)}")
         state, nb = out.x, out.aux
         history.append((float(phase), state))
         steps.append(int(out.steps))
-    return np.array(steps), np.array(tail), state
+    return np.array(steps), np.array(tail), np.array(lbfgs), state
 
 
 def main():
@@ -75,8 +119,8 @@ def main():
     loose = scene.make_params(sigma=a.sigma, delta=a.delta, force_tol=1e-3, stress_tol=1e-3)
     out = protocol.relax_at(scene, state, nb, packing, params, 0.0)
     state, nb = out.x, out.aux
-    plain, tail, end = cycle(scene, packing, params, state, nb, loose=loose)
-    warm, _, end_w = cycle(scene, packing, params, state, nb, predict=True)
+    plain, tail, lbfgs, end = cycle(scene, packing, params, state, nb, loose=loose)
+    warm, _, _, end_w = cycle(scene, packing, params, state, nb, predict=True)
     commit = subprocess.run(
         ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
         cwd=Path(__file__).parent,
@@ -93,6 +137,9 @@ def main():
         f" steps) holds {plain[quiet].sum() / plain.sum():.0%} of the steps",
         f"steps to 1e-3 from the same starts: total {tail.sum()} "
         f"({tail.sum() / plain.sum():.0%} of the steps to 1e-8)",
+        f"FIRE from 1e-3 to 1e-8 (the difference): {plain.sum() - tail.sum()} steps; L-BFGS "
+        f"from the 1e-3 ends to 1e-8: {lbfgs.sum()} evaluations "
+        f"({lbfgs.sum() / (plain.sum() - tail.sum()):.2f} x)",
         f"extrapolated warm start: total {warm.sum()} ({warm.sum() / plain.sum():.2f} x); per "
         f"increment: {' '.join(map(str, warm))}",
         f"shift change over the cycle: {float(end.shift - state.shift):.4f} (plain), "
