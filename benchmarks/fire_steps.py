@@ -51,8 +51,9 @@ def _predicted(history, phase):
     return x1._replace(s=s - jnp.floor(s), shift=x1.shift + c * (x1.shift - x0.shift))
 
 
-def lbfgs_tail(scene, packing, params, phase, start, nb, max_iterations=20_000):
-    """Energy and gradient evaluations of L-BFGS from ``start`` to the default tolerances."""
+def lbfgs_tail(scene, packing, params, phase, start, nb, max_iterations=5000):
+    """Energy and gradient evaluations of L-BFGS from ``start`` to the default tolerances
+    (None: not converged in ``max_iterations`` iterations)."""
     stretch = boxes.deformation(1.0 + params.delta * phase, scene.direction)
     work = packing.lengths[0] * stretch[0] / stretch[1]
     system = scene.system(packing, params, (), jnp.asarray(phase), start, False)
@@ -84,7 +85,7 @@ def lbfgs_tail(scene, packing, params, phase, start, nb, max_iterations=20_000):
         evaluations += 1 + int(searched)
         if done:
             return evaluations
-    raise RuntimeError(f"L-BFGS did not converge in {max_iterations} iterations")
+    return None
 
 
 def cycle(scene, packing, params, state, nb, predict=False, loose=None):
@@ -103,7 +104,7 @@ def cycle(scene, packing, params, state, nb, predict=False, loose=None):
         state, nb = out.x, out.aux
         history.append((float(phase), state))
         steps.append(int(out.steps))
-    return np.array(steps), np.array(tail), np.array(lbfgs), state
+    return np.array(steps), np.array(tail), lbfgs, state
 
 
 def main():
@@ -126,6 +127,8 @@ def main():
         cwd=Path(__file__).parent,
     ).stdout.strip()  # fmt: skip
     quiet = plain <= np.percentile(plain, 25)
+    ok = np.array([v is not None for v in lbfgs])
+    lbfgs = np.array([0 if v is None else v for v in lbfgs])
     lines = [
         f"# python benchmarks/fire_steps.py {' '.join(sys.argv[1:])}",
         f"# {datetime.date.today()}, commit {commit}, jax {jax.__version__}",
@@ -137,9 +140,10 @@ def main():
         f" steps) holds {plain[quiet].sum() / plain.sum():.0%} of the steps",
         f"steps to 1e-3 from the same starts: total {tail.sum()} "
         f"({tail.sum() / plain.sum():.0%} of the steps to 1e-8)",
-        f"FIRE from 1e-3 to 1e-8 (the difference): {plain.sum() - tail.sum()} steps; L-BFGS "
-        f"from the 1e-3 ends to 1e-8: {lbfgs.sum()} evaluations "
-        f"({lbfgs.sum() / (plain.sum() - tail.sum()):.2f} x)",
+        f"FIRE from 1e-3 to 1e-8 (the difference) in the increments where L-BFGS converged: "
+        f"{(plain - tail)[ok].sum()} steps; L-BFGS from their 1e-3 ends to 1e-8: "
+        f"{lbfgs[ok].sum()} evaluations ({lbfgs[ok].sum() / (plain - tail)[ok].sum():.2f} x); "
+        f"L-BFGS not converged in 5000 iterations in {(~ok).sum()} of {ok.size} increments",
         f"extrapolated warm start: total {warm.sum()} ({warm.sum() / plain.sum():.2f} x); per "
         f"increment: {' '.join(map(str, warm))}",
         f"shift change over the cycle: {float(end.shift - state.shift):.4f} (plain), "
