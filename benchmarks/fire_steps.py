@@ -9,11 +9,11 @@ and from the same start the steps to a loose tolerance (1e-3: the share of the s
 in the convergence tail). From each loose end also an L-BFGS tail (optax.lbfgs, memory 20,
 its zoom line search; coordinates: the real-space displacements and the shift change, the
 energy H = U - sigma A eps on the loose end's neighbor list) to the default tolerance,
-counted in energy and gradient evaluations (iterations plus line-search steps). Then the
-same cycle with each increment started from a linear extrapolation of the last two relaxed
-states (fractional positions by minimum image, and the shift; scaled by the ratio of the
-phase increments, so -1 at the turn), the warm start that removes the linear elastic
-response of an increment when no plastic event intervenes.
+counted in energy and gradient evaluations (iterations plus line-search steps; at most 5000
+iterations). Then the same cycle with each increment started from a linear extrapolation of
+the last two relaxed states (fractional positions by minimum image, and the shift; scaled by
+the ratio of the phase increments, so -1 at the turn), the warm start that removes the
+linear elastic response of an increment when no plastic event intervenes.
 Appends the output, with date and commit, to benchmarks/results/fire_steps.txt.
 """
 
