@@ -22,7 +22,7 @@ and cycles, with its standard error):
   1e3 .. 1e5 at dt = 0.1, dt 0.025 .. 0.1 at period 1e4, and the feedback
   rate eta 0.3 and 3 (the paper: 0.03) at period 1e4, all without holds (hold = 0); then
   (solver overdamped-hold) the paper's protocol, each extreme held until nothing moves
-  (hold at most 1e6, ended at force_tol = stress_tol = 1e-5), at period 1e4.
+  (hold at most 1e6, ended at force_tol = stress_tol = 1e-5), at periods 1e4 and 3e4.
 - critical: sigma_c by the descending-stress protocol at N = 200, seeds 0-5;
   knobs sigma_step 0.002 .. 0.00025 and force_tol.
 - layered: surface advance per cycle (mean x advance of the top fifth of the
@@ -247,7 +247,7 @@ def part_overdamped(table):
     # needs times of order ln(F0 / tol) / rate of the slowest mode, and the feedback's rate
     # eta G vanishes near a plastic instability: at hold = 1e5 seed 1 stops NOT_CONVERGED in
     # its sixth cycle (|sigma_m - sigma| = 1.8e-5 at the bound), so the bound here is 1e6.
-    for period in (1e4,):
+    for period in (1e4, 3e4):
         dynamics = overdamped.make_dynamics(period=period, hold=1e6)
         work = _homogeneous_work(tol=1e-5, dynamics=dynamics)
         fixed = "dt=0.1 hold=1e6 force_tol=stress_tol=1e-5"
