@@ -56,7 +56,7 @@ class Dynamics(NamedTuple):
     hold: Any
 
 
-DEFAULTS = dict(eta=0.03, dt=0.1, period=1e4, hold=1e5)
+DEFAULTS = dict(eta=0.03, dt=0.1, period=1e4, hold=1e6)
 
 
 def make_dynamics(dtype=jnp.float64, **values) -> Dynamics:
