@@ -67,6 +67,24 @@ def _scene_options(p, cls, defaults: dict, lists=()):
             )
 
 
+_DYNAMICS_HELP = dict(
+    eta="shift feedback rate",
+    dt="Euler time step",
+    period="duration of the two ramps of a cycle",
+    hold="longest hold at each extreme, until nothing moves (0: no hold)",
+)
+
+
+def _solver_options(p, solver_help: str, fields: dict):
+    """``--solver`` and the overdamped fields named in ``fields`` (name -> help line), with
+    the overdamped solver's defaults."""
+    from .overdamped import DEFAULTS
+
+    p.add_argument("--solver", choices=("fire", "overdamped"), default="fire", help=solver_help)
+    for name, text in fields.items():
+        p.add_argument(_flag(name), type=float, default=DEFAULTS[name], help=f"overdamped: {text}")
+
+
 def _run_options(p, cls, defaults: dict):
     for name, (kind, text) in _RUN.items():
         if name == "transient":
@@ -75,24 +93,11 @@ def _run_options(p, cls, defaults: dict):
         else:
             p.add_argument(_flag(name), type=kind, default=defaults[name], help=text)
     p.add_argument("--out", required=True, help="HDF5 file (resumed if it exists)")
-    p.add_argument(
-        "--solver",
-        choices=("fire", "overdamped"),
-        default="fire",
-        help="fire: quasistatic increments; overdamped: the paper's dynamics",
+    _solver_options(
+        p,
+        "fire: quasistatic increments; overdamped: the paper's dynamics",
+        {name: _DYNAMICS_HELP[name] for name in cls.dynamics_fields},
     )
-    from .overdamped import DEFAULTS
-
-    texts = dict(
-        eta="shift feedback rate",
-        dt="Euler time step",
-        period="duration of the two ramps of a cycle",
-        hold="longest hold at each extreme, until nothing moves (0: no hold)",
-    )
-    for name in cls.dynamics_fields:
-        p.add_argument(
-            _flag(name), type=float, default=DEFAULTS[name], help=f"overdamped: {texts[name]}"
-        )
     p.add_argument(
         "--allow-kernel-change",
         action="store_true",
@@ -413,21 +418,14 @@ def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=0, help="seed of the deposit")
     r.add_argument("--step", type=float, default=0.005, help="increment of gx/gy")
     r.add_argument("--max-ratio", type=float, default=0.5, help="largest gx/gy tried")
-    r.add_argument(
-        "--solver",
-        choices=("fire", "overdamped"),
-        default="fire",
-        help="fire: FIRE relaxes each ratio; overdamped: each ratio held under the paper's "
+    _solver_options(
+        r,
+        "fire: FIRE relaxes each ratio; overdamped: each ratio held under the paper's "
         "dynamics until nothing moves",
-    )
-    from .overdamped import DEFAULTS as OVERDAMPED
-
-    r.add_argument("--dt", type=float, default=OVERDAMPED["dt"], help="overdamped: Euler time step")
-    r.add_argument(
-        "--hold",
-        type=float,
-        default=OVERDAMPED["hold"],
-        help="overdamped: longest hold at one ratio (time units); reaching it is unstable",
+        dict(
+            dt=_DYNAMICS_HELP["dt"],
+            hold="longest hold at one ratio (time units); reaching it is unstable",
+        ),
     )
     r.set_defaults(func=_cmd_rest_angle)
 
