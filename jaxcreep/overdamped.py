@@ -141,21 +141,33 @@ class Euler(NamedTuple):
     failed_step: Any
 
 
-def _step(dynamics, rate, c, system, live, stop_if=None):
+class _Carry(NamedTuple):
+    """State of the Euler loops: ramp steps ``k``, coordinates, neighbors, status bits, the
+    last info and rate, the run of growing overshoots, and the steps spent in holds."""
+
+    k: Any
+    x: Any
+    aux: Any
+    status: Any
+    info: Any
+    rate: Any
+    overshoots: Any
+    held: Any
+
+
+def _step(dynamics, rate, c: _Carry, system, live, stop_if=None):
     """Forces at x, then x moved by dt times the rate, unless ``stop_if(info)`` (then x
-    stays: the state has converged). The carry ``c`` is (k, x, aux, status, info, previous
-    rate, overshoot run, held steps); returns it and whether it stopped."""
-    k, x, aux, st, _, r_prev, run, held = c
-    aux = system.refresh(x, aux)
-    f, info = system.forces(x, aux, live)
+    stays: the state has converged); returns the carry and whether it stopped."""
+    aux = system.refresh(c.x, c.aux)
+    f, info = system.forces(c.x, aux, live)
     r = rate(f, info)
-    moved = system.displace(x, jax.tree.map(lambda v: dynamics.dt * v, r))
+    moved = system.displace(c.x, jax.tree.map(lambda v: dynamics.dt * v, r))
     done = jnp.zeros((), bool) if stop_if is None else stop_if(info)
-    x = jax.tree.map(lambda a, b: jnp.where(done, b, a), moved, x)
-    run = jnp.where(_overshoots(r, r_prev), run + 1, 0)
-    st = st | system.failure(x, info, aux)
+    x = jax.tree.map(lambda a, b: jnp.where(done, b, a), moved, c.x)
+    run = jnp.where(_overshoots(r, c.rate), c.overshoots + 1, 0)
+    st = c.status | system.failure(x, info, aux)
     st = st | jnp.where(run >= UNSTABLE_RUN, Status.UNSTABLE.value, 0).astype(jnp.int32)
-    return (k, x, aux, st, info, r, run, held), done
+    return c._replace(x=x, aux=aux, status=st, info=info, rate=r, overshoots=run), done
 
 
 def _hold(dynamics, rate, system, c):
@@ -165,34 +177,33 @@ def _hold(dynamics, rate, system, c):
 
     def cond(h):
         c, done, n = h
-        return (c[3] == 0) & ~done & (n < cap)
+        return (c.status == 0) & ~done & (n < cap)
 
     def body(h):
         c, _, n = h
         c, done = _step(dynamics, rate, c, system, cond(h), system.converged)
-        held = c[7] + jnp.where(done, 0, 1)
-        return (*c[:7], held), done, n + 1
+        return c._replace(held=c.held + jnp.where(done, 0, 1)), done, n + 1
 
     zero = jnp.zeros((), jnp.int32)
     c, done, _ = jax.lax.while_loop(cond, body, (c, jnp.zeros((), bool), zero))
-    capped = (cap > 0) & ~done & (c[3] == 0)
-    st = c[3] | jnp.where(capped, Status.NOT_CONVERGED.value, 0).astype(jnp.int32)
-    return (*c[:3], st, *c[4:])
+    capped = (cap > 0) & ~done & (c.status == 0)
+    bits = jnp.where(capped, Status.NOT_CONVERGED.value, 0).astype(jnp.int32)
+    return c._replace(status=c.status | bits)
 
 
-def _start(system, x0, aux0, status):
+def _start(system, x0, aux0, status) -> _Carry:
     """The carry of :func:`_step` at ``x0`` (info zeros of the scene's info structure)."""
     zero = jnp.zeros((), jnp.int32)
     info_shape = jax.eval_shape(lambda: system.forces(x0, aux0, True)[1])  # no evaluation
     info0 = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), info_shape)
     r0 = system.velocity_like(x0)
-    return (zero, x0, aux0, jnp.asarray(status, jnp.int32), info0, r0, zero, zero)
+    return _Carry(zero, x0, aux0, jnp.asarray(status, jnp.int32), info0, r0, zero, zero)
 
 
-def _result(c, half, status) -> Euler:
-    k, x, aux, st, info, _, _, held = c
-    failed = jnp.where((st != 0) & (status == 0), k + held, -1)
-    return Euler(x, aux, info, half, k + held, st, failed)
+def _result(c: _Carry, half, status) -> Euler:
+    steps = c.k + c.held
+    failed = jnp.where((c.status != 0) & (status == 0), steps, -1)
+    return Euler(c.x, c.aux, c.info, half, steps, c.status, failed)
 
 
 def settle(system, rate: Callable, x0, aux0, dynamics: Dynamics, status=0) -> Euler:
@@ -214,7 +225,7 @@ def settle(system, rate: Callable, x0, aux0, dynamics: Dynamics, status=0) -> Eu
       :class:`Euler` (``half`` is the end state).
     """
     c = _hold(dynamics, rate, system, _start(system, x0, aux0, status))
-    return _result(c, c[1], status)
+    return _result(c, c.x, status)
 
 
 def cycle(
@@ -250,19 +261,19 @@ def cycle(
 
     def ramp_to(stop, c):
         def cond(c):
-            return (c[0] < stop) & (c[3] == 0)
+            return (c.k < stop) & (c.status == 0)
 
         def body(c):
-            t = (c[0] + 1).astype(total.dtype) * dynamics.dt
+            t = (c.k + 1).astype(total.dtype) * dynamics.dt
             phase = 1.0 - jnp.abs(1.0 - 2.0 * t / total)
             c, _ = _step(dynamics, rate, c, system_at(phase), cond(c))
-            return (c[0] + 1, *c[1:])
+            return c._replace(k=c.k + 1)
 
         return jax.lax.while_loop(cond, body, c)
 
     c = _start(system_at(jnp.zeros_like(total)), x0, aux0, status)
     c = _hold(dynamics, rate, system_at(jnp.ones_like(total)), ramp_to(n_steps // 2, c))
-    half = c[1]
+    half = c.x
     c = _hold(dynamics, rate, system_at(jnp.zeros_like(total)), ramp_to(n_steps, c))
     return _result(c, half, status)
 
