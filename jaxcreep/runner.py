@@ -272,11 +272,13 @@ def _execute(
     required += [f"packing/{k}" for k in scene.Packing._fields]
     required += [f"cycles/{k}" for k in _kept(scene, single)] + [f"points/{k}" for k in _BOOK]
     required += ["neighbors/max_occupancy", "neighbors/cell_capacity"]
-    resumed = io.resume(out, attrs, required, ignore=("kernel", "kernel_changes"))
+    ignore = ("kernel", "kernel_changes", "cycles", "cycles_changes", "transient")
+    resumed = io.resume(out, attrs, required, ignore=ignore)
     if resumed is not None:
         file_attrs, data = resumed
         done = int(file_attrs["completed_cycles"])
         attrs = _kernel_checked(out, attrs, file_attrs, done, allow_kernel_change)
+        attrs = _cycles_checked(out, attrs, file_attrs, done)
         lift = (lambda a: np.asarray(a)[None]) if single else np.asarray
         state = scene.State(*(jnp.asarray(lift(data[f"state/{k}"])) for k in scene.State._fields))
         packing = scene.Packing(
@@ -285,7 +287,7 @@ def _execute(
         template = scene.allocate(_take(state, 0), _take(packing, 0), params_b)
         cell = int(data["neighbors/cell_capacity"])
         layout = (int(data["neighbors/max_occupancy"]), None if cell < 0 else cell)
-        rows = {k: lift(data[f"cycles/{k}"]).copy() for k in _kept(scene, single)}
+        rows = {k: _resized(lift(data[f"cycles/{k}"]), cycles) for k in _kept(scene, single)}
         book = {k: lift(data[f"points/{k}"]).copy() for k in _BOOK}
         seed_data = {k[6:]: np.atleast_1d(v) for k, v in data.items() if k.startswith("seeds/")}
         seed_data.pop("seed", None)
@@ -362,6 +364,8 @@ def _execute(
             ) from e
         saved[:] = [done]
 
+    if resumed is not None and any(file_attrs[k] != attrs[k] for k in ("cycles", "transient")):
+        save(state, layout, done)  # the new settings (and the summary's new transient) on disk
     if rows is None:
         (loaded, rec0), codes, layout = on_layout(
             lambda nb: batch.load(scene, state_d, nb, packing_d, params_d, mesh),
@@ -404,7 +408,7 @@ def _execute(
         from tqdm.auto import tqdm
 
         bar = tqdm(total=cycles, initial=done, unit="cycle", desc=f"{scene.name} x{points}")
-    t_start = time.perf_counter()
+    t_start, done_before = time.perf_counter(), done  # the rate of this process's cycles
     try:
         while done < cycles:
             active = min(chunk, cycles - done)
@@ -454,7 +458,7 @@ def _execute(
                 failed = int(np.count_nonzero(book["status"]))
                 bar.set_postfix_str(
                     (f"failed {failed}/{points}, " if not single else "")
-                    + f"{(time.perf_counter() - t_start) / max(done, 1):.1f} s/cycle"
+                    + f"{(time.perf_counter() - t_start) / (done - done_before):.1f} s/cycle"
                 )
     finally:
         if bar is not None:
@@ -496,6 +500,37 @@ def _kernel_checked(out, attrs, file_attrs, done, allow: bool) -> dict:
             )
         changes = f"{changes}cycle {done}: {old} -> {new}; "
     return dict(attrs, kernel_changes=changes) if changes else attrs
+
+
+def _cycles_checked(out, attrs, file_attrs, done) -> dict:
+    """The run's attributes after checking a change of ``cycles`` on resume: a file is
+    extended to more cycles (or an unfinished one ended sooner), never cut below the
+    cycles it has completed; the change is recorded in ``cycles_changes``. (``transient``
+    may change too: it only selects the cycles of the summary.)
+
+    Raises:
+      ValueError: for ``cycles`` below the file's completed cycles.
+    """
+    old, new = int(file_attrs["cycles"]), int(attrs["cycles"])
+    changes = file_attrs.get("cycles_changes", "")
+    if new < done:
+        raise ValueError(
+            f"cycles must be at least {done}: {str(out)!r} has completed {done} of its {old} "
+            f"cycles (asked {new}); ask {old} to resume it or more to extend it"
+        )
+    if new != old:
+        changes = f"{changes}cycle {done}: {old} -> {new}; "
+    return dict(attrs, cycles_changes=changes) if changes else attrs
+
+
+def _resized(a: np.ndarray, cycles: int) -> np.ndarray:
+    """A per-cycle record ``(points, C + 1, ...)`` of a file, copied to ``cycles + 1`` rows:
+    rows past the file's end are NaN (integers -1), as in a new run."""
+    out = np.full((a.shape[0], cycles + 1, *a.shape[2:]), np.nan if a.dtype.kind == "f" else -1)
+    out = out.astype(a.dtype)
+    keep = min(a.shape[1], cycles + 1)
+    out[:, :keep] = a[:, :keep]
+    return out
 
 
 #: Per-point bookkeeping datasets (``points/<name>``).

@@ -176,6 +176,28 @@ def test_interrupted_run_resumes_identically(tmp_path, monkeypatch, complete_run
     np.testing.assert_array_equal(data["state/s"], complete_run[1]["state/s"])
 
 
+def test_a_finished_run_extends_to_more_cycles(tmp_path, complete_run, run_kwargs):
+    """Asked for more cycles, a finished file goes on from its last state: the result is the
+    uninterrupted longer run's, and the change is recorded."""
+    path = tmp_path / "extended.h5"
+    runner.run(out=path, **dict(run_kwargs, cycles=1))
+    runner.run(out=path, **run_kwargs)
+    attrs, data = io.read(path)
+    assert attrs["cycles"] == run_kwargs["cycles"] == attrs["completed_cycles"]
+    assert attrs["cycles_changes"] == f"cycle 1: 1 -> {run_kwargs['cycles']}; "
+    np.testing.assert_array_equal(data["cycles/strain"], complete_run[1]["cycles/strain"])
+    np.testing.assert_array_equal(data["state/s"], complete_run[1]["state/s"])
+    # A finished file asked for another transient is summarized anew (and says so on disk).
+    runner.run(out=path, **dict(run_kwargs, transient=1))
+    attrs, data = io.read(path)
+    assert attrs["transient"] == 1
+    np.testing.assert_allclose(data["summary/deps"], np.diff(data["cycles/strain"])[1:].mean())
+    before = path.read_bytes()
+    with pytest.raises(ValueError, match="cycles must be at least 3: .* has completed 3"):
+        runner.run(out=path, **dict(run_kwargs, cycles=2))
+    assert path.read_bytes() == before
+
+
 def test_other_parameters_never_overwrite(tmp_path, run_kwargs):
     path = tmp_path / "run.h5"
     runner.run(out=path, **dict(run_kwargs, cycles=1, transient=0))
