@@ -97,7 +97,14 @@ struct Replica {
 template <template <typename> class Terms, typename T, typename I>
 static void relax(const Replica<T, I>& r, int64_t n, int64_t m, const FireConstants& k) {
   using S = Terms<T>;
+  using L = pair_lanes::Lanes<T>;  // a disk's (x, y): the x and y sums as two chains
   constexpr int64_t E = S::kExtra;
+  const L zero = {T(0), T(0)};
+  auto lanes = [](const T* xy) {
+    L out;
+    std::memcpy(&out, xy, sizeof(out));
+    return out;
+  };
   const auto& p = *reinterpret_cast<const typename S::Params*>(r.p);
   S terms(p, r.disk, n, r.s, r.q, r.counts, r.radii);
   const T v0 = terms.v0(), dt_max = terms.dt_max();
@@ -161,7 +168,8 @@ static void relax(const Replica<T, I>& r, int64_t n, int64_t m, const FireConsta
     pair_terms<T, I, false>(s, r.idx, box.a, box.b, box.c, r.radii, v0, n, m, f.data(), g_box,
                             used);
     terms.pairs_done(g_box, box);
-    T f2 = 0, fvx = 0, fvy = 0, ffx = 0, ffy = 0, vvx = 0, vvy = 0;
+    T f2 = 0;
+    L fv2 = zero, ff2 = zero, vv2 = zero;  // (x, y) lanes
     finite = terms.finite_extra(q);  // a NaN in U is one in the forces too
     terms.begin_pass();
     for (int64_t j = 0; j < 2 * n; j += 2) {
@@ -170,20 +178,19 @@ static void relax(const Replica<T, I>& r, int64_t n, int64_t m, const FireConsta
       f[j] = fx;
       f[j + 1] = fy;
       finite &= std::isfinite(fx) & std::isfinite(fy);
-      f2 = std::max(f2, fx * fx + fy * fy);
-      fvx += fx * v[j];
-      fvy += fy * v[j + 1];
-      ffx += fx * fx;
-      ffy += fy * fy;
-      const T wx = v[j] + dt_up * fx, wy = v[j + 1] + dt_up * fy;
-      vvx += wx * wx;
-      vvy += wy * wy;
+      const L fj = {fx, fy}, vj = lanes(v.data() + j);
+      const L f_sq = fj * fj;
+      f2 = std::max(f2, f_sq[0] + f_sq[1]);
+      fv2 += fj * vj;
+      ff2 += f_sq;
+      const L w = vj + dt_up * fj;
+      vv2 += w * w;
     }
     terms.extra_forces(q, fq.data());
     max_force = std::sqrt(f2);
-    fv = fvx + fvy;
-    ff = ffx + ffy;
-    vv = vvx + vvy;
+    fv = fv2[0] + fv2[1];
+    ff = ff2[0] + ff2[1];
+    vv = vv2[0] + vv2[1];
     status |= terms.failure(q, finite, k);
     status |= static_cast<int32_t>(overflow ? k.overflow_bit : 0);
   };
@@ -241,16 +248,16 @@ static void relax(const Replica<T, I>& r, int64_t n, int64_t m, const FireConsta
     terms.displace_extra(q, dq.data());
     box = terms.box(q);
     T dx2 = 0;
+    const T keep = T(1) - alpha;
     for (int64_t j = 0; j < 2 * n; j += 2) {
-      const T wx = up ? v[j] + dt * f[j] : v[j];
-      const T wy = up ? v[j + 1] + dt * f[j + 1] : v[j + 1];
-      const T vx = (T(1) - alpha) * wx + mix * f[j];
-      const T vy = (T(1) - alpha) * wy + mix * f[j + 1];
-      v[j] = vx;
-      v[j + 1] = vy;
-      const T ex = (up ? T(0) : back[j]) + dt * vx, ey = (up ? T(0) : back[j + 1]) + dt * vy;
-      dx2 = std::max(dx2, ex * ex + ey * ey);
-      terms.displace_disk(j / 2, s, counts, ex, ey);
+      const L fj = lanes(f.data() + j), vj = lanes(v.data() + j);
+      const L w = up ? vj + dt * fj : vj;
+      const L vn = keep * w + mix * fj;
+      std::memcpy(v.data() + j, &vn, sizeof(vn));
+      const L e = (up ? zero : lanes(back.data() + j)) + dt * vn;
+      const L e_sq = e * e;
+      dx2 = std::max(dx2, e_sq[0] + e_sq[1]);
+      terms.displace_disk(j / 2, s, counts, e[0], e[1]);
     }
     // |u| after the step <= (1 + d)(|u| before + |dx|): B' B^-1 = 1 + [[0, (b' - b) / c],
     // [0, 0]] (a and c fixed) maps the old displacements and the step into the new box; the

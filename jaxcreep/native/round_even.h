@@ -5,7 +5,12 @@
 #include <limits>
 
 template <typename T>
+static constexpr T round_even_magic() {
+  return T(1.5) * T(1ull << (std::numeric_limits<T>::digits - 1));
+}
+
+template <typename T>
 static inline T round_even(T x) {
-  const T magic = T(1.5) * T(1ull << (std::numeric_limits<T>::digits - 1));
+  const T magic = round_even_magic<T>();
   return (x + magic) - magic;
 }
