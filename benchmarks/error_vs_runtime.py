@@ -57,6 +57,7 @@ jax.config.update("jax_enable_x64", True)
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+from _results import append_row  # noqa: E402
 
 from jaxcreep import boxes, overdamped, protocol  # noqa: E402
 from jaxcreep.scenes import homogeneous as hom  # noqa: E402
@@ -97,13 +98,7 @@ class Table:
 
     def add(self, row):
         self.rows.append({k: row.get(k, "") for k in FIELDS})
-        new = not self.path.exists()
-        with self.path.open("a", newline="") as f:
-            w = csv.DictWriter(f, FIELDS)
-            if new:
-                w.writeheader()
-            w.writerow(self.rows[-1])
-        print(", ".join(f"{k}={row.get(k, '')}" for k in FIELDS), flush=True)
+        append_row(self.path, FIELDS, self.rows[-1])
 
 
 def _stats(samples, per_seed, ref=None):

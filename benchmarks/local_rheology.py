@@ -33,6 +33,7 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
+from _results import append_row  # noqa: E402
 
 from jaxcreep import protocol  # noqa: E402
 from jaxcreep.scenes import homogeneous as hom  # noqa: E402
@@ -50,17 +51,6 @@ def _rows(path):
         return []
     with path.open() as f:
         return list(csv.DictReader(f))
-
-
-def _append(path, fields, row):
-    RESULTS.mkdir(exist_ok=True)
-    new = not path.exists()
-    with path.open("a", newline="") as f:
-        w = csv.DictWriter(f, fields)
-        if new:
-            w.writeheader()
-        w.writerow(row)
-    print(row, flush=True)
 
 
 def bulk(a):
@@ -82,7 +72,7 @@ def bulk(a):
                     res = hom.critical_stress(scene, prep.packing, prep.state, prep.nb, 0.08)
                 else:
                     res = hom.static_yield(scene, prep.packing, prep.state, prep.nb)
-                _append(
+                append_row(
                     BULK,
                     BULK_FIELDS,
                     dict(
@@ -138,7 +128,7 @@ def slope(a):
                 )[0]
                 pressure = float(np.interp(height, centers, profile))
             surface = float(lay.surface_height(res.state, prep.packing, scene.surface_bins))
-            _append(
+            append_row(
                 SLOPE,
                 SLOPE_FIELDS,
                 dict(

@@ -49,6 +49,7 @@ import jax  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
+from _results import append_row  # noqa: E402
 
 from jaxcreep import protocol, sensitivity  # noqa: E402
 from jaxcreep.scenes import homogeneous as hom  # noqa: E402
@@ -142,13 +143,7 @@ def bias(a):
                 se_delta=f"{e[1]:.3g}",
                 seconds=f"{time.perf_counter() - t0:.1f}",
             )
-            new = not BIAS.exists()
-            with BIAS.open("a", newline="") as f:
-                w = csv.DictWriter(f, FIELDS)
-                if new:
-                    w.writeheader()
-                w.writerow(row)
-            print(row, flush=True)
+            append_row(BIAS, FIELDS, row)
 
 
 # ----------------------------------------------------------------------------- cost

@@ -1,0 +1,18 @@
+"""The benchmarks' raw-output files: one CSV row appended at a time (a run interrupted keeps
+the rows it finished)."""
+
+import csv
+from pathlib import Path
+
+
+def append_row(path: Path, fields, row: dict) -> None:
+    """Append ``row`` (keys ``fields``) to the CSV ``path``, with a header if the file is new,
+    and print it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    new = not path.exists()
+    with path.open("a", newline="") as f:
+        w = csv.DictWriter(f, fields)
+        if new:
+            w.writeheader()
+        w.writerow(row)
+    print(", ".join(f"{k}={row.get(k, '')}" for k in fields), flush=True)
