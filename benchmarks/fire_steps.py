@@ -15,6 +15,12 @@ the last two relaxed states (fractional positions by minimum image, and the shif
 the ratio of the phase increments, so -1 at the turn), the warm start that removes the
 linear elastic response of an increment when no plastic event intervenes.
 Appends the output, with date and commit, to benchmarks/results/fire_steps.txt.
+
+With ``--constants``: FIRE's constants scanned instead (the compiled engine's, read from
+``relax.FIRE_CONSTANTS`` when a relaxation is traced, so the caches are cleared for each):
+for each setting, one plain cycle of each of ``--seeds`` seeds from its relaxed packing,
+the FIRE steps and the cycle's shift change (chaotic: any change of the steps moves it by
+the seed-to-seed spread). Appends to benchmarks/results/fire_constants.txt.
 """
 
 import argparse
@@ -31,7 +37,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import optax  # noqa: E402
 
-from jaxcreep import boxes, protocol  # noqa: E402
+from jaxcreep import boxes, protocol, relax  # noqa: E402
 from jaxcreep.scenes import homogeneous as hom  # noqa: E402
 
 PHASES = np.concatenate([np.arange(1, 21), np.arange(19, -1, -1)]) / 20.0
@@ -107,14 +113,84 @@ def cycle(scene, packing, params, state, nb, predict=False, loose=None):
     return np.array(steps), np.array(tail), lbfgs, state
 
 
+#: The settings of --constants: changes from relax.FIRE_CONSTANTS, at two step caps.
+CONSTANTS = [
+    {},
+    dict(n_delay=10),
+    dict(n_delay=20),
+    dict(alpha_start=0.05),
+    dict(alpha_start=0.25),
+    dict(n_delay=20, alpha_start=0.25),
+    dict(f_alpha=0.98),
+    dict(f_inc=1.2),
+    dict(f_dec=0.7),
+]
+
+
+def constants_scan(scene, seeds, sigma, delta):
+    """Steps and shift change of one cycle per seed for every setting of CONSTANTS at
+    dt_max 0.4 (the default) and 0.5; returns the printed lines."""
+    base, lines = dict(relax.FIRE_CONSTANTS), []
+    starts = []
+    for seed in seeds:
+        packing, state, nb, _ = scene.prepare(seed)
+        params = scene.make_params(sigma=sigma, delta=delta)
+        out = protocol.relax_at(scene, state, nb, packing, params, 0.0)
+        starts.append((packing, out.x, out.aux, params))
+    try:
+        for dt_max in (0.4, 0.5):
+            for change in CONSTANTS:
+                relax.FIRE_CONSTANTS.update(base, **change)
+                jax.clear_caches()
+                steps, shifts = [], []
+                for packing, state, nb, params in starts:
+                    p = params._replace(dt_max=jnp.asarray(dt_max))
+                    try:
+                        per, _, _, end = cycle(scene, packing, p, state, nb)
+                        steps.append(int(per.sum()))
+                        shifts.append(f"{float(end.shift - state.shift):.3f}")
+                    except RuntimeError as e:  # a failed increment: say so, go on
+                        steps.append(0)
+                        shifts.append(str(e))
+                lines.append(
+                    f"dt_max {dt_max}, {change or 'defaults'}: steps per seed {steps} "
+                    f"(sum {sum(steps)}), shift change per seed {shifts}"
+                )
+                print(lines[-1], flush=True)
+    finally:
+        relax.FIRE_CONSTANTS.update(base)
+    return lines
+
+
+def _commit():
+    return subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+        cwd=Path(__file__).parent,
+    ).stdout.strip()  # fmt: skip
+
+
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--n", type=int, default=2000)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--sigma", type=float, default=0.005)
     p.add_argument("--delta", type=float, default=0.06)
+    p.add_argument("--constants", action="store_true", help="scan FIRE's constants instead")
+    p.add_argument("--seeds", type=int, default=2, help="--constants: seeds 0 .. K-1")
     a = p.parse_args()
     scene = hom.Homogeneous(n=a.n)
+    if a.constants:
+        head = [
+            f"# python benchmarks/fire_steps.py {' '.join(sys.argv[1:])}",
+            f"# {datetime.date.today()}, commit {_commit()}, jax {jax.__version__}",
+            f"N = {a.n}, sigma {a.sigma}, Delta {a.delta}, 2 x 20 increments, tolerance 1e-8, "
+            f"one cycle per seed; FIRE constants {relax.FIRE_CONSTANTS} unless changed",
+        ]
+        print("\n".join(head))
+        lines = constants_scan(scene, range(a.seeds), a.sigma, a.delta)
+        with (Path(__file__).parent / "results" / "fire_constants.txt").open("a") as f:
+            f.write("\n".join(head + lines) + "\n\n")
+        return
     packing, state, nb, _ = scene.prepare(a.seed)
     params = scene.make_params(sigma=a.sigma, delta=a.delta)
     loose = scene.make_params(sigma=a.sigma, delta=a.delta, force_tol=1e-3, stress_tol=1e-3)
@@ -122,10 +198,7 @@ def main():
     state, nb = out.x, out.aux
     plain, tail, lbfgs, end = cycle(scene, packing, params, state, nb, loose=loose)
     warm, _, _, end_w = cycle(scene, packing, params, state, nb, predict=True)
-    commit = subprocess.run(
-        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-        cwd=Path(__file__).parent,
-    ).stdout.strip()  # fmt: skip
+    commit = _commit()
     quiet = plain <= np.percentile(plain, 25)
     ok = np.array([v is not None for v in lbfgs])
     lbfgs = np.array([0 if v is None else v for v in lbfgs])
