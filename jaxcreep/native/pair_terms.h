@@ -10,8 +10,8 @@
 
 namespace pair_lanes {
 
-// Two lanes of T: two pairs side by side, or the (x, y) of one (GCC/Clang vector extensions:
-// SSE2 on x86-64, NEON on arm64, scalar code elsewhere).
+// Two lanes of T: two pairs side by side, or the (x, y) of one (GCC/Clang vector extensions,
+// no intrinsics: SSE2 on x86-64; compilers lower them to scalar code where no vector unit).
 template <typename T>
 struct LanesOf;
 template <>
