@@ -29,6 +29,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import time
+import warnings
 from pathlib import Path
 from typing import NamedTuple
 
@@ -221,6 +222,8 @@ def execute(
         seeds = ",".join(str(int(k)) for k in dict.fromkeys(grid.seed))
         attrs.update(kind="sweep", points=points, seed_values=seeds, grid_key=_grid_key(grid))
     attrs["kernel"] = "native" if native.available(jnp.result_type(common[0]), "int32") else "xla"
+    if attrs["kernel"] == "native":
+        attrs["kernel_sources"] = native.sources_digest()
     out = Path(out)
     with io.exclusive(out, jax.process_index() == 0):
         return _execute(
@@ -272,7 +275,8 @@ def _execute(
     required += [f"packing/{k}" for k in scene.Packing._fields]
     required += [f"cycles/{k}" for k in _kept(scene, single)] + [f"points/{k}" for k in _BOOK]
     required += ["neighbors/max_occupancy", "neighbors/cell_capacity"]
-    ignore = ("kernel", "kernel_changes", "cycles", "cycles_changes", "transient")
+    ignore = ("kernel", "kernel_sources", "kernel_changes", "cycles", "cycles_changes")
+    ignore += ("transient",)
     resumed = io.resume(out, attrs, required, ignore=ignore)
     if resumed is not None:
         file_attrs, data = resumed
@@ -483,13 +487,23 @@ def _execute(
 
 def _kernel_checked(out, attrs, file_attrs, done, allow: bool) -> dict:
     """The run's attributes after checking that a resume runs on the kernels that wrote the
-    file (or recording the change where allowed).
+    file (or recording the change where allowed). Compiled kernels built from other sources
+    (another jaxcreep) go on with a warning, the change recorded.
 
     Raises:
       ValueError: for a change of kernels without ``allow``.
     """
     old, new = file_attrs.get("kernel"), attrs["kernel"]
     changes = file_attrs.get("kernel_changes", "")
+    was, now = file_attrs.get("kernel_sources", "unrecorded"), attrs.get("kernel_sources")
+    if old == new == "native" and was != now:
+        warnings.warn(
+            f"jaxcreep: {str(out)!r} was run with other compiled kernels (sources {was}) than "
+            f"this jaxcreep's ({now}); the resume goes on with these: it repeats the "
+            "uninterrupted run to round-off, not bit for bit (recorded in kernel_changes)",
+            stacklevel=4,
+        )
+        changes = f"{changes}cycle {done}: native sources {was} -> {now}; "
     if old != new:
         if not allow:
             raise ValueError(

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from conftest import requires_native
 
-from jaxcreep import io, runner
+from jaxcreep import io, native, runner
 from jaxcreep.cli import main
 
 # Two cycles, one checkpoint per cycle: the loading's write, then cycles 1 and 2.
@@ -108,6 +108,28 @@ def test_failed_write_keeps_the_last_checkpoint_and_resumes_identically(
     assert attrs["completed_cycles"] == 2 and set(data) == set(ref)
     for k in ref:
         np.testing.assert_array_equal(data[k], ref[k])
+
+
+@requires_native
+def test_other_kernel_sources_resume_with_a_warning(tmp_path, reference, run_kwargs):
+    """A file records the compiled kernels' sources; a resume built from others (another
+    jaxcreep) goes on, warns that it is not bit for bit, and records the change."""
+    attrs, _ = reference[1]
+    assert attrs["kernel_sources"] == native.sources_digest()
+    path = tmp_path / "s.h5"
+    with h5py.File(reference[0], "r") as src, h5py.File(path, "w") as dst:
+        for k, v in src.attrs.items():
+            dst.attrs[k] = v
+        dst.attrs["completed_cycles"] = 1
+        dst.attrs["kernel_sources"] = "0" * 12
+        for name in ("cycles", "points", "state", "packing", "summary", "neighbors"):
+            src.copy(name, dst)
+    with pytest.warns(UserWarning, match="other compiled kernels .* not bit for bit"):
+        runner.run(run_kwargs["scene"], path, **KW)
+    attrs, _ = io.read(path)
+    now = native.sources_digest()
+    assert attrs["kernel_sources"] == now and attrs["completed_cycles"] == 2
+    assert attrs["kernel_changes"] == f"cycle 1: native sources {'0' * 12} -> {now}; "
 
 
 @requires_native

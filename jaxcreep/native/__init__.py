@@ -93,6 +93,14 @@ def _register(lib: Path):
     return handle
 
 
+def sources_digest() -> str:
+    """A digest (12 hex digits) of the compiled kernels' sources, headers and flags: two
+    builds with the same digest run the same arithmetic (files record it,
+    ``kernel_sources``)."""
+    text = b"".join(p.read_bytes() for p in (*_SOURCES, *_HEADERS)) + " ".join(_FLAGS).encode()
+    return hashlib.sha256(text).hexdigest()[:12]
+
+
 def library_path() -> Path:
     """Where the compiled kernels are cached: ``$JAXCREEP_CACHE`` (default
     ``~/.cache/jaxcreep``, the temporary directory for a read-only home), named by a
