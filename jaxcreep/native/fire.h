@@ -100,11 +100,6 @@ static void relax(const Replica<T, I>& r, int64_t n, int64_t m, const FireConsta
   using L = pair_lanes::Lanes<T>;  // a disk's (x, y): the x and y sums as two chains
   constexpr int64_t E = S::kExtra;
   const L zero = {T(0), T(0)};
-  auto lanes = [](const T* xy) {
-    L out;
-    std::memcpy(&out, xy, sizeof(out));
-    return out;
-  };
   const auto& p = *reinterpret_cast<const typename S::Params*>(r.p);
   S terms(p, r.disk, n, r.s, r.q, r.counts, r.radii);
   const T v0 = terms.v0(), dt_max = terms.dt_max();
@@ -178,7 +173,7 @@ static void relax(const Replica<T, I>& r, int64_t n, int64_t m, const FireConsta
       f[j] = fx;
       f[j + 1] = fy;
       finite &= std::isfinite(fx) & std::isfinite(fy);
-      const L fj = {fx, fy}, vj = lanes(v.data() + j);
+      const L fj = {fx, fy}, vj = pair_lanes::load(v.data() + j);
       const L f_sq = fj * fj;
       f2 = std::max(f2, f_sq[0] + f_sq[1]);
       fv2 += fj * vj;
@@ -250,11 +245,11 @@ static void relax(const Replica<T, I>& r, int64_t n, int64_t m, const FireConsta
     T dx2 = 0;
     const T keep = T(1) - alpha;
     for (int64_t j = 0; j < 2 * n; j += 2) {
-      const L fj = lanes(f.data() + j), vj = lanes(v.data() + j);
+      const L fj = pair_lanes::load(f.data() + j), vj = pair_lanes::load(v.data() + j);
       const L w = up ? vj + dt * fj : vj;
       const L vn = keep * w + mix * fj;
-      std::memcpy(v.data() + j, &vn, sizeof(vn));
-      const L e = (up ? zero : lanes(back.data() + j)) + dt * vn;
+      pair_lanes::store(v.data() + j, vn);
+      const L e = (up ? zero : pair_lanes::load(back.data() + j)) + dt * vn;
       const L e_sq = e * e;
       dx2 = std::max(dx2, e_sq[0] + e_sq[1]);
       terms.displace_disk(j / 2, s, counts, e[0], e[1]);

@@ -30,13 +30,23 @@ static inline Lanes<T> sqrt2(Lanes<T> x) {  // one packed square root (compilers
   return Lanes<T>{std::sqrt(x[0]), std::sqrt(x[1])};
 }
 
-// g[2k, 2k + 1] += sign * (gx, gy): one packed read-modify-write of a disk's (x, y).
+// The two T at p (any alignment) as lanes, and back.
+template <typename T>
+static inline Lanes<T> load(const T* p) {
+  Lanes<T> out;
+  std::memcpy(&out, p, sizeof(out));
+  return out;
+}
+
+template <typename T>
+static inline void store(T* p, Lanes<T> v) {
+  std::memcpy(p, &v, sizeof(v));
+}
+
+// g[2k, 2k + 1] += xy: one packed read-modify-write of a disk's (x, y).
 template <typename T>
 static inline void add_xy(T* g, int64_t k, Lanes<T> xy) {
-  Lanes<T> old;
-  std::memcpy(&old, g + 2 * k, sizeof(old));
-  old += xy;
-  std::memcpy(g + 2 * k, &old, sizeof(old));
+  store(g + 2 * k, load(g + 2 * k) + xy);
 }
 
 }  // namespace pair_lanes
@@ -126,6 +136,5 @@ static T pair_terms(const T* s, const I* idx, T a, T b, T c, const T* radii, T v
       u += overlap * overlap;
     }
   }
-  if (!full) g_box[0] = g_box[2] = g_box[3] = T(0);
-  return full ? v0 * u : T(0);
+  return v0 * u;
 }
