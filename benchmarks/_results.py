@@ -2,6 +2,7 @@
 the rows it finished)."""
 
 import csv
+import subprocess
 from pathlib import Path
 
 
@@ -16,3 +17,11 @@ def append_row(path: Path, fields, row: dict) -> None:
             w.writeheader()
         w.writerow(row)
     print(", ".join(f"{k}={row.get(k, '')}" for k in fields), flush=True)
+
+
+def commit() -> str:
+    """The short hash of the repository's HEAD (the commit a results file names)."""
+    return subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+        cwd=Path(__file__).parent,
+    ).stdout.strip()  # fmt: skip

@@ -25,7 +25,6 @@ the seed-to-seed spread). Appends to benchmarks/results/fire_constants.txt.
 
 import argparse
 import datetime
-import subprocess
 import sys
 from pathlib import Path
 
@@ -36,6 +35,7 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import optax  # noqa: E402
+from _results import commit  # noqa: E402
 
 from jaxcreep import boxes, protocol, relax  # noqa: E402
 from jaxcreep.scenes import homogeneous as hom  # noqa: E402
@@ -162,13 +162,6 @@ def constants_scan(scene, seeds, sigma, delta):
     return lines
 
 
-def _commit():
-    return subprocess.run(
-        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-        cwd=Path(__file__).parent,
-    ).stdout.strip()  # fmt: skip
-
-
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--n", type=int, default=2000)
@@ -182,7 +175,7 @@ def main():
     if a.constants:
         head = [
             f"# python benchmarks/fire_steps.py {' '.join(sys.argv[1:])}",
-            f"# {datetime.date.today()}, commit {_commit()}, jax {jax.__version__}",
+            f"# {datetime.date.today()}, commit {commit()}, jax {jax.__version__}",
             f"N = {a.n}, sigma {a.sigma}, Delta {a.delta}, 2 x 20 increments, tolerance 1e-8, "
             f"one cycle per seed; FIRE constants {relax.FIRE_CONSTANTS} unless changed",
         ]
@@ -198,13 +191,12 @@ def main():
     state, nb = out.x, out.aux
     plain, tail, lbfgs, end = cycle(scene, packing, params, state, nb, loose=loose)
     warm, _, _, end_w = cycle(scene, packing, params, state, nb, predict=True)
-    commit = _commit()
     quiet = plain <= np.percentile(plain, 25)
     ok = np.array([v is not None for v in lbfgs])
     lbfgs = np.array([0 if v is None else v for v in lbfgs])
     lines = [
         f"# python benchmarks/fire_steps.py {' '.join(sys.argv[1:])}",
-        f"# {datetime.date.today()}, commit {commit}, jax {jax.__version__}",
+        f"# {datetime.date.today()}, commit {commit()}, jax {jax.__version__}",
         f"N = {a.n}, seed {a.seed}, sigma {a.sigma}, Delta {a.delta}, 2 x 20 increments, "
         "tolerance 1e-8",
         f"steps per increment: {' '.join(map(str, plain))}",

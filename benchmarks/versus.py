@@ -21,6 +21,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from _results import commit
 
 ROOT = Path(__file__).parents[1]
 
@@ -43,9 +44,7 @@ def main():
     ap.add_argument("--sizes", type=int, nargs="+", default=[2000])
     ap.add_argument("--scenes", nargs="+", default=["homogeneous", "layered"])
     a = ap.parse_args()
-    head = subprocess.run(
-        ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
-    ).stdout.strip()
+    head = commit()
     dirty = subprocess.run(["git", "status", "--porcelain"], cwd=ROOT, capture_output=True)
     here = f"{head}{' + working tree' if dirty.stdout.strip() else ''}"
     with tempfile.TemporaryDirectory() as tmp:

@@ -41,7 +41,6 @@ import ctypes
 import dataclasses
 import datetime
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -55,6 +54,7 @@ jax.config.update("jax_enable_x64", True)
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+from _results import commit  # noqa: E402
 from throughput import _homogeneous, _loop_us  # noqa: E402  (this folder's throughput.py)
 
 from jaxcreep import boxes, disks, protocol  # noqa: E402
@@ -170,13 +170,9 @@ def _jaxcreep_forces(scene, state, nb, packing, sigma=0.0):
 
 def _record(name, lines, lmp):
     RESULTS.mkdir(exist_ok=True)
-    commit = subprocess.run(
-        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-        cwd=Path(__file__).parent,
-    ).stdout.strip()  # fmt: skip
     head = [
         f"# python benchmarks/vs_lammps.py {' '.join(sys.argv[1:])}",
-        f"# {datetime.date.today()}, commit {commit}, LAMMPS {lmp.version()}, jax "
+        f"# {datetime.date.today()}, commit {commit()}, LAMMPS {lmp.version()}, jax "
         f"{jax.__version__}, {os.cpu_count()} cores ({_cpu()}), one core per side",
     ]
     text = "\n".join(head + lines) + "\n"
