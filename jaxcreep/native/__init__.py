@@ -93,12 +93,16 @@ def _register(lib: Path):
     return handle
 
 
+def _source_bytes() -> bytes:
+    """The compiled kernels' sources and headers, concatenated."""
+    return b"".join(p.read_bytes() for p in (*_SOURCES, *_HEADERS))
+
+
 def sources_digest() -> str:
     """A digest (12 hex digits) of the compiled kernels' sources, headers and flags: two
     builds with the same digest run the same arithmetic (files record it,
     ``kernel_sources``)."""
-    text = b"".join(p.read_bytes() for p in (*_SOURCES, *_HEADERS)) + " ".join(_FLAGS).encode()
-    return hashlib.sha256(text).hexdigest()[:12]
+    return hashlib.sha256(_source_bytes() + " ".join(_FLAGS).encode()).hexdigest()[:12]
 
 
 def library_path() -> Path:
@@ -106,8 +110,7 @@ def library_path() -> Path:
     ``~/.cache/jaxcreep``, the temporary directory for a read-only home), named by a
     hash of the sources, the jaxlib headers and the flags."""
     key = hashlib.sha256(
-        b"".join(p.read_bytes() for p in (*_SOURCES, *_HEADERS))
-        + " ".join((*_FLAGS, jax.ffi.include_dir(), jax.__version__)).encode()
+        _source_bytes() + " ".join((*_FLAGS, jax.ffi.include_dir(), jax.__version__)).encode()
     ).hexdigest()[:16]
     cache = Path(os.environ.get("JAXCREEP_CACHE", Path.home() / ".cache" / "jaxcreep"))
     try:
