@@ -1,8 +1,9 @@
 """The paper's Fig. 4 from a homogeneous sweep file: the creep rate against sigma and Delta.
 
 Usage:
-  python benchmarks/creep_rate.py FILE.h5 [--tail 20] [--out docs/creep_rate_n2000.png]
-      [--csv benchmarks/results/creep_rate_n2000.csv]
+  python benchmarks/creep_rate.py FILE.h5 [--tail 20] [--zero 1e-9]
+      [--out docs/creep_rate_n2000.png] [--csv benchmarks/results/creep_rate_n2000.csv]
+      [--txt benchmarks/results/creep_rate_n2000.txt]
 
 FILE.h5 is a finished (or checkpointed) ``jaxcreep sweep`` run of the homogeneous scene,
 with ``--critical`` (each seed's sigma_c is then in the file). For each point the strain
@@ -23,11 +24,16 @@ checks are the paper's four statements on its Fig. 4:
 
 Table entries are the mean over the seeds that held (did not flow), with the standard error
 over those seeds; a point where every seed flowed reads "flows". The CSV keeps one row per
-point (seed) with its rate, its standard error over cycles, both halves and its arrest cycle.
+point (seed) with its rate, its standard error over cycles, both halves and its arrest cycle;
+the text file what was printed, with the command, date and commit.
 """
 
 import argparse
+import contextlib
 import csv
+import datetime
+import io
+import sys
 from pathlib import Path
 
 import h5py
@@ -36,6 +42,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from _results import commit  # noqa: E402
 
 ROOT = Path(__file__).parents[1]
 FIELDS = (
@@ -156,7 +163,8 @@ def report(attrs, rows, tail, zero):
         f"seeds={seeds} sigma_c per seed {[sc[s] for s in seeds]}"
     )
     print("\ndeps per cycle, mean +- s.e. over the seeds that held [flowed/seeds]")
-    print("Delta \\ sigma | " + " | ".join(f"{s:g}" for s in sigmas))
+    print("| Delta \\ sigma | " + " | ".join(f"{s:g}" for s in sigmas) + " |")
+    print("|---" * (len(sigmas) + 1) + "|")
     for d in deltas:
         cells = []
         for s in sigmas:
@@ -170,7 +178,7 @@ def report(attrs, rows, tail, zero):
             if 0 < per < n - flowed:
                 text += f" ({per} periodic)"
             cells.append(text + (f" [{flowed}/{n}]" if flowed else ""))
-        print(f"{d:.3g} | " + " | ".join(cells))
+        print(f"| {d:.3g} | " + " | ".join(cells) + " |")
     print(
         f"\n('0': every seed that held periodic over the last {tail} cycles, strain within "
         f"{zero:g}; '(k periodic)': k of them)"
@@ -329,12 +337,19 @@ def main():
     )
     p.add_argument("--out", default=str(ROOT / "docs" / "creep_rate_n2000.png"))
     p.add_argument("--csv", default=str(ROOT / "benchmarks" / "results" / "creep_rate_n2000.csv"))
+    p.add_argument("--txt", default=str(ROOT / "benchmarks" / "results" / "creep_rate_n2000.txt"))
     a = p.parse_args()
     if a.tail < 1 or not a.zero > 0:
         p.error("--tail must be >= 1 and --zero > 0")
     attrs, data, done = load(a.file)
     rows = points(attrs, data, done, a.tail, a.zero)
-    g, deltas, sigmas = report(attrs, rows, a.tail, a.zero)
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        print(f"# python benchmarks/creep_rate.py {' '.join(sys.argv[1:])}")
+        print(f"# {datetime.date.today()}, commit {commit()}, {done} cycles done in the file")
+        g, deltas, sigmas = report(attrs, rows, a.tail, a.zero)
+    print(printed.getvalue(), end="")
+    Path(a.txt).write_text(printed.getvalue())
     figure(attrs, rows, data["strain"], g, deltas, sigmas, a.out)
     with open(a.csv, "w", newline="") as f:
         w = csv.DictWriter(f, FIELDS, extrasaction="ignore")

@@ -1,0 +1,96 @@
+// The compiled engine's parts timed outside JAX, on inputs captured by engine_parts.py.
+//
+// Usage: engine_parts DIR step|pairs
+//   step:  one jaxcreep::relax of the homogeneous engine from the captured start, forced to
+//          its captured max_steps at tolerance 0; best of 7, microseconds per FIRE step.
+//   pairs: pair_terms<double, int32, false> (the sums of a FIRE step) on the captured start;
+//          best of 20 rounds of 200, nanoseconds per listed pair.
+// DIR holds the raw float64 / int32 arrays written by engine_parts.py. Prints one line:
+// the time, and a digest of the result (the same for variants that change no number).
+#include <chrono>
+#include <cstdio>
+#include <string>
+#include <vector>
+
+#include "homogeneous.cc"
+
+template <typename X>
+static std::vector<X> read(const std::string& path) {
+  std::vector<X> out;
+  FILE* f = std::fopen(path.c_str(), "rb");
+  if (!f) {
+    std::fprintf(stderr, "cannot read %s\n", path.c_str());
+    std::exit(2);
+  }
+  X x;
+  while (std::fread(&x, sizeof(x), 1, f) == 1) out.push_back(x);
+  std::fclose(f);
+  return out;
+}
+
+static double digest(const std::vector<double>& v) {
+  double h = 0;
+  for (double x : v) h = h * 1.0000001 + x;
+  return h;
+}
+
+static double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+int main(int argc, char** argv) {
+  if (argc != 3) {
+    std::fprintf(stderr, "usage: engine_parts DIR step|pairs\n");
+    return 2;
+  }
+  const std::string dir = std::string(argv[1]) + "/", mode = argv[2];
+  const auto s0 = read<double>(dir + "s"), q0 = read<double>(dir + "q");
+  const auto ref0 = read<double>(dir + "ref"), box_ref0 = read<double>(dir + "box_ref");
+  const auto reach = read<double>(dir + "reach"), radii = read<double>(dir + "radii");
+  const auto p = read<double>(dir + "p"), k_in = read<double>(dir + "constants");
+  const auto idx0 = read<int32_t>(dir + "idx");
+  const int64_t n = radii.size(), m = idx0.size() / 2;
+  if (mode == "pairs") {
+    // The box of the start: [[ax lx, ax shift], [0, ay ly]] (HomogeneousTerms::box).
+    const double a = p[9] * p[7], b = p[9] * q0[0], c = p[10] * p[8];
+    int64_t used = m;
+    while (used > 0 && idx0[used - 1] >= n) --used;
+    std::vector<double> g(2 * n);
+    double g_box[4], best = 1e30;
+    for (int round = 0; round < 20; ++round) {
+      const auto t0 = std::chrono::steady_clock::now();
+      for (int k = 0; k < 200; ++k) {
+        pair_terms<double, int32_t, false>(s0.data(), idx0.data(), a, b, c, radii.data(), p[1], n,
+                                           m, g.data(), g_box, used);
+      }
+      best = std::min(best, seconds_since(t0) / 200);
+    }
+    std::printf("%.3f ns/pair (%lld pairs), digest %.17g %.17g\n", best * 1e9 / used,
+                static_cast<long long>(used), digest(g), g_box[1]);
+    return 0;
+  }
+  if (mode != "step") return 2;
+  const jaxcreep::FireConstants k{static_cast<int64_t>(k_in[0]), static_cast<int64_t>(k_in[1]),
+                                  k_in[2], k_in[3], k_in[4], k_in[5], k_in[6], k_in[7],
+                                  static_cast<int64_t>(k_in[8]), static_cast<int64_t>(k_in[9]),
+                                  static_cast<int64_t>(k_in[10]), static_cast<int64_t>(k_in[11])};
+  double best = 1e30;
+  int32_t steps = 0, status = 0, builds = 0;
+  std::vector<double> s;
+  for (int round = 0; round < 7; ++round) {
+    s = s0;
+    auto q = q0, ref = ref0, box_ref = box_ref0;
+    auto idx = idx0;
+    std::vector<double> info(HomogeneousTerms<double>::kInfo);
+    const jaxcreep::Replica<double, int32_t> r{
+        s.data(),     q.data(),     nullptr, idx.data(), ref.data(), box_ref.data(),
+        reach.data(), radii.data(), nullptr, p.data(),   0,          info.data(),
+        &steps,       &status,      &builds};
+    const auto t0 = std::chrono::steady_clock::now();
+    jaxcreep::relax<HomogeneousTerms, double, int32_t>(r, n, m, k);
+    best = std::min(best, seconds_since(t0) / std::max(steps, 1));
+  }
+  std::printf("%.3f us/step (%d steps, %d builds, status %d), digest %.17g\n", best * 1e6, steps,
+              builds, status, digest(s));
+  return 0;
+}
