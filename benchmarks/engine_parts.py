@@ -21,8 +21,8 @@ engine's flags) and run, alternating between variants, ``--rounds`` times each:
 
 Printed per variant: best and median over the rounds, and the result's digest (equal digests:
 the same numbers): a digest of the gradients in disk order, then dU/dB_01 (the renumbered
-variant's first digest differs by the order alone; its second is the same). Appends the output with date and commit to
-``benchmarks/results/engine_parts.txt``.
+variant's first digest differs by the order alone; its second is the same). Appends the
+output with date and commit to ``benchmarks/results/engine_parts.txt``.
 """
 
 import argparse
