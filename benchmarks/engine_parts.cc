@@ -1,10 +1,12 @@
 // The compiled engine's parts timed outside JAX, on inputs captured by engine_parts.py.
 //
-// Usage: engine_parts DIR step|pairs
+// Usage: engine_parts DIR step|pairs|build
 //   step:  one jaxcreep::relax of the homogeneous engine from the captured start, forced to
 //          its captured max_steps at tolerance 0; best of 7, microseconds per FIRE step.
 //   pairs: pair_terms<double, int32, false> (the sums of a FIRE step) on the captured start;
 //          best of 20 rounds of 200, nanoseconds per listed pair.
+//   build: the neighbor-list build (cell_list.h) on the captured start; best of 20 rounds of
+//          20, microseconds per build.
 // DIR holds the raw float64 / int32 arrays written by engine_parts.py. Prints one line:
 // the time, and a digest of the result (the same for variants that change no number).
 #include <chrono>
@@ -40,7 +42,7 @@ static double seconds_since(std::chrono::steady_clock::time_point t0) {
 
 int main(int argc, char** argv) {
   if (argc != 3) {
-    std::fprintf(stderr, "usage: engine_parts DIR step|pairs\n");
+    std::fprintf(stderr, "usage: engine_parts DIR step|pairs|build\n");
     return 2;
   }
   const std::string dir = std::string(argv[1]) + "/", mode = argv[2];
@@ -67,6 +69,22 @@ int main(int argc, char** argv) {
     }
     std::printf("%.3f ns/pair (%lld pairs), digest %.17g %.17g\n", best * 1e9 / used,
                 static_cast<long long>(used), digest(g), g_box[1]);
+    return 0;
+  }
+  if (mode == "build") {  // the neighbor-list build on the start, in the start's box
+    const double matrix[4] = {p[9] * p[7], p[9] * q0[0], 0.0, p[10] * p[8]};
+    auto idx = idx0;
+    double best = 1e30;
+    int64_t count = 0;
+    for (int round = 0; round < 20; ++round) {
+      const auto t0 = std::chrono::steady_clock::now();
+      for (int k = 0; k < 20; ++k) count = build(s0.data(), matrix, reach.data(), n, m, idx.data());
+      best = std::min(best, seconds_since(t0) / 20);
+    }
+    double h = 0;
+    for (int32_t x : idx) h = h * 1.0000001 + x;
+    std::printf("%.3f us/build (%lld pairs listed), digest %.17g\n", best * 1e6,
+                static_cast<long long>(count), h);
     return 0;
   }
   if (mode != "step") return 2;

@@ -10,6 +10,7 @@ tolerance 0) are captured from a real ``relax_at`` and written as raw arrays; th
 engine's flags) and run, alternating between variants, ``--rounds`` times each:
 
 - step: one relaxation of the engine (``jaxcreep::relax``), microseconds per FIRE step;
+- build: one neighbor-list build (``cell_list.h``) on the start, microseconds per build;
 - pairs: the pair sums of one step on the start (``pair_terms``), nanoseconds per listed pair,
   and the same sums in variants of ``pair_terms.h`` (text patches of a copy; each patch's
   target is checked to exist) or of the data:
@@ -161,7 +162,8 @@ def main():
         steps = capture(a.n, case)
         renumber(case, tmp / "renumbered")
         as_is = compile_driver(tmp, "as is")
-        runs = {"step": (as_is, case, "step"), "pairs": (as_is, case, "pairs")}
+        runs = {"step": (as_is, case, "step"), "build": (as_is, case, "build")}
+        runs["pairs"] = (as_is, case, "pairs")
         runs["pairs, disks renumbered"] = (as_is, tmp / "renumbered", "pairs")
         for name, patches in PATCHES.items():
             runs[f"pairs, {name}"] = (compile_driver(tmp, name, patches), case, "pairs")
