@@ -23,7 +23,9 @@ checks are the paper's four statements on its Fig. 4:
 - stationarity: the mean over the first and over the second half of the measured cycles.
 
 Table entries are the mean over the seeds that held (did not flow), with the standard error
-over those seeds; a point where every seed flowed reads "flows". The CSV keeps one row per
+over those seeds, taken over every measured cycle (also those before a point stopped); "0"
+where every seed that held was periodic from the end of the transient on, "flows" where every
+seed flowed. The CSV keeps one row per
 point (seed) with its rate, its standard error over cycles, both halves and its arrest cycle;
 the text file what was printed, with the command, date and commit.
 """
@@ -156,6 +158,7 @@ def loglog_slope(x, y):
 def report(attrs, rows, tail, zero):
     """Print the table and the four checks."""
     g, deltas, sigmas = grid(rows)
+    transient = int(attrs["transient"])
     seeds = sorted({r["seed"] for r in rows})
     sc = {r["seed"]: r["sigma_c"] for r in rows}
     print(
@@ -173,15 +176,18 @@ def report(attrs, rows, tail, zero):
             if np.isnan(m):
                 cells.append("flows")
                 continue
-            per = sum(r["periodic"] for r in g[(d, s)] if not r["status"])
-            text = "0" if per == n - flowed else f"{m:.3g} +- {e:.2g}"
-            if 0 < per < n - flowed:
+            held = [r for r in g[(d, s)] if not r["status"]]
+            per = sum(r["periodic"] for r in held)
+            still = all(r["periodic"] and r["arrest_cycle"] <= transient for r in held)
+            text = "0" if still else f"{m:.3g} +- {e:.2g}"
+            if per and not still:
                 text += f" ({per} periodic)"
             cells.append(text + (f" [{flowed}/{n}]" if flowed else ""))
         print(f"| {d:.3g} | " + " | ".join(cells) + " |")
     print(
-        f"\n('0': every seed that held periodic over the last {tail} cycles, strain within "
-        f"{zero:g}; '(k periodic)': k of them)"
+        f"\n('0': every seed that held periodic from the end of the transient on, strain "
+        f"within {zero:g} of its final value; '(k periodic)': k of them periodic over the last "
+        f"{tail} cycles, the mean including the cycles before they stopped)"
     )
 
     print(
