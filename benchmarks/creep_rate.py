@@ -15,7 +15,7 @@ checks are the paper's four statements on its Fig. 4:
   seed-pooled points per Delta (a divergence (sigma_c - sigma)^-b has slope -b);
 - sigma_0, the stress below which creep stops: a point is *periodic* when its strain
   returns within ``--zero`` (1e-9) of itself over the last ``--tail`` cycles (the smallest
-  creep rate any creeping point of the paper-size sweep shows is five orders above it);
+  creep rate of a creeping point of the paper-size sweep, 0.007 per cycle, is far above it);
   per Delta and seed, sigma_0 is bracketed by the largest periodic stress below the lowest
   stress from which every stress up to sigma_c creeps;
 - small Delta: creep for a few cycles, then a periodic state (the cycle from which the
