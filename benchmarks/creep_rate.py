@@ -146,6 +146,20 @@ def sigma0(rows_of_seed):
     return None, lowest
 
 
+def creeping_points(rows, delta):
+    """(sigma_c - sigma, deps) of every point at ``delta`` that held, still creeps and lies
+    below its seed's sigma_c."""
+    return [
+        (r["sigma_c"] - r["sigma"], r["deps"])
+        for r in rows
+        if r["delta"] == delta
+        and not r["status"]
+        and not r["periodic"]
+        and r["sigma"] < r["sigma_c"]
+        and r["deps"] > 0
+    ]
+
+
 def loglog_slope(x, y):
     """Least-squares slope of log y against log x and its standard error."""
     lx, ly = np.log(x), np.log(y)
@@ -195,15 +209,7 @@ def report(attrs, rows, tail, zero):
         "(each seed's own sigma_c; creeping points only)"
     )
     for d in deltas:
-        pts = [
-            (r["sigma_c"] - r["sigma"], r["deps"])
-            for r in rows
-            if r["delta"] == d
-            and not r["status"]
-            and not r["periodic"]
-            and r["sigma"] < r["sigma_c"]
-            and r["deps"] > 0
-        ]
+        pts = creeping_points(rows, d)
         if len(pts) < 3:
             print(f"  Delta {d:.3g}: {len(pts)} creeping points, no fit")
             continue
@@ -265,17 +271,7 @@ def figure(attrs, rows, strains, g, deltas, sigmas, out):
         axes[0].errorbar(
             sigmas, m, yerr=e, fmt="o-", ms=4, color=c, capsize=2, label=rf"$\Delta$={d:.3g}"
         )
-        pts = np.array(
-            [
-                (r["sigma_c"] - r["sigma"], r["deps"])
-                for r in rows
-                if r["delta"] == d
-                and not r["status"]
-                and not r["periodic"]
-                and r["sigma"] < r["sigma_c"]
-                and r["deps"] > 0
-            ]
-        )
+        pts = np.array(creeping_points(rows, d))
         if pts.size:
             axes[1].plot(pts[:, 0], pts[:, 1], "o", ms=4, color=c, alpha=0.8)
     sc = dict(sorted((r["seed"], r["sigma_c"]) for r in rows))
