@@ -30,9 +30,10 @@ static std::vector<X> read(const std::string& path) {
   return out;
 }
 
-static double digest(const std::vector<double>& v) {
+template <typename X>
+static double digest(const std::vector<X>& v) {
   double h = 0;
-  for (double x : v) h = h * 1.0000001 + x;
+  for (X x : v) h = h * 1.0000001 + x;
   return h;
 }
 
@@ -52,9 +53,13 @@ int main(int argc, char** argv) {
   const auto p = read<double>(dir + "p"), k_in = read<double>(dir + "constants");
   const auto idx0 = read<int32_t>(dir + "idx");
   const int64_t n = radii.size(), m = idx0.size() / 2;
+  using Terms = HomogeneousTerms<double>;
+  // The box of the start, as the engine makes it.
+  const jaxcreep::Box<double> box =
+      Terms(*reinterpret_cast<const Terms::Params*>(p.data()), nullptr, n, s0.data(), q0.data(),
+            nullptr, radii.data())
+          .box(q0.data());
   if (mode == "pairs") {
-    // The box of the start: [[ax lx, ax shift], [0, ay ly]] (HomogeneousTerms::box).
-    const double a = p[9] * p[7], b = p[9] * q0[0], c = p[10] * p[8];
     int64_t used = m;
     while (used > 0 && idx0[used - 1] >= n) --used;
     std::vector<double> g(2 * n);
@@ -62,8 +67,8 @@ int main(int argc, char** argv) {
     for (int round = 0; round < 20; ++round) {
       const auto t0 = std::chrono::steady_clock::now();
       for (int k = 0; k < 200; ++k) {
-        pair_terms<double, int32_t, false>(s0.data(), idx0.data(), a, b, c, radii.data(), p[1], n,
-                                           m, g.data(), g_box, used);
+        pair_terms<double, int32_t, false>(s0.data(), idx0.data(), box.a, box.b, box.c,
+                                           radii.data(), p[1], n, m, g.data(), g_box, used);
       }
       best = std::min(best, seconds_since(t0) / 200);
     }
@@ -72,7 +77,7 @@ int main(int argc, char** argv) {
     return 0;
   }
   if (mode == "build") {  // the neighbor-list build on the start, in the start's box
-    const double matrix[4] = {p[9] * p[7], p[9] * q0[0], 0.0, p[10] * p[8]};
+    const double matrix[4] = {box.a, box.b, 0.0, box.c};
     auto idx = idx0;
     double best = 1e30;
     int64_t count = 0;
@@ -81,10 +86,8 @@ int main(int argc, char** argv) {
       for (int k = 0; k < 20; ++k) count = build(s0.data(), matrix, reach.data(), n, m, idx.data());
       best = std::min(best, seconds_since(t0) / 20);
     }
-    double h = 0;
-    for (int32_t x : idx) h = h * 1.0000001 + x;
     std::printf("%.3f us/build (%lld pairs listed), digest %.17g\n", best * 1e6,
-                static_cast<long long>(count), h);
+                static_cast<long long>(count), digest(idx));
     return 0;
   }
   if (mode != "step") return 2;
@@ -99,7 +102,7 @@ int main(int argc, char** argv) {
     s = s0;
     auto q = q0, ref = ref0, box_ref = box_ref0;
     auto idx = idx0;
-    std::vector<double> info(HomogeneousTerms<double>::kInfo);
+    std::vector<double> info(Terms::kInfo);
     const jaxcreep::Replica<double, int32_t> r{
         s.data(),     q.data(),     nullptr, idx.data(), ref.data(), box_ref.data(),
         reach.data(), radii.data(), nullptr, p.data(),   0,          info.data(),
