@@ -18,7 +18,9 @@ engine's flags) and run, alternating between variants, ``--rounds`` times each:
     only the cost is meant), the divider's share;
   - without the scatter (the gradients summed into two lanes, not added to the disks);
   - disks renumbered by first appearance in the list (the same pairs in the same order, the
-    partners close in memory).
+    partners close in memory);
+- step and pairs built for wider vector units (``-march=x86-64-v3``: AVX2; ``-march=native``),
+  the same code and flags otherwise (``-ffp-contract=off`` keeps the numbers the same).
 
 Printed per variant: best and median over the rounds, and the result's digest (equal digests:
 the same numbers): a digest of the gradients in disk order, then dU/dB_01 (the renumbered
@@ -127,10 +129,11 @@ def renumber(src: Path, dst: Path):
         (dst / name).write_bytes((src / name).read_bytes())
 
 
-def compile_driver(tmp: Path, name: str, patches=()) -> Path:
+def compile_driver(tmp: Path, name: str, patches=(), extra=()) -> Path:
     """engine_parts.cc against a copy of the engine's headers and the homogeneous engine
     (a header includes its neighbours from its own folder, so a variant needs all of them),
-    with ``patches`` applied to the copy of pair_terms.h; returns the executable."""
+    with ``patches`` applied to the copy of pair_terms.h and ``extra`` compiler flags; returns
+    the executable."""
     folder = tmp / f"src_{len(list(tmp.glob('src_*')))}"
     folder.mkdir()
     for path in (*NATIVE.glob("*.h"), ENGINE):
@@ -142,7 +145,7 @@ def compile_driver(tmp: Path, name: str, patches=()) -> Path:
         text = text.replace(old, new)
     (folder / "pair_terms.h").write_text(text)
     flags = [f for f in native._FLAGS if f not in ("-shared", "-fPIC")]
-    cmd = [os.environ.get("CXX", "g++"), *flags, "-w", "-I", str(folder)]
+    cmd = [os.environ.get("CXX", "g++"), *flags, *extra, "-w", "-I", str(folder)]
     cmd += ["-I", jax.ffi.include_dir(), str(HERE / "engine_parts.cc"), "-o", str(folder / "exe")]
     subprocess.run(cmd, check=True)
     return folder / "exe"
@@ -165,6 +168,10 @@ def main():
         runs = {"step": (as_is, case, "step"), "build": (as_is, case, "build")}
         runs["pairs"] = (as_is, case, "pairs")
         runs["pairs, disks renumbered"] = (as_is, tmp / "renumbered", "pairs")
+        for isa in ("-march=x86-64-v3", "-march=native"):
+            exe = compile_driver(tmp, isa, extra=(isa,))
+            runs[f"step, {isa}"] = (exe, case, "step")
+            runs[f"pairs, {isa}"] = (exe, case, "pairs")
         for name, patches in PATCHES.items():
             runs[f"pairs, {name}"] = (compile_driver(tmp, name, patches), case, "pairs")
         results = {k: [] for k in runs}

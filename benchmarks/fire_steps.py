@@ -1,6 +1,8 @@
 """Where the FIRE steps of a quasistatic cycle go (counts, not times: independent of load).
 
 Usage: python benchmarks/fire_steps.py [--n 2000] [--seed 0] [--sigma 0.005] [--delta 0.06]
+       python benchmarks/fire_steps.py --sizes 500 2000 8000
+       python benchmarks/fire_steps.py --constants [--seeds 2]
 
 One homogeneous cycle of 2 x 20 increments at the defaults (force_tol = stress_tol = 1e-8),
 each increment relaxed by the compiled engine (``protocol.relax_at``) from the previous
@@ -21,6 +23,10 @@ With ``--constants``: FIRE's constants scanned instead (the compiled engine's, r
 for each setting, one plain cycle of each of ``--seeds`` seeds from its relaxed packing,
 the FIRE steps and the cycle's shift change (chaotic: any change of the steps moves it by
 the seed-to-seed spread). Appends to benchmarks/results/fire_constants.txt.
+
+With ``--sizes``: one plain cycle for each N (``--seed``'s packing), the steps per cycle and
+per increment the steps to 1e-3 and from there to 1e-8: how the convergence tail grows with
+the box (steps per decade against l_x). Appends to benchmarks/results/fire_steps.txt.
 """
 
 import argparse
@@ -94,16 +100,17 @@ def lbfgs_tail(scene, packing, params, phase, start, nb, max_iterations=5000):
     return None
 
 
-def cycle(scene, packing, params, state, nb, predict=False, loose=None):
+def cycle(scene, packing, params, state, nb, predict=False, loose=None, lbfgs_tails=True):
     """Steps per increment; with ``loose`` params also, from the same start, the steps to
-    them and the L-BFGS evaluations from there to ``params``' tolerances."""
+    them and (``lbfgs_tails``) the L-BFGS evaluations from there to ``params``' tolerances."""
     history, steps, tail, lbfgs = [(0.0, state)], [], [], []
     for phase in PHASES:
         start = (_predicted(history, phase) if predict else None) or state
         if loose is not None:
             first = protocol.relax_at(scene, start, nb, packing, loose, phase)
             tail.append(int(first.steps))
-            lbfgs.append(lbfgs_tail(scene, packing, params, phase, first.x, first.aux))
+            if lbfgs_tails:
+                lbfgs.append(lbfgs_tail(scene, packing, params, phase, first.x, first.aux))
         out = protocol.relax_at(scene, start, nb, packing, params, phase)
         if int(out.status):
             raise RuntimeError(f"increment at phase {phase}: status {int(out.status)}")
@@ -162,6 +169,29 @@ def constants_scan(scene, seeds, sigma, delta):
     return lines
 
 
+def sizes_scan(sizes, seed, sigma, delta):
+    """One plain cycle per N in ``sizes``: steps per cycle, and per increment the steps to
+    1e-3 and from there to 1e-8 (median, and per decade of force); returns the lines."""
+    lines = []
+    for n in sizes:
+        scene = hom.Homogeneous(n=n)
+        packing, state, nb, _ = scene.prepare(seed)
+        params = scene.make_params(sigma=sigma, delta=delta)
+        loose = scene.make_params(sigma=sigma, delta=delta, force_tol=1e-3, stress_tol=1e-3)
+        out = protocol.relax_at(scene, state, nb, packing, params, 0.0)
+        full, head, _, _ = cycle(
+            scene, packing, params, out.x, out.aux, loose=loose, lbfgs_tails=False
+        )
+        tail = np.median(full - head)
+        lines.append(
+            f"N = {n}, l_x {float(packing.lengths[0]):.1f}: steps per cycle {full.sum()}, "
+            f"median per increment {np.median(full):.0f}; to 1e-3 {head.sum()} in all; "
+            f"1e-3 to 1e-8 median {tail:.0f} per increment ({tail / 5:.0f} per decade)"
+        )
+        print(lines[-1], flush=True)
+    return lines
+
+
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--n", type=int, default=2000)
@@ -170,7 +200,19 @@ def main():
     p.add_argument("--delta", type=float, default=0.06)
     p.add_argument("--constants", action="store_true", help="scan FIRE's constants instead")
     p.add_argument("--seeds", type=int, default=2, help="--constants: seeds 0 .. K-1")
+    p.add_argument("--sizes", type=int, nargs="+", help="the convergence tail against N instead")
     a = p.parse_args()
+    if a.sizes:
+        head = [
+            f"# python benchmarks/fire_steps.py {' '.join(sys.argv[1:])}",
+            f"# {datetime.date.today()}, commit {commit()}, jax {jax.__version__}",
+            f"seed {a.seed}, sigma {a.sigma}, Delta {a.delta}, 2 x 20 increments, one cycle per N",
+        ]
+        print("\n".join(head))
+        lines = sizes_scan(a.sizes, a.seed, a.sigma, a.delta)
+        with (Path(__file__).parent / "results" / "fire_steps.txt").open("a") as f:
+            f.write("\n".join(head + lines) + "\n\n")
+        return
     scene = hom.Homogeneous(n=a.n)
     if a.constants:
         head = [
