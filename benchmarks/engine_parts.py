@@ -1,7 +1,7 @@
 """Where the compiled engine's FIRE step goes: its parts timed outside JAX, with ablations.
 
 Usage:
-  python benchmarks/engine_parts.py [--n 2000] [--rounds 15]
+  python benchmarks/engine_parts.py [--n 2000] [--rounds 15] [--diff FILE [--diff-flags F]]
 
 The inputs of the engine's call on the steps table's homogeneous stage (``throughput.py``:
 a relaxed packing of N disks, sigma = 0.004, box scale 1.03, 1000 FIRE steps forced at
@@ -19,6 +19,9 @@ engine's flags) and run, alternating between variants, ``--rounds`` times each:
   - without the scatter (the gradients summed into two lanes, not added to the disks);
   - disks renumbered by first appearance in the list (the same pairs in the same order, the
     partners close in memory);
+- with ``--diff``: step and pairs of the headers with that unified diff applied (for example
+  ``benchmarks/results/four_lanes.patch --diff-flags=-mavx2``, the pair loop written for four
+  lanes), built with ``--diff-flags`` added;
 - step and pairs built for wider vector units (``-march=x86-64-v3``: AVX2; ``-march=native``),
   the same code and flags otherwise (``-ffp-contract=off`` keeps the numbers the same).
 
@@ -129,15 +132,23 @@ def renumber(src: Path, dst: Path):
         (dst / name).write_bytes((src / name).read_bytes())
 
 
-def compile_driver(tmp: Path, name: str, patches=(), extra=()) -> Path:
+def compile_driver(tmp: Path, name: str, patches=(), extra=(), diff=None) -> Path:
     """engine_parts.cc against a copy of the engine's headers and the homogeneous engine
     (a header includes its neighbours from its own folder, so a variant needs all of them),
-    with ``patches`` applied to the copy of pair_terms.h and ``extra`` compiler flags; returns
-    the executable."""
+    with the unified ``diff`` (paths a/<file>, b/<file>; ``patch -p1``) and then ``patches``
+    applied to the copy, and ``extra`` compiler flags; returns the executable."""
     folder = tmp / f"src_{len(list(tmp.glob('src_*')))}"
     folder.mkdir()
     for path in (*NATIVE.glob("*.h"), ENGINE):
         (folder / path.name).write_text(path.read_text())
+    if diff is not None:
+        res = subprocess.run(
+            ["patch", "-p1", "-d", str(folder), "-i", str(diff.resolve())],
+            capture_output=True,
+            text=True,
+        )
+        if res.returncode:
+            raise SystemExit(f"variant {name!r}: {diff} does not apply: {res.stdout}")
     text = (folder / "pair_terms.h").read_text()
     for old, new in patches:
         if old not in text:
@@ -155,9 +166,13 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=2000)
     ap.add_argument("--rounds", type=int, default=15)
+    ap.add_argument("--diff", type=Path, help="also time the headers with this diff applied")
+    ap.add_argument("--diff-flags", default="", help="extra compiler flags for --diff")
     a = ap.parse_args()
     if a.rounds < 1:
         ap.error("--rounds must be >= 1")
+    if a.diff is not None and not a.diff.is_file():
+        ap.error(f"--diff {a.diff}: no such file")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         case = tmp / "case"
@@ -172,6 +187,11 @@ def main():
             exe = compile_driver(tmp, isa, extra=(isa,))
             runs[f"step, {isa}"] = (exe, case, "step")
             runs[f"pairs, {isa}"] = (exe, case, "pairs")
+        if a.diff is not None:
+            name = f"{a.diff.name} {a.diff_flags}".strip()
+            exe = compile_driver(tmp, name, extra=a.diff_flags.split(), diff=a.diff)
+            runs[f"step, {name}"] = (exe, case, "step")
+            runs[f"pairs, {name}"] = (exe, case, "pairs")
         for name, patches in PATCHES.items():
             runs[f"pairs, {name}"] = (compile_driver(tmp, name, patches), case, "pairs")
         results = {k: [] for k in runs}
