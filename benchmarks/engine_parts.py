@@ -21,7 +21,9 @@ engine's flags) and run, alternating between variants, ``--rounds`` times each:
     partners close in memory);
 - with ``--diff``: step and pairs of the headers with that unified diff applied (for example
   ``benchmarks/results/four_lanes.patch --diff-flags=-mavx2``, the pair loop written for four
-  lanes), built with ``--diff-flags`` added;
+  lanes; or ``benchmarks/results/profile_step.patch``, the step's parts timed by the
+  time-stamp counter inside the engine's loop, which the variant writes to stderr: the line
+  of its best round is printed), built with ``--diff-flags`` added;
 - step and pairs built for wider vector units (``-march=x86-64-v3``: AVX2; ``-march=native``),
   the same code and flags otherwise (``-ffp-contract=off`` keeps the numbers the same).
 
@@ -200,7 +202,7 @@ def main():
                 res = subprocess.run([str(exe), str(data), mode], capture_output=True, text=True)
                 if res.returncode:
                     raise SystemExit(f"{name}: {res.stderr}")
-                results[name].append(res.stdout.strip())
+                results[name].append((res.stdout.strip(), res.stderr.strip()))
     lines = [
         f"# python benchmarks/engine_parts.py {' '.join(sys.argv[1:])}",
         f"# {datetime.datetime.now():%Y-%m-%d %H:%M}, commit {commit()}, "
@@ -208,11 +210,15 @@ def main():
         f"homogeneous N = {a.n}, the steps table's stage ({steps} forced steps); "
         f"{a.rounds} alternating rounds; best / median",
     ]
-    for name, outs in results.items():
+    for name, runs_out in results.items():
+        outs = [o for o, _ in runs_out]
         values = np.array([float(o.split()[0]) for o in outs])
         unit = outs[0].split()[1]
         tail = outs[0].split(" ", 2)[2]
         lines.append(f"{name:>38}: {values.min():8.3f} / {np.median(values):8.3f} {unit}  {tail}")
+        said = runs_out[int(values.argmin())][1]  # what a variant writes to stderr, best round
+        if said:
+            lines.append(f"{'':>38}  (best round's stderr) {said.splitlines()[-1]}")
     text = "\n".join(lines)
     print(text)
     with (HERE / "results" / "engine_parts.txt").open("a") as f:
