@@ -24,8 +24,9 @@ engine's flags) and run, alternating between variants, ``--rounds`` times each:
   lanes; or ``benchmarks/results/profile_step.patch``, the step's parts timed by the
   time-stamp counter inside the engine's loop, which the variant writes to stderr: the line
   of its best round is printed), built with ``--diff-flags`` added;
-- step and pairs built for wider vector units (``-march=x86-64-v3``: AVX2; ``-march=native``),
-  the same code and flags otherwise (``-ffp-contract=off`` keeps the numbers the same).
+- on x86-64, step and pairs built for wider vector units (``-march=x86-64-v3``: AVX2;
+  ``-march=native``), the same code and flags otherwise (``-ffp-contract=off`` keeps the
+  numbers the same).
 
 Printed per variant: best and median over the rounds, and the result's digest (equal digests:
 the same numbers): a digest of the gradients in disk order, then dU/dB_01 (the renumbered
@@ -185,7 +186,8 @@ def main():
         runs = {"step": (as_is, case, "step"), "build": (as_is, case, "build")}
         runs["pairs"] = (as_is, case, "pairs")
         runs["pairs, disks renumbered"] = (as_is, tmp / "renumbered", "pairs")
-        for isa in ("-march=x86-64-v3", "-march=native"):
+        isas = ("-march=x86-64-v3", "-march=native") if platform.machine() == "x86_64" else ()
+        for isa in isas:  # x86-64 only: other compilers do not know these names
             exe = compile_driver(tmp, isa, extra=(isa,))
             runs[f"step, {isa}"] = (exe, case, "step")
             runs[f"pairs, {isa}"] = (exe, case, "pairs")
