@@ -192,6 +192,20 @@ def sizes_scan(sizes, seed, sigma, delta):
     return lines
 
 
+def _scan(results_file, setting, run):
+    """Print the command, date, commit and ``setting``, then ``run()``'s lines (printed as
+    they come), and append them all to ``benchmarks/results/<results_file>``."""
+    head = [
+        f"# python benchmarks/fire_steps.py {' '.join(sys.argv[1:])}",
+        f"# {datetime.date.today()}, commit {commit()}, jax {jax.__version__}",
+        setting,
+    ]
+    print("\n".join(head))
+    lines = run()
+    with (Path(__file__).parent / "results" / results_file).open("a") as f:
+        f.write("\n".join(head + lines) + "\n\n")
+
+
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--n", type=int, default=2000)
@@ -203,28 +217,19 @@ def main():
     p.add_argument("--sizes", type=int, nargs="+", help="the convergence tail against N instead")
     a = p.parse_args()
     if a.sizes:
-        head = [
-            f"# python benchmarks/fire_steps.py {' '.join(sys.argv[1:])}",
-            f"# {datetime.date.today()}, commit {commit()}, jax {jax.__version__}",
-            f"seed {a.seed}, sigma {a.sigma}, Delta {a.delta}, 2 x 20 increments, one cycle per N",
-        ]
-        print("\n".join(head))
-        lines = sizes_scan(a.sizes, a.seed, a.sigma, a.delta)
-        with (Path(__file__).parent / "results" / "fire_steps.txt").open("a") as f:
-            f.write("\n".join(head + lines) + "\n\n")
+        setting = (
+            f"seed {a.seed}, sigma {a.sigma}, Delta {a.delta}, 2 x 20 increments, one cycle per N"
+        )
+        _scan("fire_steps.txt", setting, lambda: sizes_scan(a.sizes, a.seed, a.sigma, a.delta))
         return
     scene = hom.Homogeneous(n=a.n)
     if a.constants:
-        head = [
-            f"# python benchmarks/fire_steps.py {' '.join(sys.argv[1:])}",
-            f"# {datetime.date.today()}, commit {commit()}, jax {jax.__version__}",
+        setting = (
             f"N = {a.n}, sigma {a.sigma}, Delta {a.delta}, 2 x 20 increments, tolerance 1e-8, "
-            f"one cycle per seed; FIRE constants {relax.FIRE_CONSTANTS} unless changed",
-        ]
-        print("\n".join(head))
-        lines = constants_scan(scene, range(a.seeds), a.sigma, a.delta)
-        with (Path(__file__).parent / "results" / "fire_constants.txt").open("a") as f:
-            f.write("\n".join(head + lines) + "\n\n")
+            f"one cycle per seed; FIRE constants {relax.FIRE_CONSTANTS} unless changed"
+        )
+        _scan("fire_constants.txt", setting,
+              lambda: constants_scan(scene, range(a.seeds), a.sigma, a.delta))  # fmt: skip
         return
     packing, state, nb, _ = scene.prepare(a.seed)
     params = scene.make_params(sigma=a.sigma, delta=a.delta)
