@@ -11,6 +11,8 @@ engine's flags) and run, alternating between variants, ``--rounds`` times each:
 
 - step: one relaxation of the engine (``jaxcreep::relax``), microseconds per FIRE step;
 - build: one neighbor-list build (``cell_list.h``) on the start, microseconds per build;
+  and the same on 20 states of the relaxation in turn, as the engine's loop meets them (a
+  build repeated on one state is faster: its branches are learned);
 - pairs: the pair sums of one step on the start (``pair_terms``), nanoseconds per listed pair,
   and the same sums in variants of ``pair_terms.h`` (text patches of a copy; each patch's
   target is checked to exist) or of the data:
@@ -184,6 +186,7 @@ def main():
         renumber(case, tmp / "renumbered")
         as_is = compile_driver(tmp, "as is")
         runs = {"step": (as_is, case, "step"), "build": (as_is, case, "build")}
+        runs["build, 20 states of the run in turn"] = (as_is, case, "build-run")
         runs["pairs"] = (as_is, case, "pairs")
         runs["pairs, disks renumbered"] = (as_is, tmp / "renumbered", "pairs")
         isas = ("-march=x86-64-v3", "-march=native") if platform.machine() == "x86_64" else ()
