@@ -9,8 +9,7 @@
 //          20, microseconds per build.
 //   build-run: the same builds on 20 states of the relaxation in turn (the start and the
 //          ends of 19 chunks of max_steps / 20 steps), as the engine's loop meets them: a
-//          build repeated on one state runs faster than on a new one (the branches of its
-//          cell scans are learned).
+//          build repeated on one state runs faster than on a new one.
 // DIR holds the raw float64 / int32 arrays written by engine_parts.py. Prints one line:
 // the time, and a digest of the result (the same for variants that change no number).
 #include <array>

@@ -12,7 +12,7 @@ engine's flags) and run, alternating between variants, ``--rounds`` times each:
 - step: one relaxation of the engine (``jaxcreep::relax``), microseconds per FIRE step;
 - build: one neighbor-list build (``cell_list.h``) on the start, microseconds per build;
   and the same on 20 states of the relaxation in turn, as the engine's loop meets them (a
-  build repeated on one state is faster: its branches are learned);
+  build repeated on one state is faster than on new ones);
 - pairs: the pair sums of one step on the start (``pair_terms``), nanoseconds per listed pair,
   and the same sums in variants of ``pair_terms.h`` (text patches of a copy; each patch's
   target is checked to exist) or of the data:
