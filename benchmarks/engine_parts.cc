@@ -59,13 +59,12 @@ int main(int argc, char** argv) {
   const int64_t n = radii.size(), m = idx0.size() / 2;
   using Terms = HomogeneousTerms<double>;
   // The box of a state, as the engine makes it.
-  const auto box_of = [&](std::vector<double>& s, std::vector<double>& q) {
+  const auto box_of = [&](const std::vector<double>& s, const std::vector<double>& q) {
     return Terms(*reinterpret_cast<const Terms::Params*>(p.data()), nullptr, n, s.data(),
                  q.data(), nullptr, radii.data())
         .box(q.data());
   };
-  auto start = s0, start_q = q0;
-  const jaxcreep::Box<double> box = box_of(start, start_q);
+  const jaxcreep::Box<double> box = box_of(s0, q0);
   const jaxcreep::FireConstants k{static_cast<int64_t>(k_in[0]), static_cast<int64_t>(k_in[1]),
                                   k_in[2], k_in[3], k_in[4], k_in[5], k_in[6], k_in[7],
                                   static_cast<int64_t>(k_in[8]), static_cast<int64_t>(k_in[9]),
@@ -109,6 +108,10 @@ int main(int argc, char** argv) {
       chunk.max_steps = k.max_steps / 20;
       while (states.size() < 20) {
         relax(s, q, ref, box_ref, idx, chunk);
+        if (status) {
+          std::fprintf(stderr, "build-run: the relaxation stopped with status %d\n", status);
+          return 2;
+        }
         const auto b = box_of(s, q);
         states.push_back(s);
         matrices.push_back({b.a, b.b, 0.0, b.c});
