@@ -102,11 +102,12 @@ int main(int argc, char** argv) {
     std::vector<std::vector<double>> states{s0};
     std::vector<std::array<double, 4>> matrices{{box.a, box.b, 0.0, box.c}};
     if (mode == "build-run") {
+      constexpr size_t kStates = 20;  // the start and the ends of kStates - 1 chunks
       auto s = s0, q = q0, ref = ref0, box_ref = box_ref0;
       auto idx = idx0;
       auto chunk = k;
-      chunk.max_steps = k.max_steps / 20;
-      while (states.size() < 20) {
+      chunk.max_steps = k.max_steps / kStates;
+      while (states.size() < kStates) {
         relax(s, q, ref, box_ref, idx, chunk);
         if (status) {
           std::fprintf(stderr, "build-run: the relaxation stopped with status %d\n", status);
