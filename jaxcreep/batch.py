@@ -18,7 +18,7 @@ import numpy as np
 from jax.sharding import NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from . import protocol
+from . import overdamped, protocol
 
 #: Name of the vmapped (and sharded) batch axis.
 AXIS = "points"
@@ -93,12 +93,14 @@ def load(scene, state, nb, packing, params, mesh):
 @functools.partial(jax.jit, static_argnames=("scene", "cycles", "mesh"))
 def run(scene, state, nb, packing, params, dynamics, status, active, cycles: int, mesh):
     """``cycles`` breathing cycles of every point (:func:`jaxcreep.protocol.run_cycles`, or
-    :func:`~jaxcreep.protocol.run_overdamped` when ``dynamics`` is given).
+    :func:`~jaxcreep.protocol.run_overdamped` when ``dynamics`` is the overdamped solver's).
 
     Args:
       scene: the scene (static).
       state, nb, packing, params: batched (leading axis P, sharded on ``mesh``).
-      dynamics: batched :class:`jaxcreep.overdamped.Dynamics`, or None (quasistatic).
+      dynamics: batched :class:`jaxcreep.overdamped.Dynamics`, or
+        :class:`jaxcreep.scenes.slow_shift.SlowShift` (the slow-shift solver), or None
+        (quasistatic FIRE).
       status: incoming status per point, shape (P,); a nonzero entry skips it.
       active: traced number of cycles actually run, shape (P,) (all equal).
       cycles: compiled cycles per chunk (static).
@@ -109,8 +111,8 @@ def run(scene, state, nb, packing, params, dynamics, status, active, cycles: int
     """
 
     def one(st, nb, pk, pr, dyn, code, act):
-        if dyn is None:
-            return protocol.run_cycles(scene, st, nb, pk, pr, cycles, act, code)
-        return protocol.run_overdamped(scene, st, nb, pk, pr, dyn, cycles, act, code)
+        if isinstance(dyn, overdamped.Dynamics):
+            return protocol.run_overdamped(scene, st, nb, pk, pr, dyn, cycles, act, code)
+        return protocol.run_cycles(scene, st, nb, pk, pr, cycles, act, code, dyn)
 
     return _per_device(one, mesh)(state, nb, packing, params, dynamics, status, active)

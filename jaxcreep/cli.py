@@ -75,14 +75,28 @@ _DYNAMICS_HELP = dict(
 )
 
 
-def _solver_options(p, solver_help: str, fields: dict):
-    """``--solver`` and the overdamped fields named in ``fields`` (name -> help line), with
-    the overdamped solver's defaults."""
-    from .overdamped import DEFAULTS
+_SLOW_SHIFT_HELP = dict(
+    shift_step="largest strain step of one move of the shift",
+    extremes="1: the strain held through the ramps, the feedback at the extremes only; "
+    "0: the feedback at every increment",
+)
 
-    p.add_argument("--solver", choices=("fire", "overdamped"), default="fire", help=solver_help)
+
+def _solver_options(p, solver_help: str, fields: dict, solvers=("fire", "overdamped")):
+    """``--solver`` (one of ``solvers``), the overdamped fields named in ``fields`` (name ->
+    help line) with the overdamped solver's defaults, and the slow-shift solver's options
+    where it is offered."""
+    from .overdamped import DEFAULTS
+    from .scenes import slow_shift
+
+    p.add_argument("--solver", choices=solvers, default="fire", help=solver_help)
     for name, text in fields.items():
         p.add_argument(_flag(name), type=float, default=DEFAULTS[name], help=f"overdamped: {text}")
+    if "slow-shift" in solvers:
+        for name, text in _SLOW_SHIFT_HELP.items():
+            kind = type(slow_shift.DEFAULTS[name])
+            default = slow_shift.DEFAULTS[name]
+            p.add_argument(_flag(name), type=kind, default=default, help=f"slow-shift: {text}")
 
 
 def _run_options(p, cls, defaults: dict):
@@ -95,8 +109,11 @@ def _run_options(p, cls, defaults: dict):
     p.add_argument("--out", required=True, help="HDF5 file (resumed if it exists)")
     _solver_options(
         p,
-        "fire: quasistatic increments; overdamped: the paper's dynamics",
+        "fire: quasistatic increments relaxed by FIRE; overdamped: the paper's dynamics; "
+        "slow-shift: quasistatic increments, the paper's dynamics in the limit of a slow "
+        "shift (docs/how-it-works.md)",
         {name: _DYNAMICS_HELP[name] for name in cls.dynamics_fields},
+        cls.solvers,
     )
     p.add_argument(
         "--allow-kernel-change",
@@ -119,6 +136,8 @@ def _setup_of(cls, a):
 def _solver_of(cls, a) -> dict:
     """The solver, its dynamics and the kernel-change permission of a run or sweep."""
     values = {k: getattr(a, k) for k in cls.dynamics_fields}
+    if "slow-shift" in cls.solvers:
+        values.update({k: getattr(a, k) for k in _SLOW_SHIFT_HELP})
     return dict(solver=a.solver, allow_kernel_change=a.allow_kernel_change, **values)
 
 

@@ -113,7 +113,7 @@ def _load(scene, state, nb, packing, params):
 load = jax.jit(_load, static_argnames=("scene",))
 
 
-def _cycle(scene, carry, index, packing, params, active):
+def _cycle(scene, carry, index, packing, params, active, slow=None):
     state, nb, status = carry
     context = scene.context(state, packing, params)
     nb = _for_cycle(scene, state, nb, packing, context)
@@ -127,11 +127,23 @@ def _cycle(scene, carry, index, packing, params, active):
     def finish(x, aux):
         return scene.finish(packing, x, aux)
 
-    fire = relax.fire_params(params.dt_max, params.v0)
     mark = scene.increments - 1 if scene.keeps_top else None
-    out = relax.relax_stages(
-        system_at, finish, state, nb, phases, fire, scene.max_steps, status | skip, mark
-    )
+    if slow is None:
+        fire = relax.fire_params(params.dt_max, params.v0)
+        out = relax.relax_stages(
+            system_at, finish, state, nb, phases, fire, scene.max_steps, status | skip, mark
+        )
+    else:
+        # The feedback at every increment, or (extremes) at the top and at the end only.
+        top = (scene.increments - 1, 2 * scene.increments - 1)
+
+        def relax_one(k, phase, x, aux, st):
+            feedback = (slow.extremes == 0) | (k == top[0]) | (k == top[1])
+            return scene.relax_slow_shift(
+                packing, params, context, phase, x, aux, compiled, slow, feedback, st
+            )
+
+        out = relax.stage_scan(relax_one, finish, state, nb, phases, status | skip, mark)
     return _recorded(
         scene,
         packing,
@@ -158,19 +170,25 @@ def _recorded(
     return (state, nb, status), record
 
 
-def _run_cycles(scene, state, nb, packing, params, cycles: int, active=None, status=0):
+def _run_cycles(scene, state, nb, packing, params, cycles: int, active=None, status=0, slow=None):
     active = cycles if active is None else active
     nb, _ = _rebuilt(scene, state, nb, packing)
-    body = functools.partial(_cycle, scene, packing=packing, params=params, active=active)
+    body = functools.partial(
+        _cycle, scene, packing=packing, params=params, active=active, slow=slow
+    )
     return relax.scan_cycles(body, state, nb, status, cycles)
 
 
 #: Breathing cycles at fixed parameters, compiled as one ``lax.scan``:
-#: ``run_cycles(scene, state, nb, packing, params, cycles, active=None, status=0)``.
+#: ``run_cycles(scene, state, nb, packing, params, cycles, active=None, status=0,
+#: slow=None)``.
 #:
 #: ``cycles`` (static) is the compiled chunk length; ``active`` (traced, <= cycles,
 #: default all) of them are run, so a shorter last chunk reuses the program; a
-#: nonzero ``status`` does nothing. Returns (state, nb, status, records) with the
+#: nonzero ``status`` does nothing. ``slow``: a
+#: :class:`jaxcreep.scenes.slow_shift.SlowShift` relaxes each increment by the
+#: slow-shift solver (scenes that offer it, ``"slow-shift" in scene.solvers``) instead
+#: of FIRE on disks and shift together. Returns (state, nb, status, records) with the
 #: scene's Record stacked along a leading axis ``cycles`` (rows past ``active``
 #: meaningless).
 run_cycles = jax.jit(_run_cycles, static_argnames=("scene", "cycles"))

@@ -387,22 +387,45 @@ def relax_stages(
 
 
 def _stage_scan(system_at, finish, x0, aux0, stages, fire, max_steps, status0, mark, fixed_steps):
-    """:func:`relax_stages` as a ``lax.scan`` of one whole relaxation per stage (the engine's,
-    or ``fixed_steps`` steps of :func:`relax_fixed`, each stage rematerialised)."""
+    """:func:`relax_stages` as :func:`stage_scan` of one whole relaxation per stage (the
+    engine's, or ``fixed_steps`` steps of :func:`relax_fixed`, each stage rematerialised)."""
 
-    def relax_one(stage, x, aux, status):
+    def relax_one(k, stage, x, aux, status):
         system = system_at(stage, x)
         if fixed_steps is None:
             return system.engine(x, aux, fire, max_steps, status)
         return relax_fixed(system, x, aux, fire, fixed_steps, status)
 
-    blank = jax.eval_shape(lambda: relax_one(stages[0], x0, aux0, status0).info)
+    remat = fixed_steps is not None
+    return stage_scan(relax_one, finish, x0, aux0, stages, status0, mark, remat)
+
+
+def stage_scan(relax_one, finish, x0, aux0, stages, status0=0, mark=None, remat=False):
+    """The stages of a schedule as a ``lax.scan`` of one whole relaxation each, each from the
+    previous one's end (finished), the remaining ones skipped after a failure.
+
+    Args:
+      relax_one: ``(k, stage, x, aux, status) -> Relaxed``: stage ``k`` (traced int32) of
+        value ``stage`` relaxed from ``x`` (nothing done for a nonzero ``status``).
+      finish: ``(x, aux) -> (x, aux)`` after each stage.
+      x0, aux0: start of the first stage.
+      stages: per-stage schedule values, shape (S,).
+      status0: incoming status.
+      mark: static stage whose end is returned as ``marked`` (default: the last).
+      remat: rematerialise each stage (``jax.checkpoint``, for reverse-mode autodiff).
+
+    Returns:
+      :class:`Relaxed` as :func:`relax_stages`.
+    """
+    mark = stages.shape[0] - 1 if mark is None else mark
+    zero = jnp.zeros((), jnp.int32)
+    blank = jax.eval_shape(lambda: relax_one(zero, stages[0], x0, aux0, status0).info)
     info0 = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), blank)
 
     def stage(c, k_stage):
         x, aux, info, steps, status, failed, marked = c
         k, value = k_stage
-        out = relax_one(value, x, aux, status)
+        out = relax_one(k, value, x, aux, status)
         x, aux = finish(out.x, out.aux)
         ran = status == 0
         info = _where(ran, out.info, info)
@@ -410,9 +433,8 @@ def _stage_scan(system_at, finish, x0, aux0, stages, fire, max_steps, status0, m
         marked = _where(k == mark, x, marked)
         return (x, aux, info, steps + out.steps, out.status, failed, marked), None
 
-    if fixed_steps is not None:
+    if remat:
         stage = jax.checkpoint(stage)
-    zero = jnp.zeros((), jnp.int32)
     init = (x0, aux0, info0, zero, jnp.asarray(status0, jnp.int32), zero - 1, x0)
     ks = jnp.arange(stages.shape[0], dtype=jnp.int32)
     (x, aux, info, steps, status, failed, marked), _ = jax.lax.scan(stage, init, (ks, stages))

@@ -38,9 +38,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _checks, batch, disks, io, native, overdamped
+from .scenes import slow_shift
 from .status import STATUS_CODES, SimulationError
 
-SOLVERS = ("fire", "overdamped")
+SOLVERS = ("fire", "overdamped", "slow-shift")
 
 
 class Grid(NamedTuple):
@@ -55,12 +56,42 @@ class Grid(NamedTuple):
     seed: np.ndarray
 
 
-def dynamics_for(solver: str, scene, eta=None, dt=None, period=None, hold=None):
-    """Validated :class:`jaxcreep.overdamped.Dynamics` for ``solver = "overdamped"``, None
-    for ``"fire"`` (the quasistatic solver). Unset values take the defaults."""
+def solver_name(dynamics) -> str:
+    """The ``--solver`` name of a run's solver settings (None: quasistatic FIRE)."""
+    if dynamics is None:
+        return "fire"
+    return "overdamped" if isinstance(dynamics, overdamped.Dynamics) else "slow-shift"
+
+
+def dynamics_for(
+    solver: str,
+    scene,
+    eta=None,
+    dt=None,
+    period=None,
+    hold=None,
+    shift_step=None,
+    extremes=None,
+):
+    """The settings of a solver: None for ``"fire"`` (quasistatic FIRE), a validated
+    :class:`jaxcreep.overdamped.Dynamics` for ``"overdamped"``, a
+    :class:`jaxcreep.scenes.slow_shift.SlowShift` for ``"slow-shift"``. Unset values take
+    the defaults.
+
+    Raises:
+      ValueError: an unknown solver, one the scene does not offer, or a bad value.
+    """
     _checks.choice("solver", solver, SOLVERS)
+    if solver not in scene.solvers:
+        raise ValueError(
+            f"solver must be one of {', '.join(scene.solvers)} in the {scene.name} scene; got "
+            f"{solver!r} (the slow-shift solver needs a Lees-Edwards shift)"
+        )
     if solver == "fire":
         return None
+    if solver == "slow-shift":
+        given = dict(shift_step=shift_step, extremes=extremes)
+        return slow_shift.make_slow_shift(**{k: v for k, v in given.items() if v is not None})
     given = dict(eta=eta, dt=dt, period=period, hold=hold)
     values = {k: v for k, v in given.items() if v is not None and k in scene.dynamics_fields}
     return overdamped.make_dynamics(**values)
@@ -72,14 +103,16 @@ def run_attrs(scene, params, dynamics, setup, **extra) -> dict:
     Args:
       scene: the scene (its structure becomes attributes).
       params: the Params shared by every point (varying ones are left out by the caller).
-      dynamics: the overdamped solver's Dynamics, or None (``solver = "fire"``).
+      dynamics: the solver's settings (:func:`dynamics_for`), None for FIRE.
       setup: the scene's Setup.
       **extra: the run's settings (seed, cycles, chunk, ...).
     """
-    attrs = dict(scene=scene.name, solver="fire" if dynamics is None else "overdamped")
+    attrs = dict(scene=scene.name, solver=solver_name(dynamics))
     attrs["dtype"] = str(jnp.result_type(params[0]))
     attrs.update({k: float(v) for k, v in params._asdict().items()})
-    if dynamics is not None:
+    if isinstance(dynamics, slow_shift.SlowShift):
+        attrs.update(shift_step=float(dynamics.shift_step), extremes=int(dynamics.extremes))
+    elif dynamics is not None:
         attrs.update({k: float(getattr(dynamics, k)) for k in scene.dynamics_fields})
         # The cycle takes an even number of Euler steps: the period actually run.
         attrs["period_used"] = float(overdamped.cycle_steps(dynamics)) * float(dynamics.dt)
@@ -173,7 +206,7 @@ def execute(
       setup: the scene's Setup.
       cycles, chunk: breathing cycles, and cycles per checkpoint.
       transient: cycles left out of the summary.
-      dynamics: the overdamped solver's Dynamics, or None (quasistatic FIRE).
+      dynamics: the solver's settings (:func:`dynamics_for`), None for quasistatic FIRE.
       progress: show a tqdm bar.
       single: one point stored without the point axis; a failure raises.
       extra_attrs: more root attributes (checked on resume like the rest).
@@ -400,7 +433,7 @@ def _execute(
         if failure:
             raise SimulationError(int(status[0]), failure)
 
-    if dynamics is not None:
+    if isinstance(dynamics, overdamped.Dynamics):
         state_h = batch.host(state_d)
         for i in np.flatnonzero(book["status"] == 0):
             st, pk = _take(state_h, int(i)), _take(packing, int(i))
@@ -570,6 +603,8 @@ def run(
     dt=None,
     period=None,
     hold=None,
+    shift_step=None,
+    extremes=None,
     progress: bool = True,
     allow_kernel_change: bool = False,
     **param_values,
@@ -591,7 +626,9 @@ def run(
       solver: ``"fire"`` (quasistatic: 2 increments FIRE relaxations per cycle) or
         ``"overdamped"`` (the paper's dynamics, explicit Euler; ``eta``, ``dt``,
         ``period``, ``hold`` as :func:`jaxcreep.overdamped.make_dynamics`, dt checked
-        against the Euler bound 2/lambda_max before cycling).
+        against the Euler bound 2/lambda_max before cycling) or ``"slow-shift"`` (the
+        paper's dynamics in the limit of a slow shift, the homogeneous scene only;
+        ``shift_step``, ``extremes`` as :func:`jaxcreep.scenes.slow_shift.make_slow_shift`).
       progress: show a tqdm bar.
       allow_kernel_change: resume a file written with the other kernels (native or XLA).
       **param_values: the scene's Params (the rest take its DEFAULTS).
@@ -606,7 +643,7 @@ def run(
     """
     seed = _checks.integer("seed", seed, lo=0)
     setup = setup or scene.Setup()
-    dynamics = dynamics_for(solver, scene, eta, dt, period, hold)
+    dynamics = dynamics_for(solver, scene, eta, dt, period, hold, shift_step, extremes)
     grid = Grid({}, np.array([seed]))
     return execute(
         scene,

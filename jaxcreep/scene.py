@@ -67,6 +67,8 @@ class Scene(abc.ABC):
       grid_names: the Params a sweep varies, in order.
       sweep_records: the Record fields a sweep keeps per point and cycle.
       dynamics_fields: the overdamped solver's parameters the scene uses.
+      solvers: the solvers the scene offers (``"slow-shift"`` needs
+        :meth:`relax_slow_shift`, a Lees-Edwards shift).
       keeps_top: whether the record needs the state at maximum expansion.
       CLI_DEFAULTS: the command line's defaults that differ from DEFAULTS,
         ``{"run": {...}, "sweep": {...}}`` (also ``cycles``, ``chunk``, ``transient``;
@@ -90,6 +92,7 @@ class Scene(abc.ABC):
     grid_names: ClassVar[tuple]
     sweep_records: ClassVar[tuple]
     dynamics_fields: ClassVar[tuple]
+    solvers: ClassVar[tuple] = ("fire", "overdamped")
     keeps_top: ClassVar[bool] = False
     CLI_DEFAULTS: ClassVar[dict]
 

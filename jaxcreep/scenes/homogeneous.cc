@@ -1,7 +1,9 @@
 // The homogeneous scene's terms for the compiled relaxation engine (jaxcreep/native/fire.h):
 // FIRE on the fractional positions and the Lees-Edwards shift of a breathing box at fixed
 // shear stress, minimising H = U - w sigma shift (w = l_x a_x / a_y), the same terms as
-// homogeneous.py's System (tested against it step for step). No wall, no gravity.
+// homogeneous.py's System (tested against it step for step). No wall, no gravity. With
+// shift_free = 0 the shift stays where it is (its force is zero) and only the disks relax:
+// the inner relaxation of the slow-shift solver (jaxcreep/scenes/slow_shift.py).
 #include "fire.h"
 
 template <typename T>
@@ -9,10 +11,11 @@ struct HomogeneousTerms {
   static constexpr int64_t kExtra = 1, kDisk = 0, kCounts = 0, kInfo = 5;
   // homogeneous.py's _Engine, field by field.
   struct Params {
-    T sigma, v0, force_tol, stress_tol, flow_strain, dt_start, dt_max, lx, ly, ax, ay;
+    T sigma, v0, force_tol, stress_tol, flow_strain, dt_start, dt_max, lx, ly, ax, ay,
+        shift_free;
   };
   static constexpr const char* kParamNames =
-      "sigma,v0,force_tol,stress_tol,flow_strain,dt_start,dt_max,lx,ly,ax,ay";
+      "sigma,v0,force_tol,stress_tol,flow_strain,dt_start,dt_max,lx,ly,ax,ay,shift_free";
 
   const Params& p;
   const T a, c, work, shift0;  // box [[a, ax shift], [0, c]]; dH/dshift = -work (sigma - sigma_m)
@@ -29,7 +32,7 @@ struct HomogeneousTerms {
 
   void pairs_done(const T* g_box, const jaxcreep::Box<T>&) {
     sigma_m = g_box[1] / a;
-    f_shift = work * (p.sigma - sigma_m);
+    f_shift = p.shift_free * (work * (p.sigma - sigma_m));
   }
   bool finite_extra(const T* q) const { return std::isfinite(q[0]); }
   void begin_pass() {}
@@ -43,7 +46,8 @@ struct HomogeneousTerms {
     return static_cast<int32_t>(finite ? (flowing ? k.flowing_bit : 0) : k.nan_bit);
   }
   bool converged(T max_force) const {
-    return max_force < p.force_tol && std::abs(sigma_m - p.sigma) < p.stress_tol;
+    return max_force < p.force_tol &&
+           (p.shift_free == T(0) || std::abs(sigma_m - p.sigma) < p.stress_tol);
   }
   // s += B^-1 dx in the box before the step, wrapped into [0, 1).
   void displace_begin(const jaxcreep::Box<T>& bx) {

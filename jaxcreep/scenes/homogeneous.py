@@ -31,6 +31,7 @@ from jax_md import partition
 from .. import _checks, boxes, disks, overdamped, protocol, relax
 from ..scene import Prepared, Scene
 from ..status import SimulationError, Status
+from . import slow_shift
 
 #: Largest breathing amplitude the neighbor cell list is always allocated for.
 DELTA_ALLOCATION = 0.15
@@ -147,6 +148,7 @@ class _Engine(NamedTuple):
     ly: Any
     ax: Any
     ay: Any
+    shift_free: Any
 
 
 @dataclasses.dataclass(frozen=True)
@@ -202,6 +204,7 @@ class Homogeneous(Scene):
     grid_names: ClassVar[tuple] = ("sigma", "delta")
     sweep_records: ClassVar[tuple] = ("strain", "stress", "pressure", "energy", "steps", "status")
     dynamics_fields: ClassVar[tuple] = ("eta", "dt", "period", "hold")
+    solvers: ClassVar[tuple] = ("fire", "overdamped", "slow-shift")
     CLI_DEFAULTS: ClassVar[dict] = dict(
         run=dict(n=500, sigma=0.007, delta=0.06, cycles=12, chunk=4, transient=2),
         sweep=dict(n=200, sigma="0.002:0.008:4", delta="0.03,0.06", cycles=6, chunk=2, transient=2),
@@ -258,8 +261,14 @@ class Homogeneous(Scene):
     def context(self, state, packing, params):
         return ()
 
-    def system(self, packing, params, context, phase, x_start, compiled) -> relax.System:
+    def system(
+        self, packing, params, context, phase, x_start, compiled, fixed_shift: bool = False
+    ) -> relax.System:
+        """The System at ``phase``; with ``fixed_shift`` (static) the shift is held where it
+        is (zero force on it) and only the disks relax, converged on max |F| alone: the inner
+        relaxation of the slow-shift solver (:mod:`jaxcreep.scenes.slow_shift`)."""
         stretch = boxes.deformation(1.0 + params.delta * phase, self.direction)
+        free = 0.0 if fixed_shift else 1.0
         lengths, radii = packing.lengths, packing.radii
         work = lengths[0] * stretch[0] / stretch[1]  # dH/dshift = -work (sigma - sigma_m)
 
@@ -271,7 +280,7 @@ class Homogeneous(Scene):
             u, g_s, g_box = disks.energy_and_gradients(x.s, aux.nbrs, box, radii, params.v0, live)
             f = -boxes.apply_transpose(boxes.inverse(box), g_s)
             sigma_m = boxes.shear_stress(g_box, box)
-            f_shift = work * (params.sigma - sigma_m)
+            f_shift = free * (work * (params.sigma - sigma_m))
             max_force = jnp.sqrt(jnp.max(jnp.sum(f * f, axis=-1)))
             finite = jnp.isfinite(u) & jnp.all(jnp.isfinite(f)) & jnp.isfinite(x.shift)
             pressure = boxes.pressure(g_box, box)
@@ -285,9 +294,8 @@ class Homogeneous(Scene):
             return disks.refresh(x.s, aux, box_of(x), self.interaction_range, self.cutoff)
 
         def converged(info):
-            return (info.max_force < params.force_tol) & (
-                jnp.abs(info.sigma_m - params.sigma) < params.stress_tol
-            )
+            held = jnp.abs(info.sigma_m - params.sigma) < params.stress_tol
+            return (info.max_force < params.force_tol) & (held | fixed_shift)
 
         def failure(x, info, aux):
             flowing = jnp.abs(x.shift - x_start.shift) > params.flow_strain * lengths[1]
@@ -316,6 +324,7 @@ class Homogeneous(Scene):
                 lengths[1],
                 stretch[0],
                 stretch[1],
+                jnp.asarray(free, lengths.dtype),
             )
             s, shift, _, nb, info, steps, status = self.relax_in_engine(
                 x,
@@ -340,8 +349,39 @@ class Homogeneous(Scene):
             converged,
             failure,
             velocity_like,
-            energy,
+            None if fixed_shift else energy,
             engine if compiled else None,
+        )
+
+    def relax_slow_shift(
+        self, packing, params, context, phase, state, nb, compiled, slow, feedback, status0=0
+    ) -> relax.Relaxed:
+        """One increment of the slow-shift solver at ``phase`` from ``state``
+        (:func:`jaxcreep.scenes.slow_shift.settle`): the disks relaxed at fixed shift, then,
+        where ``feedback`` (traced bool), the shift moved until sigma_m = sigma.
+
+        Returns:
+          :class:`jaxcreep.relax.Relaxed`, not finished (the shift not remapped).
+        """
+        fire = relax.fire_params(params.dt_max, params.v0)
+
+        def relax_fixed(x, aux, status):
+            system = self.system(packing, params, context, phase, x, compiled, fixed_shift=True)
+            return relax.relax(system, x, aux, fire, self.max_steps, status)
+
+        ly = packing.lengths[1]
+        moves = jnp.where(feedback, slow_shift.max_moves(params.flow_strain, slow.shift_step), 0)
+        return slow_shift.settle(
+            relax_fixed,
+            state,
+            nb,
+            params.sigma,
+            params.stress_tol,
+            slow.shift_step * ly,
+            moves,
+            slow_shift.MODULUS_GUESS / ly,
+            params.flow_strain * ly,
+            status0,
         )
 
     def finish(self, packing, state, nb):

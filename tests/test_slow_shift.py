@@ -1,0 +1,145 @@
+"""The slow-shift solver: the disks relaxed at fixed shift, the shift moved until sigma_m =
+sigma; checked against the numpy reference stress, against FIRE on an elastic step, and
+the compiled fixed-shift relaxation against the XLA loop."""
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import reference
+from conftest import requires_native
+
+from jaxcreep import boxes, protocol, relax, runner
+from jaxcreep.scenes import slow_shift
+from jaxcreep.status import Status
+
+
+@functools.partial(jax.jit, static_argnames=("scene", "compiled"))
+def _slow(scene, state, nb, packing, params, slow, phase, feedback, compiled):
+    context = scene.context(state, packing, params)
+    return scene.relax_slow_shift(
+        packing, params, context, phase, state, nb, compiled, slow, feedback
+    )
+
+
+@functools.partial(jax.jit, static_argnames=("scene", "compiled"))
+def _fixed(scene, state, nb, packing, params, phase, compiled):
+    context = scene.context(state, packing, params)
+    system = scene.system(packing, params, context, phase, state, compiled, fixed_shift=True)
+    fire = relax.fire_params(params.dt_max, params.v0)
+    return relax.relax(system, state, nb, fire, scene.max_steps)
+
+
+def _compiled(nb):
+    from jaxcreep import disks
+
+    return bool(disks.native_lists(nb.nbrs))
+
+
+@pytest.fixture(scope="module")
+def held(small):
+    """The small packing relaxed by FIRE at sigma = 0.002 in the square box."""
+    scene, packing, state, nb = small
+    params = scene.make_params(sigma=0.002, delta=0.06)
+    state, nb, *_ = protocol.relax_state(scene, state, packing, params, nb)
+    return scene, packing, state, nb, params
+
+
+def test_moves_the_shift_until_the_reference_stress_is_sigma(held):
+    """From the equilibrium at 0.002, hold 0.0035: the end state is an equilibrium at the
+    new stress by the numpy pair sums (max |F| and |sigma_m - sigma| at the tolerances,
+    1e-8, up to the float64 round-off of a sum over ~300 pairs), and the shift moved
+    forward."""
+    scene, packing, state, nb, params = held
+    p = params._replace(sigma=jnp.asarray(0.0035))
+    slow = slow_shift.make_slow_shift(shift_step=1e-3)
+    out = _slow(scene, state, nb, packing, p, slow, 0.0, True, _compiled(nb))
+    assert int(out.status) == 0
+    assert float(out.x.shift) > float(state.shift)
+    lx, ly = (float(v) for v in packing.lengths)
+    r = np.asarray(boxes.cartesian(out.x.s, scene.box(out.x, packing)))
+    _, forces, stress = reference.energy_forces_stress(
+        r, np.asarray(packing.radii), lx, ly, float(out.x.shift)
+    )
+    assert np.abs(forces).max() < 1e-8 * (1 + 1e-6)
+    assert abs(stress - 0.0035) < 1e-8 * (1 + 1e-6)
+
+
+def test_an_elastic_step_reaches_fires_minimum(held):
+    """A stress step of 1e-5 from an equilibrium: no contact opens or closes, the basin has
+    one minimum, and FIRE on disks and shift together finds the same one (to the distance
+    the force tolerance allows, max|F| / lambda_min ~ 1e-8 / 1e-3)."""
+    scene, packing, state, nb, params = held
+    p = params._replace(sigma=jnp.asarray(0.00201))
+    slow = slow_shift.make_slow_shift(shift_step=1e-3)
+    out = _slow(scene, state, nb, packing, p, slow, 0.0, True, _compiled(nb))
+    fire, *_ = protocol.relax_state(scene, state, packing, p, nb)
+    assert int(out.status) == 0
+    assert abs(float(out.x.shift) - float(fire.shift)) < 1e-4
+    d = np.asarray(out.x.s - fire.s)
+    assert np.abs(d - np.round(d)).max() * float(packing.lengths[0]) < 1e-4
+
+
+def test_without_feedback_the_shift_stays(held):
+    """An increment of the ramps in the extremes mode: the disks relax at phase 0.5, the
+    shift is the start's bit for bit, and the stress is off sigma (no NOT_CONVERGED: it is
+    not held there)."""
+    scene, packing, state, nb, params = held
+    slow = slow_shift.make_slow_shift(extremes=1)
+    out = _slow(scene, state, nb, packing, params, slow, 0.5, False, _compiled(nb))
+    assert int(out.status) == 0 and int(out.steps) > 0
+    assert float(out.x.shift) == float(state.shift)
+    assert float(out.info.max_force) < 1e-8
+    assert abs(float(out.info.sigma_m) - 0.002) > 1e-6
+
+
+def test_above_the_yield_stress_it_flows_and_says_so(held):
+    scene, packing, state, nb, params = held
+    p = params._replace(sigma=jnp.asarray(0.05), flow_strain=jnp.asarray(0.05))
+    slow = slow_shift.make_slow_shift(shift_step=1e-2)
+    out = _slow(scene, state, nb, packing, p, slow, 0.0, True, _compiled(nb))
+    assert int(out.status) == Status.FLOWING
+    strain = (float(out.x.shift) - float(state.shift)) / float(packing.lengths[1])
+    assert 0.05 < strain <= 0.05 + 1e-2 + 1e-12  # stopped at the first move past the limit
+
+
+@requires_native
+def test_fixed_shift_engine_takes_the_xla_loops_steps(held):
+    """The compiled engine with shift_free = 0 against the XLA loop on the fixed-shift
+    System: the same steps and state (float64 round-off), the shift untouched in both."""
+    scene, packing, state, nb, params = held
+    for steps, atol in ((60, 1e-12), (100_000, 1e-8)):
+        sc = dataclasses.replace(scene, max_steps=steps)
+        ref = _fixed(sc, state, nb, packing, params, 0.5, False)
+        out = _fixed(sc, state, nb, packing, params, 0.5, True)
+        assert int(out.status) == int(ref.status)
+        assert abs(int(out.steps) - int(ref.steps)) <= (0 if steps < 1000 else 2)
+        d = np.asarray(out.x.s - ref.x.s)
+        assert np.abs(d - np.round(d)).max() < atol
+        assert float(out.x.shift) == float(ref.x.shift) == float(state.shift)
+
+
+def test_scenes_without_a_shift_refuse_it(slope):
+    scene = slope[0]
+    with pytest.raises(ValueError, match="solver must be one of fire, overdamped"):
+        runner.dynamics_for("slow-shift", scene)
+    with pytest.raises(ValueError, match="shift_step must be in"):
+        slow_shift.make_slow_shift(shift_step=0.0)
+    with pytest.raises(ValueError, match="extremes must be one of"):
+        slow_shift.make_slow_shift(extremes=2)
+
+
+def test_run_file_names_the_solver(tmp_path, run_kwargs):
+    """A slow-shift run: its file says which solver and settings made it, and it creeps."""
+    import h5py
+
+    kw = dict(run_kwargs, cycles=2, chunk=2)
+    res = runner.run(out=tmp_path / "s.h5", solver="slow-shift", shift_step=2e-3, **kw)
+    with h5py.File(tmp_path / "s.h5") as f:
+        assert f.attrs["solver"] == "slow-shift"
+        assert f.attrs["shift_step"] == 2e-3 and f.attrs["extremes"] == 0
+    assert int(res["status"]) == 0
+    assert np.all(np.isfinite(res["cycles"]["strain"]))
