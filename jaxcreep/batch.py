@@ -99,7 +99,7 @@ def run(scene, state, nb, packing, params, dynamics, status, active, cycles: int
       scene: the scene (static).
       state, nb, packing, params: batched (leading axis P, sharded on ``mesh``).
       dynamics: batched :class:`jaxcreep.overdamped.Dynamics`, or
-        :class:`jaxcreep.scenes.slow_shift.SlowShift` (the slow-shift solver), or None
+        :class:`jaxcreep.slow_shift.SlowShift` (the slow-shift solver), or None
         (quasistatic FIRE).
       status: incoming status per point, shape (P,); a nonzero entry skips it.
       active: traced number of cycles actually run, shape (P,) (all equal).

@@ -75,28 +75,25 @@ _DYNAMICS_HELP = dict(
 )
 
 
-_SLOW_SHIFT_HELP = dict(
-    shift_step="largest strain step of one move of the shift",
-    extremes="1: the strain held through the ramps, the feedback at the extremes only; "
-    "0: the feedback at every increment",
-)
+_SLOW_SHIFT_HELP = dict(shift_step="largest strain step of one move of the shift")
 
 
 def _solver_options(p, solver_help: str, fields: dict, solvers=("fire", "overdamped")):
     """``--solver`` (one of ``solvers``), the overdamped fields named in ``fields`` (name ->
     help line) with the overdamped solver's defaults, and the slow-shift solver's options
     where it is offered."""
+    from . import slow_shift
     from .overdamped import DEFAULTS
-    from .scenes import slow_shift
 
     p.add_argument("--solver", choices=solvers, default="fire", help=solver_help)
+    shared = "slow-shift" in solvers and {"eta", "period"}
     for name, text in fields.items():
-        p.add_argument(_flag(name), type=float, default=DEFAULTS[name], help=f"overdamped: {text}")
+        who = "overdamped and slow-shift" if shared and name in shared else "overdamped"
+        p.add_argument(_flag(name), type=float, default=DEFAULTS[name], help=f"{who}: {text}")
     if "slow-shift" in solvers:
         for name, text in _SLOW_SHIFT_HELP.items():
-            kind = type(slow_shift.DEFAULTS[name])
             default = slow_shift.DEFAULTS[name]
-            p.add_argument(_flag(name), type=kind, default=default, help=f"slow-shift: {text}")
+            p.add_argument(_flag(name), type=float, default=default, help=f"slow-shift: {text}")
 
 
 def _run_options(p, cls, defaults: dict):

@@ -27,7 +27,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from . import _checks, disks, overdamped, relax, schedules
+from . import _checks, disks, overdamped, relax, schedules, slow_shift
 from .status import SimulationError, Status
 
 
@@ -134,13 +134,13 @@ def _cycle(scene, carry, index, packing, params, active, slow=None):
             system_at, finish, state, nb, phases, fire, scene.max_steps, status | skip, mark
         )
     else:
-        # The feedback at every increment, or (extremes) at the top and at the end only.
+        # The feedback for an increment's time; the top and the end are held.
         top = (scene.increments - 1, 2 * scene.increments - 1)
 
         def relax_one(k, phase, x, aux, st):
-            feedback = (slow.extremes == 0) | (k == top[0]) | (k == top[1])
+            time = slow_shift.increment_time(slow, scene.increments, (k == top[0]) | (k == top[1]))
             return scene.relax_slow_shift(
-                packing, params, context, phase, x, aux, compiled, slow, feedback, st
+                packing, params, context, phase, x, aux, compiled, slow, time, st
             )
 
         out = relax.stage_scan(relax_one, finish, state, nb, phases, status | skip, mark)
@@ -186,7 +186,7 @@ def _run_cycles(scene, state, nb, packing, params, cycles: int, active=None, sta
 #: ``cycles`` (static) is the compiled chunk length; ``active`` (traced, <= cycles,
 #: default all) of them are run, so a shorter last chunk reuses the program; a
 #: nonzero ``status`` does nothing. ``slow``: a
-#: :class:`jaxcreep.scenes.slow_shift.SlowShift` relaxes each increment by the
+#: :class:`jaxcreep.slow_shift.SlowShift` relaxes each increment by the
 #: slow-shift solver (scenes that offer it, ``"slow-shift" in scene.solvers``) instead
 #: of FIRE on disks and shift together. Returns (state, nb, status, records) with the
 #: scene's Record stacked along a leading axis ``cycles`` (rows past ``active``

@@ -37,8 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _checks, batch, disks, io, native, overdamped
-from .scenes import slow_shift
+from . import _checks, batch, disks, io, native, overdamped, slow_shift
 from .status import STATUS_CODES, SimulationError
 
 SOLVERS = ("fire", "overdamped", "slow-shift")
@@ -71,11 +70,10 @@ def dynamics_for(
     period=None,
     hold=None,
     shift_step=None,
-    extremes=None,
 ):
     """The settings of a solver: None for ``"fire"`` (quasistatic FIRE), a validated
     :class:`jaxcreep.overdamped.Dynamics` for ``"overdamped"``, a
-    :class:`jaxcreep.scenes.slow_shift.SlowShift` for ``"slow-shift"``. Unset values take
+    :class:`jaxcreep.slow_shift.SlowShift` for ``"slow-shift"``. Unset values take
     the defaults.
 
     Raises:
@@ -90,7 +88,7 @@ def dynamics_for(
     if solver == "fire":
         return None
     if solver == "slow-shift":
-        given = dict(shift_step=shift_step, extremes=extremes)
+        given = dict(shift_step=shift_step, eta=eta, period=period)
         return slow_shift.make_slow_shift(**{k: v for k, v in given.items() if v is not None})
     given = dict(eta=eta, dt=dt, period=period, hold=hold)
     values = {k: v for k, v in given.items() if v is not None and k in scene.dynamics_fields}
@@ -111,7 +109,7 @@ def run_attrs(scene, params, dynamics, setup, **extra) -> dict:
     attrs["dtype"] = str(jnp.result_type(params[0]))
     attrs.update({k: float(v) for k, v in params._asdict().items()})
     if isinstance(dynamics, slow_shift.SlowShift):
-        attrs.update(shift_step=float(dynamics.shift_step), extremes=int(dynamics.extremes))
+        attrs.update({k: float(v) for k, v in dynamics._asdict().items()})
     elif dynamics is not None:
         attrs.update({k: float(getattr(dynamics, k)) for k in scene.dynamics_fields})
         # The cycle takes an even number of Euler steps: the period actually run.
@@ -604,7 +602,6 @@ def run(
     period=None,
     hold=None,
     shift_step=None,
-    extremes=None,
     progress: bool = True,
     allow_kernel_change: bool = False,
     **param_values,
@@ -627,8 +624,9 @@ def run(
         ``"overdamped"`` (the paper's dynamics, explicit Euler; ``eta``, ``dt``,
         ``period``, ``hold`` as :func:`jaxcreep.overdamped.make_dynamics`, dt checked
         against the Euler bound 2/lambda_max before cycling) or ``"slow-shift"`` (the
-        paper's dynamics in the limit of a slow shift, the homogeneous scene only;
-        ``shift_step``, ``extremes`` as :func:`jaxcreep.scenes.slow_shift.make_slow_shift`).
+        paper's shift dynamics with the disks relaxed adiabatically, the homogeneous scene
+        only; ``shift_step``, ``eta``, ``period`` as
+        :func:`jaxcreep.slow_shift.make_slow_shift`).
       progress: show a tqdm bar.
       allow_kernel_change: resume a file written with the other kernels (native or XLA).
       **param_values: the scene's Params (the rest take its DEFAULTS).
@@ -643,7 +641,7 @@ def run(
     """
     seed = _checks.integer("seed", seed, lo=0)
     setup = setup or scene.Setup()
-    dynamics = dynamics_for(solver, scene, eta, dt, period, hold, shift_step, extremes)
+    dynamics = dynamics_for(solver, scene, eta, dt, period, hold, shift_step)
     grid = Grid({}, np.array([seed]))
     return execute(
         scene,

@@ -122,7 +122,6 @@ def run(
     period=None,
     hold=None,
     shift_step=None,
-    extremes=None,
     progress: bool = True,
     points: Grid | None = None,
     allow_kernel_change: bool = False,
@@ -144,7 +143,7 @@ def run(
       transient: cycles left out of the summary.
       setup: the scene's Setup (homogeneous ``critical=True`` also measures
         sigma_c of every seed into ``seeds/sigma_c``).
-      solver, eta, dt, period, hold, shift_step, extremes: as :func:`jaxcreep.runner.run`.
+      solver, eta, dt, period, hold, shift_step: as :func:`jaxcreep.runner.run`.
       progress: show a tqdm bar.
       points: an explicit :class:`Grid` (:func:`points_grid`) instead of the
         product of the lists in ``values`` and ``seeds``.
@@ -172,7 +171,7 @@ def run(
             raise ValueError(f"give either points or lists of {sorted(lists)}, not both")
         grid = points
     setup = setup or scene.Setup()
-    dynamics = runner.dynamics_for(solver, scene, eta, dt, period, hold, shift_step, extremes)
+    dynamics = runner.dynamics_for(solver, scene, eta, dt, period, hold, shift_step)
     return runner.execute(
         scene,
         out,

@@ -12,17 +12,14 @@ import pytest
 import reference
 from conftest import requires_native
 
-from jaxcreep import boxes, protocol, relax, runner
-from jaxcreep.scenes import slow_shift
+from jaxcreep import boxes, protocol, relax, runner, slow_shift
 from jaxcreep.status import Status
 
 
 @functools.partial(jax.jit, static_argnames=("scene", "compiled"))
-def _slow(scene, state, nb, packing, params, slow, phase, feedback, compiled):
+def _slow(scene, state, nb, packing, params, slow, phase, time, compiled):
     context = scene.context(state, packing, params)
-    return scene.relax_slow_shift(
-        packing, params, context, phase, state, nb, compiled, slow, feedback
-    )
+    return scene.relax_slow_shift(packing, params, context, phase, state, nb, compiled, slow, time)
 
 
 @functools.partial(jax.jit, static_argnames=("scene", "compiled"))
@@ -56,7 +53,7 @@ def test_moves_the_shift_until_the_reference_stress_is_sigma(held):
     scene, packing, state, nb, params = held
     p = params._replace(sigma=jnp.asarray(0.0035))
     slow = slow_shift.make_slow_shift(shift_step=1e-3)
-    out = _slow(scene, state, nb, packing, p, slow, 0.0, True, _compiled(nb))
+    out = _slow(scene, state, nb, packing, p, slow, 0.0, np.inf, _compiled(nb))
     assert int(out.status) == 0
     assert float(out.x.shift) > float(state.shift)
     lx, ly = (float(v) for v in packing.lengths)
@@ -75,7 +72,7 @@ def test_an_elastic_step_reaches_fires_minimum(held):
     scene, packing, state, nb, params = held
     p = params._replace(sigma=jnp.asarray(0.00201))
     slow = slow_shift.make_slow_shift(shift_step=1e-3)
-    out = _slow(scene, state, nb, packing, p, slow, 0.0, True, _compiled(nb))
+    out = _slow(scene, state, nb, packing, p, slow, 0.0, np.inf, _compiled(nb))
     fire, *_ = protocol.relax_state(scene, state, packing, p, nb)
     assert int(out.status) == 0
     assert abs(float(out.x.shift) - float(fire.shift)) < 1e-4
@@ -83,24 +80,38 @@ def test_an_elastic_step_reaches_fires_minimum(held):
     assert np.abs(d - np.round(d)).max() * float(packing.lengths[0]) < 1e-4
 
 
-def test_without_feedback_the_shift_stays(held):
-    """An increment of the ramps in the extremes mode: the disks relax at phase 0.5, the
-    shift is the start's bit for bit, and the stress is off sigma (no NOT_CONVERGED: it is
-    not held there)."""
+def test_an_increment_moves_the_shift_as_the_feedback_does_in_its_time(held):
+    """An increment of a ramp: with period 0 the shift is the start's bit for bit and the
+    stress is off sigma (no NOT_CONVERGED: it is not held there). On an elastic branch (a
+    stress step of 1e-5 from an equilibrium) the residual r = sigma - sigma_m decays in a
+    time t as exp(-eta k t), k = d sigma_m / d shift measured by a hold: the moves in that
+    time land there to the secant's accuracy on a nearly linear branch (1 per cent)."""
     scene, packing, state, nb, params = held
-    slow = slow_shift.make_slow_shift(extremes=1)
-    out = _slow(scene, state, nb, packing, params, slow, 0.5, False, _compiled(nb))
-    assert int(out.status) == 0 and int(out.steps) > 0
-    assert float(out.x.shift) == float(state.shift)
-    assert float(out.info.max_force) < 1e-8
-    assert abs(float(out.info.sigma_m) - 0.002) > 1e-6
+    ramp = slow_shift.make_slow_shift(period=0.0)
+    time = slow_shift.increment_time(ramp, scene.increments, False)
+    fixed = _slow(scene, state, nb, packing, params, ramp, 0.5, time, _compiled(nb))
+    assert int(fixed.status) == 0 and int(fixed.steps) > 0
+    assert float(fixed.x.shift) == float(state.shift)
+    assert float(fixed.info.max_force) < 1e-8
+    assert abs(0.002 - float(fixed.info.sigma_m)) > 1e-6
+
+    p = params._replace(sigma=jnp.asarray(0.00201))
+    slow = slow_shift.make_slow_shift()
+    r0 = 1e-5  # held was relaxed at 0.002 to stress_tol 1e-8: r0 to 0.1 per cent
+    there = _slow(scene, state, nb, packing, p, slow, 0.0, np.inf, _compiled(nb))
+    k = r0 / (float(there.x.shift) - float(state.shift))  # d sigma_m / d shift
+    t = 0.5 / (0.03 * k)  # r -> r0 exp(-0.5)
+    part = _slow(scene, state, nb, packing, p, slow, 0.0, t, _compiled(nb))
+    assert int(part.status) == 0
+    r = 0.00201 - float(part.info.sigma_m)
+    assert r / r0 == pytest.approx(np.exp(-0.5), rel=0.01)
 
 
 def test_above_the_yield_stress_it_flows_and_says_so(held):
     scene, packing, state, nb, params = held
     p = params._replace(sigma=jnp.asarray(0.05), flow_strain=jnp.asarray(0.05))
     slow = slow_shift.make_slow_shift(shift_step=1e-2)
-    out = _slow(scene, state, nb, packing, p, slow, 0.0, True, _compiled(nb))
+    out = _slow(scene, state, nb, packing, p, slow, 0.0, np.inf, _compiled(nb))
     assert int(out.status) == Status.FLOWING
     strain = (float(out.x.shift) - float(state.shift)) / float(packing.lengths[1])
     assert 0.05 < strain <= 0.05 + 1e-2 + 1e-12  # stopped at the first move past the limit
@@ -128,8 +139,8 @@ def test_scenes_without_a_shift_refuse_it(slope):
         runner.dynamics_for("slow-shift", scene)
     with pytest.raises(ValueError, match="shift_step must be in"):
         slow_shift.make_slow_shift(shift_step=0.0)
-    with pytest.raises(ValueError, match="extremes must be one of"):
-        slow_shift.make_slow_shift(extremes=2)
+    with pytest.raises(ValueError, match="period must be in"):
+        slow_shift.make_slow_shift(period=-1.0)
 
 
 def test_run_file_names_the_solver(tmp_path, run_kwargs):
@@ -140,6 +151,6 @@ def test_run_file_names_the_solver(tmp_path, run_kwargs):
     res = runner.run(out=tmp_path / "s.h5", solver="slow-shift", shift_step=2e-3, **kw)
     with h5py.File(tmp_path / "s.h5") as f:
         assert f.attrs["solver"] == "slow-shift"
-        assert f.attrs["shift_step"] == 2e-3 and f.attrs["extremes"] == 0
+        assert f.attrs["shift_step"] == 2e-3 and f.attrs["eta"] == 0.03
     assert int(res["status"]) == 0
     assert np.all(np.isfinite(res["cycles"]["strain"]))

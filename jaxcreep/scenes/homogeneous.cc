@@ -3,7 +3,7 @@
 // shear stress, minimising H = U - w sigma shift (w = l_x a_x / a_y), the same terms as
 // homogeneous.py's System (tested against it step for step). No wall, no gravity. With
 // shift_free = 0 the shift stays where it is (its force is zero) and only the disks relax:
-// the inner relaxation of the slow-shift solver (jaxcreep/scenes/slow_shift.py).
+// the inner relaxation of the slow-shift solver (jaxcreep/slow_shift.py).
 #include "fire.h"
 
 template <typename T>

@@ -28,10 +28,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax_md import partition
 
-from .. import _checks, boxes, disks, overdamped, protocol, relax
+from .. import _checks, boxes, disks, overdamped, protocol, relax, slow_shift
 from ..scene import Prepared, Scene
 from ..status import SimulationError, Status
-from . import slow_shift
 
 #: Largest breathing amplitude the neighbor cell list is always allocated for.
 DELTA_ALLOCATION = 0.15
@@ -266,7 +265,7 @@ class Homogeneous(Scene):
     ) -> relax.System:
         """The System at ``phase``; with ``fixed_shift`` (static) the shift is held where it
         is (zero force on it) and only the disks relax, converged on max |F| alone: the inner
-        relaxation of the slow-shift solver (:mod:`jaxcreep.scenes.slow_shift`)."""
+        relaxation of the slow-shift solver (:mod:`jaxcreep.slow_shift`)."""
         stretch = boxes.deformation(1.0 + params.delta * phase, self.direction)
         free = 0.0 if fixed_shift else 1.0
         lengths, radii = packing.lengths, packing.radii
@@ -354,11 +353,11 @@ class Homogeneous(Scene):
         )
 
     def relax_slow_shift(
-        self, packing, params, context, phase, state, nb, compiled, slow, feedback, status0=0
+        self, packing, params, context, phase, state, nb, compiled, slow, time, status0=0
     ) -> relax.Relaxed:
         """One increment of the slow-shift solver at ``phase`` from ``state``
-        (:func:`jaxcreep.scenes.slow_shift.settle`): the disks relaxed at fixed shift, then,
-        where ``feedback`` (traced bool), the shift moved until sigma_m = sigma.
+        (:func:`jaxcreep.slow_shift.settle`): the disks relaxed at fixed shift, then
+        the shift moved along its feedback for ``time`` (``inf``: until sigma_m = sigma).
 
         Returns:
           :class:`jaxcreep.relax.Relaxed`, not finished (the shift not remapped).
@@ -370,7 +369,6 @@ class Homogeneous(Scene):
             return relax.relax(system, x, aux, fire, self.max_steps, status)
 
         ly = packing.lengths[1]
-        moves = jnp.where(feedback, slow_shift.max_moves(params.flow_strain, slow.shift_step), 0)
         return slow_shift.settle(
             relax_fixed,
             state,
@@ -378,7 +376,9 @@ class Homogeneous(Scene):
             params.sigma,
             params.stress_tol,
             slow.shift_step * ly,
-            moves,
+            slow.eta,
+            time,
+            slow_shift.max_moves(params.flow_strain, slow.shift_step),
             slow_shift.MODULUS_GUESS / ly,
             params.flow_strain * ly,
             status0,
