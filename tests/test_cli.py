@@ -45,6 +45,10 @@ def test_layered_sweep_has_its_own_grid_options(capsys):
             ["homogeneous", "--n", "100", "--solver", "overdamped", "--period", "0.1"],
             "period must be in",
         ),
+        (
+            ["homogeneous", "--n", "100", "--solver", "slow-shift", "--shift-step", "0"],
+            "shift_step must be in",
+        ),
         (["layered", "--n", "120", "--lx", "5"], "lx must be at least"),
         (["sweep", "--sigma", "0.1:0.2", "--n", "100"], "start:stop:count"),
         (["rest-angle", "--n", "120", "--lx", "14", "--step", "0"], "step must be in"),
@@ -56,6 +60,13 @@ def test_bad_values_exit_2_naming_the_parameter(args, message, tmp_path, capsys)
     assert main([*args, *out]) == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "x.h5").exists()
+
+
+def test_the_layered_scene_offers_no_slow_shift_solver(tmp_path, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["layered", "--n", "120", "--solver", "slow-shift", "--out", str(tmp_path / "x.h5")])
+    assert e.value.code == 2
+    assert "invalid choice: 'slow-shift'" in capsys.readouterr().err
 
 
 def test_plot_refuses_a_zero_scale_and_a_cycle_out_of_range(tmp_path, layered_kwargs, capsys):
