@@ -43,7 +43,7 @@ from _results import commit  # noqa: E402
 
 import jaxcreep  # noqa: E402
 
-_FLOAT_KEYS = ("eta", "dt", "period", "hold", "shift_step")
+_FLOAT_KEYS = ("eta", "dt", "period", "hold", "shift_step", "gradient_dt")
 
 
 def parse_solver(text: str) -> tuple[str, dict]:

@@ -109,7 +109,7 @@ def run_attrs(scene, params, dynamics, setup, **extra) -> dict:
     attrs["dtype"] = str(jnp.result_type(params[0]))
     attrs.update({k: float(v) for k, v in params._asdict().items()})
     if isinstance(dynamics, slow_shift.SlowShift):
-        attrs.update({k: float(v) for k, v in dynamics._asdict().items()})
+        attrs.update({k: float(v) for k, v in dynamics._asdict().items() if v is not None})
     elif dynamics is not None:
         attrs.update({k: float(getattr(dynamics, k)) for k in scene.dynamics_fields})
         # The cycle takes an even number of Euler steps: the period actually run.

@@ -66,11 +66,16 @@ class SlowShift(NamedTuple):
       period: the duration of the two ramps of a cycle (time units at V0 = 1); each
         increment lasts ``period / (2 increments)``. ``inf``: the feedback to equilibrium
         at every increment; 0: the strain held through the ramps.
+      gradient_dt: None (the default): the disks relax at fixed shift by FIRE; a time step:
+        by the paper's gradient flow instead (explicit Euler, unit mobility, until max |F|
+        < force_tol, :func:`jaxcreep.overdamped.settle`; the XLA loop, for measuring what
+        FIRE's inertia changes). Whether it is None is static.
     """
 
     shift_step: Any
     eta: Any
     period: Any
+    gradient_dt: Any = None
 
 
 #: The paper's eta and period, shared with the overdamped solver.
@@ -80,17 +85,24 @@ DEFAULTS = dict(
 
 
 def make_slow_shift(dtype=jnp.float64, **values) -> SlowShift:
-    """Validated :class:`SlowShift`; unspecified fields take DEFAULTS.
+    """Validated :class:`SlowShift`; unspecified fields take DEFAULTS (``gradient_dt``:
+    None).
 
     Raises:
       ValueError: naming the parameter and its allowed range.
     """
+    values = dict(values)
+    gradient_dt = values.pop("gradient_dt", None)
     v = _checks.with_defaults(DEFAULTS, values)
     _checks.in_range("shift_step", v["shift_step"], 0.0, 0.1, lo_open=True)
     _checks.positive("eta", v["eta"])
     if not float(v["period"]) >= 0.0:
         _checks.in_range("period", v["period"], 0.0)
-    return SlowShift(*(jnp.asarray(v[k], dtype) for k in SlowShift._fields))
+    if gradient_dt is not None:
+        _checks.positive("gradient_dt", gradient_dt)
+        gradient_dt = jnp.asarray(gradient_dt, dtype)
+    fields = (jnp.asarray(v[k], dtype) for k in ("shift_step", "eta", "period"))
+    return SlowShift(*fields, gradient_dt)
 
 
 def increment_time(slow: SlowShift, increments: int, hold):

@@ -68,16 +68,18 @@ def test_moves_the_shift_until_the_reference_stress_is_sigma(held):
 def test_an_elastic_step_reaches_fires_minimum(held):
     """A stress step of 1e-5 from an equilibrium: no contact opens or closes, the basin has
     one minimum, and FIRE on disks and shift together finds the same one (to the distance
-    the force tolerance allows, max|F| / lambda_min ~ 1e-8 / 1e-3)."""
+    the force tolerance allows, max|F| / lambda_min ~ 1e-8 / 1e-3), whether the slow-shift
+    solver relaxes the disks by FIRE or by the gradient flow."""
     scene, packing, state, nb, params = held
     p = params._replace(sigma=jnp.asarray(0.00201))
-    slow = slow_shift.make_slow_shift(shift_step=1e-3)
-    out = _slow(scene, state, nb, packing, p, slow, 0.0, np.inf, _compiled(nb))
     fire, *_ = protocol.relax_state(scene, state, packing, p, nb)
-    assert int(out.status) == 0
-    assert abs(float(out.x.shift) - float(fire.shift)) < 1e-4
-    d = np.asarray(out.x.s - fire.s)
-    assert np.abs(d - np.round(d)).max() * float(packing.lengths[0]) < 1e-4
+    for inner in (None, 0.1):  # the disks relaxed by FIRE, or by the gradient flow
+        slow = slow_shift.make_slow_shift(shift_step=1e-3, gradient_dt=inner)
+        out = _slow(scene, state, nb, packing, p, slow, 0.0, np.inf, _compiled(nb))
+        assert int(out.status) == 0
+        assert abs(float(out.x.shift) - float(fire.shift)) < 1e-4
+        d = np.asarray(out.x.s - fire.s)
+        assert np.abs(d - np.round(d)).max() * float(packing.lengths[0]) < 1e-4
 
 
 def test_an_increment_moves_the_shift_as_the_feedback_does_in_its_time(held):

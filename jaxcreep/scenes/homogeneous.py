@@ -365,8 +365,16 @@ class Homogeneous(Scene):
         fire = relax.fire_params(params.dt_max, params.v0)
 
         def relax_fixed(x, aux, status):
-            system = self.system(packing, params, context, phase, x, compiled, fixed_shift=True)
-            return relax.relax(system, x, aux, fire, self.max_steps, status)
+            if slow.gradient_dt is None:
+                system = self.system(packing, params, context, phase, x, compiled, True)
+                return relax.relax(system, x, aux, fire, self.max_steps, status)
+            system = self.system(packing, params, context, phase, x, False, True)
+            flow = overdamped.make_dynamics(dt=1.0)._replace(dt=slow.gradient_dt)
+            out = overdamped.settle(
+                system, lambda f, info: (f[0], 0.0 * f[1]), x, aux, flow, status
+            )
+            failed = jnp.where(out.status != 0, 0, -1).astype(jnp.int32)
+            return relax.Relaxed(out.x, out.aux, out.info, out.steps, out.status, failed, out.x)
 
         ly = packing.lengths[1]
         return slow_shift.settle(
