@@ -6,6 +6,7 @@ Usage:
                                         [--steps 1000]
   python benchmarks/throughput.py batch [--n 500] [--batches 1 4 16 64] [--increments 20]
   python benchmarks/throughput.py profile [--profile-n 2000] [--scene homogeneous]
+  python benchmarks/throughput.py solvers [--sizes 500 2000 8000] [--overdamped-sizes 500]
   python benchmarks/throughput.py            # steps and batch, with the defaults
 
 steps: each (scene, N) runs in its own process (so that the peak resident
@@ -28,6 +29,12 @@ sums and one neighbor-list build (each run many times inside one compiled
 loop), the parts of the XLA loop (the scene's forces, the rebuild test,
 FIRE's update and displacement), and the whole step with its number of
 builds in 1000 steps, for the XLA loop and for the compiled engine.
+
+solvers: the homogeneous scene's solvers side by side at each N (one process per N): a FIRE
+step of the compiled engine against an Euler step of the overdamped solver's XLA loop (each
+forced to ``--steps`` steps from the same packing), and for N <= 2000 one cycle at sigma =
+0.004, Delta = 0.1 by FIRE, by the slow-shift solver and (at ``--overdamped-sizes``) by the
+paper's overdamped dynamics with its ramps' and holds' steps apart.
 
 batch: one seed's relaxed packing of N disks (homogeneous), B replicas at B
 stresses in [0.002, 0.006], Delta = 0.06, one quasistatic cycle. Sequential:
@@ -443,7 +450,118 @@ def batch_table(n, batches, increments):
         print(line, flush=True)
 
 
+def _per_step_us(fn, args, repeats=3):
+    """Best of ``repeats`` calls of a compiled relaxation: microseconds per step, steps."""
+    best, steps = np.inf, 0
+    jax.block_until_ready(fn(*args))
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(fn(*args))
+        steps = int(out.steps)
+        best = min(best, (time.perf_counter() - t0) / max(steps, 1))
+    return best * 1e6, steps
+
+
+def _one_cycle(fn, args):
+    """Wall seconds and steps of one compiled cycle (the second call: compiled, warm)."""
+    jax.block_until_ready(fn(*args))
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn(*args))
+    return time.perf_counter() - t0, int(out[3].steps[0]), int(out[2])
+
+
+def solver_costs(n, steps, overdamped_cycle):
+    """The homogeneous scene at one N: a FIRE step of the compiled engine and an Euler step
+    of the overdamped solver's XLA loop (each forced to ``steps`` steps), then one cycle
+    (sigma = 0.004, Delta = 0.1, the defaults otherwise) by FIRE, by the slow-shift solver
+    and (where ``overdamped_cycle``) by the paper's dynamics, its ramps' and holds' steps
+    apart. Returns a dict."""
+    from jaxcreep import overdamped, slow_shift
+
+    scene, packing, state, nb, values, phase, _ = _homogeneous(n, steps)
+    forced = scene.make_params(**values, force_tol=1e-30)._replace(stress_tol=jnp.asarray(1e-30))
+    ph = jnp.asarray(phase)
+    fire = protocol.relax_at.lower(scene, state, nb, packing, forced, ph).compile()
+    row = dict(n=n)
+    row["fire_us"], _ = _per_step_us(fire, (state, nb, packing, forced, ph))
+    dyn = overdamped.make_dynamics(hold=steps * overdamped.DEFAULTS["dt"])
+    euler = protocol.settle_at.lower(scene, state, nb, packing, forced, dyn, ph).compile()
+    row["euler_us"], row["euler_steps"] = _per_step_us(euler, (state, nb, packing, forced, dyn, ph))
+    if n > 2000:
+        return row
+    scene = dataclasses.replace(scene, max_steps=100_000)
+    params = scene.make_params(sigma=0.004, delta=0.1)
+    loaded, _ = protocol.load(scene, state, nb, packing, params)
+    st, nb_s = loaded.x, loaded.aux
+    args = (st, nb_s, packing, params, 1)
+    fn = protocol.run_cycles.lower(scene, *args).compile()
+    row["fire_cycle"] = _one_cycle(fn, args[:-1])
+    slow = slow_shift.make_slow_shift()
+    fn = protocol.run_cycles.lower(scene, *args, None, 0, slow).compile()
+    row["slow_cycle"] = _one_cycle(lambda *a: fn(*a, None, 0, slow), args[:-1])
+    if overdamped_cycle:
+        dyn = overdamped.make_dynamics()
+        fn = protocol.run_overdamped.lower(scene, st, nb_s, packing, params, dyn, 1).compile()
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(fn(st, nb_s, packing, params, dyn))
+        ramps = int(overdamped.cycle_steps(dyn))
+        row["overdamped_cycle"] = (time.perf_counter() - t0, int(out[3].steps[0]), int(out[2]))
+        row["overdamped_ramps"] = ramps
+    return row
+
+
+def solvers_table(sizes, steps, overdamped_sizes):
+    """The solvers' costs, one process per N (:func:`solver_costs`)."""
+    print(f"backend: {jax.default_backend()}, devices: {jax.devices()}")
+    rows = []
+    for n in sizes:
+        cmd = [
+            sys.executable,
+            __file__,
+            "_solvers",
+            str(n),
+            str(steps),
+            str(int(n in overdamped_sizes)),
+        ]
+        res = subprocess.run(cmd, capture_output=True, text=True)
+        if res.returncode:
+            print(f"N={n} failed: {res.stderr[-1500:]}")
+            continue
+        rows.append(json.loads(res.stdout.strip().splitlines()[-1]))
+    print("| N | FIRE step (engine) us | Euler step (XLA) us | Euler / FIRE |")
+    print("|---|---|---|---|")
+    for r in rows:
+        print(
+            f"| {r['n']} | {r['fire_us']:.1f} | {r['euler_us']:.1f} "
+            f"| {r['euler_us'] / r['fire_us']:.2f} |"
+        )
+    print()
+    print(
+        "one cycle, sigma = 0.004, Delta = 0.1 (2 x 20 increments; overdamped: eta = 0.03, "
+        "period 1e4, dt 0.1, holds to 1e-8)"
+    )
+    print("| N | solver | wall s | steps | status | s / FIRE's |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        if "fire_cycle" not in r:
+            continue
+        base = r["fire_cycle"][0]
+        for name in ("fire", "slow", "overdamped"):
+            if f"{name}_cycle" in r:
+                s, k, code = r[f"{name}_cycle"]
+                label = {"fire": "FIRE", "slow": "slow-shift", "overdamped": "overdamped"}[name]
+                if name == "overdamped":
+                    label += (
+                        f" (ramps {r['overdamped_ramps']} steps, holds {k - r['overdamped_ramps']})"
+                    )
+                print(f"| {r['n']} | {label} | {s:.2f} | {k} | {code} | {s / base:.2f} |")
+
+
 def main():
+    if len(sys.argv) > 1 and sys.argv[1] == "_solvers":
+        n, steps, od = (int(v) for v in sys.argv[2:5])
+        print(json.dumps(solver_costs(n, steps, bool(od))))
+        return
     if len(sys.argv) > 1 and sys.argv[1] == "_one":
         print(json.dumps(one_size(sys.argv[2].split(","), int(sys.argv[3]), int(sys.argv[4]))))
         return
@@ -451,7 +569,16 @@ def main():
         print(json.dumps(batch_run(*(int(v) for v in sys.argv[2:5]))))
         return
     p = argparse.ArgumentParser()
-    p.add_argument("what", nargs="?", choices=("steps", "batch", "profile", "both"), default="both")
+    p.add_argument(
+        "what", nargs="?", choices=("steps", "batch", "profile", "solvers", "both"), default="both"
+    )
+    p.add_argument(
+        "--overdamped-sizes",
+        type=int,
+        nargs="*",
+        default=[500],
+        help="solvers: the sizes at which a whole overdamped cycle is timed",
+    )
     p.add_argument("--scenes", nargs="+", default=["homogeneous", "layered"], choices=list(CASES))
     p.add_argument("--sizes", type=int, nargs="+", default=[500, 2000, 8000])
     p.add_argument("--scene", default="homogeneous", choices=list(CASES), help="profile's scene")
@@ -467,6 +594,8 @@ def main():
         batch_table(a.n, a.batches, a.increments)
     if a.what == "profile":
         profile(a.scene, a.profile_n)
+    if a.what == "solvers":
+        solvers_table(a.sizes, a.steps, a.overdamped_sizes)
 
 
 if __name__ == "__main__":
