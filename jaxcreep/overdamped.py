@@ -48,29 +48,43 @@ class Dynamics(NamedTuple):
         paper, the deformation is held until nothing moves any more (the scene's
         convergence test: max |F| below force_tol and, in the box, |sigma_m - sigma|
         below stress_tol); a hold that reaches ``hold`` sets NOT_CONVERGED. 0: no hold.
+      hold_shift_step: None (the default): the holds integrate the Euler flow; a strain
+        step: each hold is its adiabatic limit instead, the slow-shift solver's relaxation
+        to sigma_m = sigma (the disks relaxed at fixed shift, the shift moved in moves of
+        at most this strain, :func:`jaxcreep.slow_shift.settle`), in scenes that offer it.
+        The ramps stay the Euler flow. Whether it is None is static.
     """
 
     eta: Any
     dt: Any
     period: Any
     hold: Any
+    hold_shift_step: Any = None
 
 
 DEFAULTS = dict(eta=0.03, dt=0.1, period=1e4, hold=1e6)
 
 
 def make_dynamics(dtype=jnp.float64, **values) -> Dynamics:
-    """Validated :class:`Dynamics`; unspecified fields take DEFAULTS.
+    """Validated :class:`Dynamics`; unspecified fields take DEFAULTS (``hold_shift_step``:
+    None).
 
     Raises:
       ValueError: naming the parameter and its allowed range.
     """
+    values = dict(values)
+    hold_shift_step = values.pop("hold_shift_step", None)
     v = _checks.with_defaults(DEFAULTS, values)
     _checks.positive("eta", v["eta"])
     _checks.positive("dt", v["dt"])
     _checks.in_range("period", v["period"], 2.0 * float(v["dt"]), lo_open=True)
     _checks.in_range("hold", v["hold"], 0.0)
-    return Dynamics(**{k: jnp.asarray(v[k], dtype) for k in Dynamics._fields})
+    if hold_shift_step is not None:
+        _checks.in_range("hold_shift_step", hold_shift_step, 0.0, 0.1, lo_open=True)
+        hold_shift_step = jnp.asarray(hold_shift_step, dtype)
+    return Dynamics(
+        **{k: jnp.asarray(v[k], dtype) for k in DEFAULTS}, hold_shift_step=hold_shift_step
+    )
 
 
 @jax.jit
@@ -235,6 +249,7 @@ def cycle(
     aux0,
     dynamics: Dynamics,
     status,
+    settle_at: Callable | None = None,
 ) -> Euler:
     """One breathing cycle of explicit Euler: a ramp up, a hold, a ramp down, a hold.
 
@@ -250,11 +265,14 @@ def cycle(
         returned is zeros of the scene's info structure).
       dynamics: traced dt, period and hold (eta enters through ``rate``).
       status: incoming status; nonzero runs nothing.
+      settle_at: ``(phase, x, aux, status) -> relax.Relaxed``, the holds' relaxation in
+        place of the Euler flow (``dynamics.hold_shift_step``), or None.
 
     Returns:
       :class:`Euler` (``half``: at the end of the first hold; ``steps``: the ramps'
-      and the holds' steps). The phase at ramp step k (1-based) is the triangle wave
-      at k dt over round(period / dt) dt, so the last ramp step lands on phase 0.
+      and the holds' steps, FIRE steps for holds by ``settle_at``). The phase at ramp
+      step k (1-based) is the triangle wave at k dt over round(period / dt) dt, so the
+      last ramp step lands on phase 0.
     """
     n_steps = cycle_steps(dynamics)
     total = n_steps.astype(dynamics.dt.dtype) * dynamics.dt
@@ -271,10 +289,20 @@ def cycle(
 
         return jax.lax.while_loop(cond, body, c)
 
+    def hold(phase, c):
+        if settle_at is None:
+            return _hold(dynamics, rate, system_at(phase), c)
+        out = settle_at(phase, c.x, c.aux, c.status)
+        held = c.held + jnp.where(c.status == 0, out.steps, 0)
+        rest = jax.tree.map(jnp.zeros_like, c.rate)  # no overshoot test across a hold
+        return c._replace(
+            x=out.x, aux=out.aux, info=out.info, status=out.status, held=held, rate=rest
+        )
+
     c = _start(system_at(jnp.zeros_like(total)), x0, aux0, status)
-    c = _hold(dynamics, rate, system_at(jnp.ones_like(total)), ramp_to(n_steps // 2, c))
+    c = hold(jnp.ones_like(total), ramp_to(n_steps // 2, c))
     half = c.x
-    c = _hold(dynamics, rate, system_at(jnp.zeros_like(total)), ramp_to(n_steps, c))
+    c = hold(jnp.zeros_like(total), ramp_to(n_steps, c))
     return _result(c, half, status)
 
 

@@ -206,7 +206,19 @@ def _overdamped_cycle(scene, carry, index, packing, params, dynamics, active):
     def rate(f, info):
         return scene.rate(params, dynamics, f, info)
 
-    out = overdamped.cycle(system_at, rate, state, nb, dynamics, status | skip)
+    settle = None
+    if dynamics.hold_shift_step is not None:  # adiabatic holds (the slow-shift solver's)
+        slow = slow_shift.make_slow_shift()._replace(
+            shift_step=dynamics.hold_shift_step, eta=dynamics.eta
+        )
+        compiled = disks.native_lists(nb.nbrs)
+
+        def settle(phase, x, aux, st):
+            return scene.relax_slow_shift(
+                packing, params, context, phase, x, aux, compiled, slow, jnp.inf, st
+            )
+
+    out = overdamped.cycle(system_at, rate, state, nb, dynamics, status | skip, settle)
     x, nb = scene.finish(packing, out.x, out.aux)
     return _recorded(
         scene,

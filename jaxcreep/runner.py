@@ -70,6 +70,7 @@ def dynamics_for(
     period=None,
     hold=None,
     shift_step=None,
+    hold_shift_step=None,
 ):
     """The settings of a solver: None for ``"fire"`` (quasistatic FIRE), a validated
     :class:`jaxcreep.overdamped.Dynamics` for ``"overdamped"``, a
@@ -92,6 +93,12 @@ def dynamics_for(
         return slow_shift.make_slow_shift(**{k: v for k, v in given.items() if v is not None})
     given = dict(eta=eta, dt=dt, period=period, hold=hold)
     values = {k: v for k, v in given.items() if v is not None and k in scene.dynamics_fields}
+    if hold_shift_step is not None:
+        if "slow-shift" not in scene.solvers:
+            raise ValueError(
+                f"hold_shift_step needs a Lees-Edwards shift: the {scene.name} scene has none"
+            )
+        values["hold_shift_step"] = hold_shift_step
     return overdamped.make_dynamics(**values)
 
 
@@ -112,6 +119,8 @@ def run_attrs(scene, params, dynamics, setup, **extra) -> dict:
         attrs.update({k: float(v) for k, v in dynamics._asdict().items() if v is not None})
     elif dynamics is not None:
         attrs.update({k: float(getattr(dynamics, k)) for k in scene.dynamics_fields})
+        if dynamics.hold_shift_step is not None:
+            attrs["hold_shift_step"] = float(dynamics.hold_shift_step)
         # The cycle takes an even number of Euler steps: the period actually run.
         attrs["period_used"] = float(overdamped.cycle_steps(dynamics)) * float(dynamics.dt)
     attrs.update(scene.attrs())
@@ -602,6 +611,7 @@ def run(
     period=None,
     hold=None,
     shift_step=None,
+    hold_shift_step=None,
     progress: bool = True,
     allow_kernel_change: bool = False,
     **param_values,
@@ -622,7 +632,8 @@ def run(
       setup: the scene's Setup (default: its defaults).
       solver: ``"fire"`` (quasistatic: 2 increments FIRE relaxations per cycle) or
         ``"overdamped"`` (the paper's dynamics, explicit Euler; ``eta``, ``dt``,
-        ``period``, ``hold`` as :func:`jaxcreep.overdamped.make_dynamics`, dt checked
+        ``period``, ``hold``, ``hold_shift_step`` as
+        :func:`jaxcreep.overdamped.make_dynamics`, dt checked
         against the Euler bound 2/lambda_max before cycling) or ``"slow-shift"`` (the
         paper's shift dynamics with the disks relaxed adiabatically, the homogeneous scene
         only; ``shift_step``, ``eta``, ``period`` as
@@ -641,7 +652,7 @@ def run(
     """
     seed = _checks.integer("seed", seed, lo=0)
     setup = setup or scene.Setup()
-    dynamics = dynamics_for(solver, scene, eta, dt, period, hold, shift_step)
+    dynamics = dynamics_for(solver, scene, eta, dt, period, hold, shift_step, hold_shift_step)
     grid = Grid({}, np.array([seed]))
     return execute(
         scene,

@@ -122,6 +122,7 @@ def run(
     period=None,
     hold=None,
     shift_step=None,
+    hold_shift_step=None,
     progress: bool = True,
     points: Grid | None = None,
     allow_kernel_change: bool = False,
@@ -143,7 +144,8 @@ def run(
       transient: cycles left out of the summary.
       setup: the scene's Setup (homogeneous ``critical=True`` also measures
         sigma_c of every seed into ``seeds/sigma_c``).
-      solver, eta, dt, period, hold, shift_step: as :func:`jaxcreep.runner.run`.
+      solver, eta, dt, period, hold, shift_step, hold_shift_step: as
+        :func:`jaxcreep.runner.run`.
       progress: show a tqdm bar.
       points: an explicit :class:`Grid` (:func:`points_grid`) instead of the
         product of the lists in ``values`` and ``seeds``.
@@ -171,7 +173,9 @@ def run(
             raise ValueError(f"give either points or lists of {sorted(lists)}, not both")
         grid = points
     setup = setup or scene.Setup()
-    dynamics = runner.dynamics_for(solver, scene, eta, dt, period, hold, shift_step)
+    dynamics = runner.dynamics_for(
+        solver, scene, eta, dt, period, hold, shift_step, hold_shift_step
+    )
     return runner.execute(
         scene,
         out,

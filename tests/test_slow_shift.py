@@ -156,3 +156,27 @@ def test_run_file_names_the_solver(tmp_path, run_kwargs):
         assert f.attrs["shift_step"] == 2e-3 and f.attrs["eta"] == 0.03
     assert int(res["status"]) == 0
     assert np.all(np.isfinite(res["cycles"]["strain"]))
+
+
+def test_adiabatic_holds_end_where_the_euler_holds_do(held):
+    """The paper's dynamics with its holds taken to their adiabatic limit (the slow-shift
+    solver's relaxation at the extremes, the ramps still the Euler flow) against the Euler
+    holds, over one small cycle (Delta = 0.02, period 300, eta = 0.3) whose holds cross no
+    plastic event: the same end state, to the distance the tolerances allow."""
+    from jaxcreep import overdamped
+
+    scene, packing, state, nb, params = held
+    p = params._replace(delta=jnp.asarray(0.02))
+    euler = overdamped.make_dynamics(eta=0.3, period=300.0)
+    fast = overdamped.make_dynamics(eta=0.3, period=300.0, hold_shift_step=1e-3)
+    a = protocol.run_overdamped(scene, state, nb, packing, p, euler, 1)
+    b = protocol.run_overdamped(scene, state, nb, packing, p, fast, 1)
+    assert int(a[2]) == int(b[2]) == 0
+    assert int(b[3].steps[0]) < int(a[3].steps[0]) / 5  # the holds' time is what goes
+    assert abs(float(a[0].shift) - float(b[0].shift)) < 1e-5
+    d = np.asarray(a[0].s - b[0].s)
+    assert np.abs(d - np.round(d)).max() * float(packing.lengths[0]) < 1e-5
+    with pytest.raises(ValueError, match="hold_shift_step needs a Lees-Edwards shift"):
+        from jaxcreep.scenes.layered import Layered
+
+        runner.dynamics_for("overdamped", Layered(n=120), hold_shift_step=1e-3)
