@@ -65,8 +65,9 @@ def tag(text: str) -> str:
 def run_one(spec, args, runs: Path) -> dict:
     """The sweep of one solver spec (resumed or run); per-seed numbers and its seconds."""
     name, values = parse_solver(spec)
-    scene = jaxcreep.Homogeneous(n=args.n)
-    out = runs / f"{tag(spec)}_n{args.n}.h5"
+    scene = jaxcreep.Homogeneous(n=args.n, increments=args.increments)
+    inc = "" if args.increments == 20 else f"_inc{args.increments}"
+    out = runs / f"{tag(spec)}_n{args.n}{inc}.h5"
     timing = out.with_suffix(".seconds.json")
     t0 = time.perf_counter()
     res = jaxcreep.run_sweep(
@@ -110,7 +111,8 @@ def report(results, reference: str, args) -> list[str]:
     ref = next(r for r in results if r["spec"] == reference)
     seeds = np.arange(args.seeds)
     lines = [
-        f"N={args.n} sigma={args.sigma} Delta={args.delta} seeds=0-{args.seeds - 1} "
+        f"N={args.n} increments={args.increments} sigma={args.sigma} Delta={args.delta} "
+        f"seeds=0-{args.seeds - 1} "
         f"cycles={args.cycles} transient={args.transient} (rate: cycles "
         f"{args.transient + 1}-{args.cycles}); reference {reference}",
         "",
@@ -148,6 +150,7 @@ def main(argv=None):
     p.add_argument("--seeds", type=int, default=12)
     p.add_argument("--cycles", type=int, default=8)
     p.add_argument("--chunk", type=int, default=2)
+    p.add_argument("--increments", type=int, default=20, help="quasistatic increments per half")
     p.add_argument("--transient", type=int, default=2)
     p.add_argument("--dir", default="solver_bias_runs", help="folder of the sweeps' files")
     p.add_argument("--solver", action="append", required=True, help="NAME[:key=value,...]")
