@@ -1,7 +1,9 @@
 """sigma_c at the paper's size (N = 2000, l = 125) by the descending-stress protocol.
 
-Usage: python benchmarks/critical_stress.py [--n 2000] [--seeds 0 1 2]
-Prints one line per seed and the mean; the paper reports sigma_c ~ 0.009.
+Usage: python benchmarks/critical_stress.py [--n 2000] [--seeds 0 1 2] [--solver slow-shift]
+Prints one line per seed and the mean; the paper reports sigma_c ~ 0.009. ``--solver
+slow-shift`` relaxes each stress by the slow-shift solver's hold (the paper's dynamics with
+the disks adiabatic) instead of FIRE.
 """
 
 import argparse
@@ -13,6 +15,7 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
+from jaxcreep import slow_shift  # noqa: E402
 from jaxcreep.scenes import homogeneous as hom  # noqa: E402
 
 
@@ -22,16 +25,19 @@ def main():
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--sigma-start", type=float, default=0.02)
     p.add_argument("--sigma-step", type=float, default=0.0005)
+    p.add_argument("--solver", choices=("fire", "slow-shift"), default="fire")
     a = p.parse_args()
+    slow = slow_shift.make_slow_shift() if a.solver == "slow-shift" else None
     values = []
     for seed in a.seeds:
         t0 = time.perf_counter()
         scene = hom.Homogeneous(n=a.n)
         packing, state, nb, _ = scene.prepare(seed)
-        res = hom.critical_stress(scene, packing, state, nb, a.sigma_start, a.sigma_step)
+        res = hom.critical_stress(scene, packing, state, nb, a.sigma_start, a.sigma_step, slow=slow)
         values.append(res.sigma_c)
         print(
-            f"N={a.n} l={float(packing.lengths[0]):.1f} seed={seed}: sigma_c = {res.sigma_c:.5f} "
+            f"N={a.n} {a.solver} l={float(packing.lengths[0]):.1f} seed={seed}: "
+            f"sigma_c = {res.sigma_c:.5f} "
             f"({len(res.sigmas)} stress levels, {time.perf_counter() - t0:.1f} s)",
             flush=True,
         )

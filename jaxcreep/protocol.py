@@ -10,6 +10,7 @@ bit for bit; a batched point repeats its single run).
 
 - :func:`relax_at`: one relaxation at a breathing phase.
 - :func:`settle_at`: the same equilibrium reached by the overdamped dynamics.
+- :func:`slow_shift_at`: the same by the slow-shift solver's hold.
 - :func:`load`: from a prepared packing to the start of the cycles (the
   scene's loading: the stress applied, the slope tilted).
 - :func:`run_cycles`: quasistatic breathing cycles, one ``lax.scan``.
@@ -88,6 +89,25 @@ def settle_at(scene, state, nb, packing, params, dynamics, phase=0.0) -> relax.R
     x, nb = scene.finish(packing, out.x, out.aux)
     failed = jnp.where(out.status != 0, 0, -1).astype(jnp.int32)
     return relax.Relaxed(x, nb, out.info, out.steps, out.status, failed, x)
+
+
+@functools.partial(jax.jit, static_argnames=("scene",))
+def slow_shift_at(scene, state, nb, packing, params, slow, phase=0.0) -> relax.Relaxed:
+    """:func:`relax_at` by the slow-shift solver: the disks relaxed at fixed shift, the
+    shift moved until sigma_m = sigma (a hold: the time unbounded;
+    :meth:`~jaxcreep.scenes.homogeneous.Homogeneous.relax_slow_shift`).
+
+    Returns:
+      :class:`jaxcreep.relax.Relaxed` (finished; ``steps``: FIRE steps).
+    """
+    context = scene.context(state, packing, params)
+    nb, compiled = _rebuilt(scene, state, nb, packing, context)
+    phase = jnp.asarray(phase, packing.lengths.dtype)
+    out = scene.relax_slow_shift(
+        packing, params, context, phase, state, nb, compiled, slow, jnp.inf
+    )
+    x, nb = scene.finish(packing, out.x, out.aux)
+    return out._replace(x=x, aux=nb, marked=x)
 
 
 def _load(scene, state, nb, packing, params):
@@ -268,7 +288,8 @@ def relax_state(
       where: prefix of error messages.
       dynamics: :class:`jaxcreep.overdamped.Dynamics` to reach the equilibrium by the
         overdamped dynamics (:func:`settle_at`, its time step checked against the
-        scene's Euler bound) instead of FIRE.
+        scene's Euler bound), or :class:`jaxcreep.slow_shift.SlowShift` by the slow-shift
+        solver (:func:`slow_shift_at`), instead of FIRE.
 
     Returns:
       (state, nb, info, steps, status): status may carry FLOWING or
@@ -283,15 +304,18 @@ def relax_state(
     check_precision(scene, packing, params)
     nb = scene.allocate(state, packing, params) if nb is None else nb
 
-    if dynamics is not None:
+    euler = isinstance(dynamics, overdamped.Dynamics)
+    if euler:
         _checks.positive("hold", float(dynamics.hold))  # the longest settling time
         overdamped.check_time_step(dynamics.dt, scene.euler_bound(state, nb, packing, params))
 
     def run(nb):
         if dynamics is None:
             out = relax_at(scene, state, nb, packing, params, phase)
-        else:
+        elif euler:
             out = settle_at(scene, state, nb, packing, params, dynamics, phase)
+        else:
+            out = slow_shift_at(scene, state, nb, packing, params, dynamics, phase)
         return out.status, out
 
     status, out, _ = disks.with_reallocation(run, disks.grown, nb, where)

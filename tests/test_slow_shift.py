@@ -180,3 +180,18 @@ def test_adiabatic_holds_end_where_the_euler_holds_do(held):
         from jaxcreep.scenes.layered import Layered
 
         runner.dynamics_for("overdamped", Layered(n=120), hold_shift_step=1e-3)
+
+
+def test_relax_state_by_the_slow_shift_hold(held):
+    """``relax_state`` with the slow-shift settings: the hold at the new stress, an
+    equilibrium there; above the yield stress the moves run to the flow limit and the
+    status says FLOWING."""
+    scene, packing, state, nb, params = held
+    slow = slow_shift.make_slow_shift()
+    p = params._replace(sigma=jnp.asarray(0.0025))
+    st, nb2, info, steps, status = protocol.relax_state(scene, state, packing, p, nb, dynamics=slow)
+    assert status == 0 and steps > 0
+    assert abs(float(info.sigma_m) - 0.0025) < 1e-8 and float(info.max_force) < 1e-8
+    p = params._replace(sigma=jnp.asarray(0.1), flow_strain=jnp.asarray(0.05))
+    *_, status = protocol.relax_state(scene, state, packing, p, nb, dynamics=slow)
+    assert status == Status.FLOWING

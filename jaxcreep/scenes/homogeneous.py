@@ -616,7 +616,7 @@ class CriticalStress(NamedTuple):
     pressure: float
 
 
-def _stress_ramp(scene, packing, state, nb, sigmas, params, progress, until_flow: bool):
+def _stress_ramp(scene, packing, state, nb, sigmas, params, progress, until_flow: bool, slow=None):
     """Relax at each stress of ``sigmas`` in turn, each from the previous relaxation's end,
     until one arrests (``until_flow`` False) or flows (True).
 
@@ -628,7 +628,7 @@ def _stress_ramp(scene, packing, state, nb, sigmas, params, progress, until_flow
     for sigma in sigmas:
         p = params._replace(sigma=jnp.asarray(sigma, params.sigma.dtype))
         state, nb, info, steps, status = protocol.relax_state(
-            scene, state, packing, p, nb, where=f"stress ramp at sigma={sigma}"
+            scene, state, packing, p, nb, where=f"stress ramp at sigma={sigma}", dynamics=slow
         )
         tried.append(sigma)
         arrested.append(status == 0)
@@ -651,14 +651,18 @@ def critical_stress(
     sigma_step=0.0005,
     params: Params | None = None,
     progress=None,
+    slow=None,
 ) -> CriticalStress:
     """sigma_c from above (the dynamic yield stress): flow at ``sigma_start``, lower in steps
     until the shift arrests.
 
     At each stress FIRE relaxes (positions and shift) for up to
-    ``scene.max_steps`` steps; the system is flowing if the strain moves by
-    more than ``params.flow_strain`` or the cap is hit, arrested if it
-    converges. Stresses are lowered by ``sigma_step`` from ``sigma_start``.
+    ``scene.max_steps`` steps (with ``slow``, a
+    :class:`jaxcreep.slow_shift.SlowShift`: the slow-shift solver's hold, the disks
+    relaxed at fixed shift and the shift moved until sigma_m = sigma); the system is
+    flowing if the strain moves by more than ``params.flow_strain`` or the cap is hit,
+    arrested if it converges. Stresses are lowered by ``sigma_step`` from
+    ``sigma_start``.
 
     Raises:
       ValueError: for bad arguments; RuntimeError if it flows down to sigma = 0
@@ -670,7 +674,7 @@ def critical_stress(
     count = int(np.floor(sigma_start / sigma_step + 1e-9))
     sigmas = [round(sigma_start - k * sigma_step, 12) for k in range(count)]
     tried, arrested, strains, held, stopped = _stress_ramp(
-        scene, packing, state, nb, [s for s in sigmas if s > 0], params, progress, False
+        scene, packing, state, nb, [s for s in sigmas if s > 0], params, progress, False, slow
     )
     if not stopped:
         raise RuntimeError("the system flowed down to sigma = 0: it is not rigid (below jamming?)")
