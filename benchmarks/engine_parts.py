@@ -22,8 +22,8 @@ engine's flags) and run, alternating between variants, ``--rounds`` times each:
   - disks renumbered by first appearance in the list (the same pairs in the same order, the
     partners close in memory);
 - with ``--diff``: step and pairs of the headers with that unified diff applied (for example
-  ``benchmarks/results/four_lanes.patch --diff-flags=-mavx2``, the pair loop written for four
-  lanes; or ``benchmarks/results/profile_step.patch``, the step's parts timed by the
+  ``benchmarks/experiments/four_lanes.patch --diff-flags=-mavx2``, the pair loop written for four
+  lanes; or ``benchmarks/experiments/profile_step.patch``, the step's parts timed by the
   time-stamp counter inside the engine's loop, which the variant writes to stderr: the line
   of its best round is printed), built with ``--diff-flags`` added;
 - on x86-64, step and pairs built for wider vector units (``-march=x86-64-v3``: AVX2;

@@ -4,7 +4,7 @@ Usage:
   python benchmarks/error_vs_runtime.py run --part homogeneous|overdamped|critical|layered
   python benchmarks/error_vs_runtime.py plot          # CSVs -> docs/error_vs_runtime.png
 
-The README's figure and table were made with ``JAXCREEP_NATIVE=0`` (every part
+docs/accuracy.md's figure and table were made with ``JAXCREEP_NATIVE=0`` (every part
 on the XLA pair kernel, so that all rows share one kernel; the native kernel
 changes the seconds, not the errors beyond round-off).
 
@@ -14,7 +14,7 @@ independent processes; two of them run side by side on a 2-core machine.
 
 Observables (a trajectory is chaotic, so every number is a mean over seeds
 and cycles, with its standard error):
-- homogeneous: delta eps per cycle at N = 200, sigma = 0.006, Delta = 0.1,
+- homogeneous: delta eps per cycle at N = 200, sigma = 0.004, Delta = 0.1,
   mean over seeds 0-5 and cycles 3-8 (2 transient); the s.e. is over those
   36 samples. Knobs: force_tol (= stress_tol) 1e-2 .. 1e-10, increments per
   half cycle 5 .. 120, float32 against float64 (at force_tol 3e-5, above the

@@ -9,7 +9,7 @@ Usage:
   python benchmarks/throughput.py solvers [--sizes 500 2000 8000] [--overdamped-sizes 500]
   python benchmarks/throughput.py            # steps and batch, with the defaults
 
-steps: each (scene, N) runs in its own process (so that the peak resident
+steps: each N runs in its own process, every scene in it (so that the peak resident
 memory is that N's): a relaxed packing (homogeneous: for N > 2000, k x k
 copies of the relaxed N = 2000 packing, itself an equilibrium of the larger
 periodic box; layered: a deposit of N disks on l_x = N / 16 (the paper's

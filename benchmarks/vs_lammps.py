@@ -18,7 +18,8 @@ skin is 1 r_min on both sides.
 check: forces, the shear stress (from LAMMPS's pair virial) and the energy (summed from
 LAMMPS's own pair list, ``compute pair/local``; gran/hooke tallies none) against jaxcreep's.
 speed: microseconds per force evaluation (LAMMPS: ``run`` with no integrator, so nothing
-moves and the list is never rebuilt; jaxcreep: the XLA pair sums in a compiled loop) and
+moves and the list is never rebuilt; jaxcreep: ``disks.energy_and_gradients`` in a compiled
+loop, on the CPU the compiled engine's C++ pair sums, printed as "XLA pair sums") and
 per FIRE iteration (LAMMPS ``minimize 0 0 K 10K``, ``min_style fire`` (FIRE 2.0), at its
 default constants and at jaxcreep's; jaxcreep: the compiled engine forced to K steps at
 sigma = 0, positions and Lees-Edwards shift), best of three, one core each.
