@@ -27,6 +27,15 @@ _RUN = dict(
 )
 
 
+def _shared_defaults(cls) -> dict:
+    """The scene's command-line defaults every command of it shares: those of its ``run``
+    (``CLI_DEFAULTS["run"]``) that are neither a sweep's grid parameters nor run options
+    (``n``; for the layered scene also ``gy``), so that ``sweep``, ``critical-stress``,
+    ``rest-angle`` and ``sensitivity`` run the system the scene's own command runs."""
+    skip = {*cls.grid_names, *_RUN}
+    return {k: v for k, v in cls.CLI_DEFAULTS["run"].items() if k not in skip}
+
+
 def _x64():
     """float64 is the reference precision; float32 cannot reach the default tolerances."""
     import jax
@@ -380,6 +389,7 @@ def _cmd_export(a):
 
 def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
     """The parser; ``sweep_scene`` chooses the options of ``sweep`` (its ``--scene``)."""
+    from .export import FORMATS, XYZ_SUFFIXES
     from .scenes import SCENES
 
     fmt = argparse.ArgumentDefaultsHelpFormatter
@@ -399,7 +409,9 @@ def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
         formatter_class=fmt,
     )
     w.add_argument("--scene", choices=sorted(SCENES), default="homogeneous", help="the scene")
-    _scene_options(w, cls, cls.CLI_DEFAULTS["sweep"], lists=cls.grid_names)
+    _scene_options(
+        w, cls, dict(_shared_defaults(cls), **cls.CLI_DEFAULTS["sweep"]), lists=cls.grid_names
+    )
     w.add_argument("--seeds", type=int, default=1, help="seeds 0 .. K-1 per point")
     _run_options(w, cls, cls.CLI_DEFAULTS["sweep"])
     w.add_argument(
@@ -421,7 +433,7 @@ def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
     c = sub.add_parser(
         "critical-stress", help="sigma_c from above (descending stress)", formatter_class=fmt
     )
-    _scene_options(c, SCENES["homogeneous"], dict(n=500))
+    _scene_options(c, SCENES["homogeneous"], _shared_defaults(SCENES["homogeneous"]))
     c.add_argument("--seed", type=int, default=0, help="seed of the packing")
     c.add_argument("--sigma-start", type=float, default=0.02, help="first (flowing) stress")
     c.add_argument("--sigma-step", type=float, default=0.0005, help="stress decrement")
@@ -430,7 +442,7 @@ def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
     r = sub.add_parser(
         "rest-angle", help="largest stable gx/gy of a deposited slope", formatter_class=fmt
     )
-    _scene_options(r, SCENES["layered"], dict(n=500))
+    _scene_options(r, SCENES["layered"], _shared_defaults(SCENES["layered"]))
     r.add_argument("--seed", type=int, default=0, help="seed of the deposit")
     r.add_argument("--step", type=float, default=0.005, help="increment of gx/gy")
     r.add_argument("--max-ratio", type=float, default=0.5, help="largest gx/gy tried")
@@ -453,11 +465,12 @@ def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
     g.add_argument(
         "--estimator",
         choices=("smoothed", "implicit", "pathwise"),
-        required=True,
-        help="smoothed: the ensemble mean's; implicit: the elastic response; pathwise: one "
-        "trajectory's (docs/sensitivity.md)",
+        default="smoothed",
+        help="smoothed: the ensemble mean's (the creep rate's); implicit: the elastic "
+        "response; pathwise: one trajectory's (docs/sensitivity.md)",
     )
-    g.add_argument("--n", type=int, default=200, help="number of disks")
+    n = _shared_defaults(SCENES["homogeneous"])["n"]
+    g.add_argument("--n", type=int, default=n, help="number of disks")
     g.add_argument("--sigma", type=float, default=0.0013, help="applied shear stress")
     g.add_argument("--delta", type=float, default=0.1, help="breathing amplitude Delta")
     g.add_argument("--seed", type=int, default=0, help="packing (smoothed: direction seed)")
@@ -495,9 +508,10 @@ def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
     e.add_argument("file", help="a single run's file")
     e.add_argument(
         "--format",
-        choices=("lammps-data", "extxyz"),
-        required=True,
-        help="lammps-data: atom_style sphere, 2D, triclinic; extxyz: extended XYZ",
+        choices=FORMATS,
+        default=None,
+        help="lammps-data: atom_style sphere, 2D, triclinic; extxyz: extended XYZ; not given: "
+        f"extxyz for an --out ending in {' or '.join(XYZ_SUFFIXES)}, lammps-data otherwise",
     )
     e.add_argument(
         "--cycle",

@@ -12,6 +12,8 @@ from pathlib import Path
 import numpy as np
 
 FORMATS = ("lammps-data", "extxyz")
+#: File name endings that choose extended XYZ when no format is given (otherwise LAMMPS data).
+XYZ_SUFFIXES = (".xyz", ".extxyz")
 
 
 def lammps_data(path, positions, radii, box, title="jaxcreep configuration") -> None:
@@ -68,8 +70,20 @@ def extxyz(path, positions, radii, box, comment="") -> None:
     Path(path).write_text("\n".join([str(len(radii)), header, *rows]) + "\n")
 
 
-def export(source, out, fmt: str, cycle=None) -> None:
+def format_of(out) -> str:
+    """The format an output path asks for: ``"extxyz"`` if its name ends in one of
+    :data:`XYZ_SUFFIXES` (any case), ``"lammps-data"`` otherwise."""
+    return "extxyz" if Path(out).suffix.lower() in XYZ_SUFFIXES else "lammps-data"
+
+
+def export(source, out, fmt: str | None = None, cycle=None) -> None:
     """Write one configuration of the run file ``source`` to ``out`` in ``fmt``.
+
+    Args:
+      source: a single run's file.
+      out: the file to write.
+      fmt: one of :data:`FORMATS`; None: from the name of ``out`` (:func:`format_of`).
+      cycle: the end of this cycle (0: after loading); None: the last checkpoint.
 
     Raises:
       ValueError: an unknown format, a sweep file, or a cycle out of range.
@@ -77,7 +91,7 @@ def export(source, out, fmt: str, cycle=None) -> None:
     from . import _checks, io
     from .scenes import from_attrs
 
-    _checks.choice("format", fmt, FORMATS)
+    fmt = format_of(out) if fmt is None else _checks.choice("format", fmt, FORMATS)
     attrs, data = io.read(source)
     positions, radii, box = from_attrs(attrs).frame(attrs, data, cycle)
     title = f"{attrs['scene']} run {Path(source).name}, " + (

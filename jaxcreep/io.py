@@ -165,6 +165,12 @@ def _same(a, b) -> bool:
     return a == b
 
 
+#: Attributes that files gained after some were written, with the value a file without one
+#: was made with, so that such a file still resumes: the layered scene's weight convention
+#: (pi R_i^2 before it could be chosen).
+IMPLIED = {"weight": "pi_r2"}
+
+
 def check_compatible(path, run_attrs: dict, ignore=()) -> dict:
     """Check that an existing file holds a run of the same scene, kind and parameters.
 
@@ -188,6 +194,7 @@ def check_compatible(path, run_attrs: dict, ignore=()) -> dict:
                 f"{str(path)!r} holds a {attrs.get('scene')!r} {attrs.get('kind')!r}, not a "
                 f"{run_attrs['scene']!r} {run_attrs['kind']!r}; choose another --out"
             )
+    attrs = {**{k: v for k, v in IMPLIED.items() if k in run_attrs}, **attrs}
     diff = [
         f"{k}: file has {attrs.get(k)!r}, asked {v!r}"
         for k, v in run_attrs.items()

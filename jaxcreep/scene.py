@@ -73,6 +73,9 @@ class Scene(abc.ABC):
       CLI_DEFAULTS: the command line's defaults that differ from DEFAULTS,
         ``{"run": {...}, "sweep": {...}}`` (also ``cycles``, ``chunk``, ``transient``;
         a sweep's grid parameters as value lists, ``"a,b"`` or ``"start:stop:count"``).
+        The entries of ``"run"`` that are neither grid parameters nor run options
+        (``n``, ...) are every command's defaults (its sweep, its measurements), given
+        once there.
 
     Dataclass fields every scene has: ``n`` (disks), ``increments`` (quasistatic
     increments per half cycle), ``max_steps`` (FIRE steps per relaxation), ``skin`` and

@@ -156,3 +156,15 @@ def test_the_kernel_is_recorded_and_a_change_is_refused(
     attrs, data = io.read(path)
     assert attrs["kernel"] == "xla" and attrs["kernel_changes"] == "cycle 1: native -> xla; "
     assert attrs["completed_cycles"] == 2 and np.all(data["cycles/status"] == 0)
+
+
+def test_a_file_from_before_an_attribute_existed_still_matches(tmp_path):
+    """A layered file written before the weight convention could be chosen has no ``weight``
+    attribute: it was pi R_i^2, and a run asking that still matches it; r2 does not."""
+    from jaxcreep import io
+
+    attrs = dict(scene="layered", kind="run", n=120)
+    io.write_atomic(tmp_path / "old.h5", attrs, {"x": np.zeros(2)})
+    io.check_compatible(tmp_path / "old.h5", dict(attrs, weight="pi_r2"))
+    with pytest.raises(ValueError, match="weight: file has 'pi_r2', asked 'r2'"):
+        io.check_compatible(tmp_path / "old.h5", dict(attrs, weight="r2"))

@@ -1,10 +1,13 @@
 """The layered scene: wall, gravity, frozen buffer, breathing with depth, the creep profile."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 import reference
+from conftest import requires_native
 
 from jaxcreep import io, protocol, runner, schedules
 from jaxcreep.scenes import layered as lay
@@ -25,8 +28,17 @@ def _cycle(slope, **values):
     return packing, state, new_state, rec
 
 
-def test_forces_match_numpy_with_wall_and_gravity(slope):
+#: The numpy reference weighs a disk pi (mass radius)^2: the mass radius of each convention.
+MASS_RADIUS = dict(pi_r2=1.0, r2=1.0 / np.sqrt(np.pi))
+
+
+@pytest.mark.parametrize("weight", lay.WEIGHTS)
+def test_forces_match_numpy_with_wall_and_gravity(slope, weight):
+    """The System's forces under each weight convention against the all-pairs numpy forces,
+    whose weight pi r_m^2 (g_x, -g_y) takes the mass radius r_m = R_i (pi_r2) or
+    R_i / sqrt(pi) (r2), of the base radii while the contacts breathe."""
     scene, packing, state, nb = slope
+    scene = dataclasses.replace(scene, weight=weight)
     params = scene.make_params(gx=0.0007, gy=0.01, delta0=0.1, y0=30.0)
     rng = np.random.default_rng(0)
     # Off equilibrium, with some disks pushed into the wall.
@@ -46,7 +58,7 @@ def test_forces_match_numpy_with_wall_and_gravity(slope):
         float(packing.lengths[0]),
         0.0007,
         0.01,
-        mass_radii=np.asarray(packing.radii),
+        mass_radii=np.asarray(packing.radii) * MASS_RADIUS[weight],
     )
     assert (r[:, 1] < np.asarray(radii_now)).any()  # the wall really acts
     np.testing.assert_allclose(np.asarray(f), f_ref, atol=1e-12 * np.abs(f_ref).max())
@@ -54,6 +66,46 @@ def test_forces_match_numpy_with_wall_and_gravity(slope):
     g = jax.grad(lambda s: system.energy(lay.SlopeState(s, moved.images), aux))(moved.s)
     g = np.where(np.asarray(packing.frozen)[:, None], 0.0, np.asarray(g) / packing.lengths)
     np.testing.assert_allclose(np.asarray(f), -g, atol=1e-12 * np.abs(f_ref).max())
+
+
+def _stage(scene, packing, params, context, state, nb, compiled):
+    return scene.relax_stage(packing, params, context, state, nb, 0.5, compiled)
+
+
+_stage_jit = jax.jit(_stage, static_argnames=("scene", "compiled"))
+
+
+@pytest.mark.parametrize("compiled", [False, pytest.param(True, marks=requires_native)])
+def test_r2_weight_at_g_is_pi_r2_weight_at_g_over_pi(slope, compiled):
+    """R_i^2 (g_x, -g_y) is pi R_i^2 (g_x / pi, -g_y / pi): the same forces to round-off, and
+    the same 60 FIRE steps of a breathing stage, in the XLA loop and in the compiled engine
+    (which gets the masses as per-disk data). A wrong mass would differ by a factor pi."""
+    scene, packing, state, nb = slope
+    scene = dataclasses.replace(scene, max_steps=60)
+    r2 = dataclasses.replace(scene, weight="r2")
+    shape = dict(delta0=0.1, y0=30.0)
+    p_r2 = r2.make_params(gx=0.0007, gy=0.01, **shape)
+    p_pi = scene.make_params(gx=0.0007 / np.pi, gy=0.01 / np.pi, **shape)
+    context = scene.context(state, packing, p_pi)
+    out = [
+        _stage_jit(s, packing, p, context, state, nb, compiled)
+        for s, p in ((r2, p_r2), (scene, p_pi))
+    ]
+    assert all(int(o.steps) == 60 for o in out)
+    np.testing.assert_allclose(np.asarray(out[0].x.s), np.asarray(out[1].x.s), rtol=0, atol=1e-13)
+    np.testing.assert_array_equal(np.asarray(out[0].x.images), np.asarray(out[1].x.images))
+    if not compiled:
+        f = [
+            np.asarray(s.system(packing, p, context, 0.5, state, False).forces(state, nb, True)[0])
+            for s, p in ((r2, p_r2), (scene, p_pi))
+        ]
+        np.testing.assert_allclose(f[0], f[1], rtol=0, atol=1e-14 * np.abs(f[1]).max())
+
+
+def test_an_unknown_weight_convention_is_refused():
+    for make in (lambda: lay.Layered(n=120, weight="pi"), lambda: lay.masses(jnp.ones(3), "pi")):
+        with pytest.raises(ValueError, match=r"weight must be one of \('pi_r2', 'r2'\); got 'pi'"):
+            make()
 
 
 def test_wall_and_buffer_balance_the_weight(slope):

@@ -1,8 +1,10 @@
 """The layered scene: a granular slope on a wall under gravity, breathing near its surface.
 
 Composition: disks (pair energy, neighbor list) + a harmonic wall at y = 0 +
-gravity pi R_i^2 (g_x, -g_y) + a frozen buffer + the depth profile Delta(y) +
-FIRE. No Lees-Edwards shift, no stress feedback.
+gravity m_i (g_x, -g_y) + a frozen buffer + the depth profile Delta(y) +
+FIRE. No Lees-Edwards shift, no stress feedback. The mass m_i is pi R_i^2 (the
+paper's text) or R_i^2 (what the paper's layered numbers imply), the scene's
+``weight`` (:func:`masses`).
 
 Coordinates: periodic in x (l_x), free in y. Positions are stored as
 fractional coordinates of a fixed box ``diag(l_x, l_y)`` whose height l_y is
@@ -12,7 +14,7 @@ disk's x image count is tracked, so x is known unwrapped.
 Breathing: in each cycle, a mobile disk's amplitude is ``Delta_i = Delta(y_i)``
 with y_i its height and the surface height measured from the packing at the
 start of the cycle; radii go ``R_i (1 + Delta_i lambda)``, lambda 0 -> 1 -> 0.
-Masses stay pi R_i^2 with the base radii (the grains swell, their weight does
+Masses stay those of the base radii (the grains swell, their weight does
 not change). On the CPU each relaxation runs in the compiled engine
 (:func:`jaxcreep.native.fire` with the terms of ``layered.cc``, tested against
 the XLA loop on :meth:`Layered.system`).
@@ -35,12 +37,17 @@ from ..status import SimulationError, Status
 #: Nominal packing fraction of a settled layer (used only to size boxes and validate).
 SETTLED_PACKING_FRACTION = 0.84
 
+#: The weight conventions (:func:`masses`): disk i weighs pi R_i^2 (g_x, -g_y) or
+#: R_i^2 (g_x, -g_y).
+WEIGHTS = ("pi_r2", "r2")
+
 
 class Params(NamedTuple):
     """Traced parameters.
 
     Attributes:
-      gx, gy: gravity components; the weight of disk i is pi R_i^2 (gx, -gy).
+      gx, gy: gravity components; the weight of disk i is m_i (gx, -gy), m_i from
+        :func:`masses` (the scene's ``weight``).
       delta0: breathing amplitude at the free surface.
       y0: height below which the amplitude is 0.
       force_tol: convergence when max |F_i| over mobile disks < force_tol.
@@ -164,19 +171,47 @@ def unwrapped(state: SlopeState, packing: Packing):
     return s * packing.lengths
 
 
-def external_energy(r, radii_now, packing: Packing, params: Params):
+def masses(radii, weight: str = "pi_r2"):
+    """The masses m_i of disks of base radii R_i: disk i weighs m_i (g_x, -g_y).
+
+    ``weight="pi_r2"``: m_i = pi R_i^2, the disk's area, as the paper's text writes
+    the weight. ``weight="r2"``: m_i = R_i^2, what the paper's layered numbers imply
+    (its rest angle g_x / g_y = 0.09 at g_y = 0.01 is this model's at g_y = 0.01 / pi
+    with pi R_i^2, docs/reproduction.md). The two differ only by the factor pi: "r2"
+    at g is "pi_r2" at g / pi.
+
+    Args:
+      radii: base radii R_i (r_min), shape (N,) (any shape).
+      weight: one of :data:`WEIGHTS`.
+
+    Returns:
+      m_i (r_min^2), the shape of ``radii``.
+
+    Raises:
+      ValueError: if ``weight`` is not one of :data:`WEIGHTS`.
+    """
+    _checks.choice("weight", weight, WEIGHTS)
+    return jnp.pi * radii**2 if weight == "pi_r2" else radii**2
+
+
+def external_energy(r, radii_now, mass, params: Params):
     """Wall and gravity energy of real positions ``r`` (x unwrapped), per disk.
 
     Wall: k_w V0 (R_i - y_i)^2 for y_i < R_i (current radius). Gravity: potential
-    of the force pi R_i^2 (g_x, -g_y) with the base radii.
+    of the force m_i (g_x, -g_y).
+
+    Args:
+      r: positions (r_min), x unwrapped, shape (N, 2).
+      radii_now: current radii (r_min), shape (N,).
+      mass: m_i (:func:`masses`, of the base radii), shape (N,).
+      params: the scene's Params.
 
     Returns:
-      Shape (N,).
+      Energies (V0), shape (N,).
     """
     y = r[:, 1]
     k = params.wall_stiffness * params.v0
     wall = k * jnp.where(y < radii_now, (radii_now - y) ** 2, 0.0)
-    mass = jnp.pi * packing.radii**2
     return wall + mass * (params.gy * y - params.gx * r[:, 0])
 
 
@@ -207,6 +242,10 @@ class Layered(Scene):
       skin: neighbor-list skin.
       capacity_multiplier: neighbor-list headroom.
       surface_bins: x bins for measuring the surface height.
+      weight: the weight convention, one of :data:`WEIGHTS` (:func:`masses`):
+        ``"pi_r2"`` (pi R_i^2 (g_x, -g_y), the paper's text, the default) or ``"r2"``
+        (R_i^2 (g_x, -g_y), what the paper's layered numbers imply: g_y = 0.01 with
+        ``"r2"`` is g_y = 0.01 / pi with ``"pi_r2"``).
     """
 
     name: ClassVar[str] = "layered"
@@ -228,8 +267,11 @@ class Layered(Scene):
         tilt_step=0.005,
     )
     HELP: ClassVar[dict] = dict(
-        gx="downslope gravity g_x (the weight of disk i is pi R_i^2 (g_x, -g_y))",
-        gy="vertical gravity g_y",
+        gx="downslope gravity g_x (disk i weighs m_i (g_x, -g_y), m_i set by --weight)",
+        gy="vertical gravity g_y (the command line's default is not the paper's 0.01: with "
+        "--weight pi_r2 this model's rest angle at 0.01 is g_x/g_y = 0.017, below every g_x "
+        "of the paper's figures, and at 0.003 it is 0.093, the paper's 0.09 (N = 2000, "
+        "l_x = 125; docs/reproduction.md); --weight r2 runs the paper's 0.01 literally)",
         delta0="breathing amplitude at the free surface",
         y0="height below which the breathing amplitude is 0",
         force_tol="equilibrium when max |F_i| < force_tol (V0 / r_min)",
@@ -249,14 +291,20 @@ class Layered(Scene):
         skin="neighbor-list skin (r_min)",
         capacity_multiplier="neighbor-list headroom at allocation",
         surface_bins="x bins for measuring the surface height",
+        weight="mass m_i of disk i, which weighs m_i (g_x, -g_y): pi_r2: pi R_i^2, as the "
+        "paper's text writes it; r2: R_i^2, what the paper's layered numbers imply (its rest "
+        "angle 0.09 at g_y = 0.01 is this model's at 0.01/pi with pi_r2)",
     )
+    CHOICES: ClassVar[dict] = dict(weight=WEIGHTS)
     grid_names: ClassVar[tuple] = ("gx", "delta0", "y0")
     sweep_records: ClassVar[tuple] = ("x", "y", "surface", "virial", "steps", "status")
     dynamics_fields: ClassVar[tuple] = ("dt", "period", "hold")
+    # g_y = 0.003, where this model's rest angle is the paper's 0.09 (see HELP["gy"]), at
+    # the paper's ratios g_x/g_y = 0.04 ... 0.08 (the run: 0.06), well below it.
     CLI_DEFAULTS: ClassVar[dict] = dict(
-        run=dict(n=500, gx=0.0008, delta0=0.1, cycles=10, chunk=2, transient=2),
+        run=dict(n=500, gy=0.003, gx=0.00018, delta0=0.1, cycles=10, chunk=2, transient=2),
         sweep=dict(
-            n=500, gx="0.0001,0.0002", delta0="0.1,0.15", y0="45", cycles=6, chunk=2, transient=2
+            gx="0.00012,0.00018", delta0="0.1,0.15", y0="45", cycles=6, chunk=2, transient=2
         ),
     )
     keeps_top: ClassVar[bool] = True
@@ -269,6 +317,7 @@ class Layered(Scene):
     skin: float = 1.0
     capacity_multiplier: float = 1.5
     surface_bins: int = 8
+    weight: str = "pi_r2"
 
     def __post_init__(self):
         _checks.integer("n", self.n, lo=2)
@@ -279,6 +328,7 @@ class Layered(Scene):
         _checks.positive("skin", self.skin)
         _checks.in_range("capacity_multiplier", self.capacity_multiplier, 1.0, 10.0)
         _checks.integer("surface_bins", self.surface_bins, lo=1)
+        _checks.choice("weight", self.weight, WEIGHTS)
 
     @property
     def interaction_range(self) -> float:
@@ -351,10 +401,11 @@ class Layered(Scene):
         radii_now = packing.radii * (1.0 + delta_i * phase)
         box = self.box(x_start, packing)
         mobile = ~packing.frozen
+        mass = masses(packing.radii, self.weight)
 
         def external(s, images):
             r = unwrapped(SlopeState(s, images), packing)
-            return jnp.sum(external_energy(r, radii_now, packing, params))
+            return jnp.sum(external_energy(r, radii_now, mass, params))
 
         def forces(x, aux, live):
             pair, g_pair, _ = disks.energy_and_gradients(
@@ -411,7 +462,6 @@ class Layered(Scene):
                 packing.lengths[0],
                 packing.lengths[1],
             )
-            mass = jnp.pi * packing.radii**2
             disk = jnp.stack([mass, mobile.astype(mass.dtype)])
             s, _, images, nb, info, steps, status = self.relax_in_engine(
                 x,
