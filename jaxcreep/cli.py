@@ -273,6 +273,11 @@ def _cmd_critical(a):
         state_txt = "arrested" if status == 0 else describe(status).split(" (")[0]
         print(f"  sigma={sigma:.5f}: {state_txt}, strain={strain:.4f}, steps={steps}", flush=True)
 
+    slow = None
+    if a.solver == "slow-shift":
+        from . import runner
+
+        slow = runner.dynamics_for("slow-shift", scene, shift_step=a.shift_step)
     res = hom.critical_stress(
         scene,
         prep.packing,
@@ -282,6 +287,7 @@ def _cmd_critical(a):
         a.sigma_step,
         params,
         progress=report,
+        slow=slow,
     )
     print(f"time {time.perf_counter() - t0:.1f} s")
     print(f"p = {res.pressure:.6g}")
@@ -437,6 +443,20 @@ def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
     c.add_argument("--seed", type=int, default=0, help="seed of the packing")
     c.add_argument("--sigma-start", type=float, default=0.02, help="first (flowing) stress")
     c.add_argument("--sigma-step", type=float, default=0.0005, help="stress decrement")
+    c.add_argument(
+        "--solver",
+        choices=("fire", "slow-shift"),
+        default="fire",
+        help="fire: each stress relaxed by FIRE on disks and shift; slow-shift: by the "
+        "slow-shift solver's hold (the paper's dynamics with the disks adiabatic)",
+    )
+    c.add_argument(
+        "--shift-step",
+        type=float,
+        default=None,
+        help="slow-shift: largest strain step of one move of the shift (default: the "
+        "solver's)",
+    )
     c.set_defaults(func=_cmd_critical)
 
     r = sub.add_parser(
