@@ -57,8 +57,8 @@ _KERNELS = ("Pairs", "Build", *(f"Fire_{p.stem}_" for p in _ENGINES))
 
 #: What falling back to the XLA path costs, for the warnings (docs/performance.md).
 _COST = (
-    "every relaxation runs in the XLA path instead, about 10x slower per FIRE step in the "
-    "homogeneous scene and 25x in the layered one (docs/performance.md)"
+    "every relaxation runs in the XLA path instead, about 12x slower per FIRE step in the "
+    "homogeneous scene and 27-30x in the layered one at N = 500-2000 (docs/performance.md)"
 )
 
 
