@@ -103,6 +103,23 @@ class Scene(abc.ABC):
     increments: int
     max_steps: int
 
+    def __init_subclass__(cls, **kwargs):
+        """Check, when a scene is defined, that it sets every class attribute listed above
+        (those without a default here), so that a scene missing one fails at its definition
+        with the name, not later with an AttributeError."""
+        super().__init_subclass__(**kwargs)
+        required = [
+            name
+            for name, kind in Scene.__annotations__.items()
+            if "ClassVar" in str(kind) and not hasattr(Scene, name)
+        ]
+        missing = [name for name in required if not hasattr(cls, name)]
+        if missing:
+            raise TypeError(
+                f"scene {cls.__name__} does not set the class attribute(s) {', '.join(missing)} "
+                "(jaxcreep.Scene lists what a scene provides)"
+            )
+
     # ------------------------------------------------------------------ parameters
 
     @abc.abstractmethod

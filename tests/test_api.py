@@ -28,3 +28,19 @@ def test_plot_writes_a_png(tmp_path, run_kwargs):
     png = tmp_path / "r.png"
     assert main(["plot", str(out), "--out", str(png)]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_scene_missing_a_class_attribute_fails_where_it_is_defined():
+    """A Scene subclass that leaves out one of the class attributes the interface lists is
+    refused at its definition, naming it; with all of them it is accepted."""
+    import pytest
+
+    from jaxcreep.scene import Scene
+    from jaxcreep.scenes.homogeneous import Homogeneous
+
+    names = [k for k, v in Scene.__annotations__.items() if "ClassVar" in str(v)]
+    attrs = {k: getattr(Homogeneous, k) for k in names}
+    type("Complete", (Scene,), dict(attrs))
+    del attrs["grid_names"]
+    with pytest.raises(TypeError, match=r"does not set the class attribute\(s\) grid_names "):
+        type("NoGrid", (Scene,), attrs)
