@@ -103,7 +103,7 @@ def slow_shift_at(scene, state, nb, packing, params, slow, phase=0.0) -> relax.R
     context = scene.context(state, packing, params)
     nb, compiled = _rebuilt(scene, state, nb, packing, context)
     phase = jnp.asarray(phase, packing.lengths.dtype)
-    out = scene.relax_slow_shift(
+    out, _ = scene.relax_slow_shift(
         packing, params, context, phase, state, nb, compiled, slow, jnp.inf
     )
     x, nb = scene.finish(packing, out.x, out.aux)
@@ -157,13 +157,16 @@ def _cycle(scene, carry, index, packing, params, active, slow=None):
         # The feedback for an increment's time; the top and the end are held.
         top = (scene.increments - 1, 2 * scene.increments - 1)
 
-        def relax_one(k, phase, x, aux, st):
+        def relax_one(k, phase, x, aux, st, slope):
             time = slow_shift.increment_time(slow, scene.increments, (k == top[0]) | (k == top[1]))
             return scene.relax_slow_shift(
-                packing, params, context, phase, x, aux, compiled, slow, time, st
+                packing, params, context, phase, x, aux, compiled, slow, time, slope, st
             )
 
-        out = relax.stage_scan(relax_one, finish, state, nb, phases, status | skip, mark)
+        slope = slow_shift.first_slope(packing.lengths[1])
+        out = relax.stage_scan(
+            relax_one, finish, state, nb, phases, status | skip, mark, extra=slope
+        )
     return _recorded(
         scene,
         packing,
@@ -235,8 +238,8 @@ def _overdamped_cycle(scene, carry, index, packing, params, dynamics, active):
 
         def settle(phase, x, aux, st):
             return scene.relax_slow_shift(
-                packing, params, context, phase, x, aux, compiled, slow, jnp.inf, st
-            )
+                packing, params, context, phase, x, aux, compiled, slow, jnp.inf, None, st
+            )[0]
 
     out = overdamped.cycle(system_at, rate, state, nb, dynamics, status | skip, settle)
     x, nb = scene.finish(packing, out.x, out.aux)

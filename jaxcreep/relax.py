@@ -390,54 +390,56 @@ def _stage_scan(system_at, finish, x0, aux0, stages, fire, max_steps, status0, m
     """:func:`relax_stages` as :func:`stage_scan` of one whole relaxation per stage (the
     engine's, or ``fixed_steps`` steps of :func:`relax_fixed`, each stage rematerialised)."""
 
-    def relax_one(k, stage, x, aux, status):
+    def relax_one(k, stage, x, aux, status, extra):
         system = system_at(stage, x)
         if fixed_steps is None:
-            return system.engine(x, aux, fire, max_steps, status)
-        return relax_fixed(system, x, aux, fire, fixed_steps, status)
+            return system.engine(x, aux, fire, max_steps, status), extra
+        return relax_fixed(system, x, aux, fire, fixed_steps, status), extra
 
     remat = fixed_steps is not None
     return stage_scan(relax_one, finish, x0, aux0, stages, status0, mark, remat)
 
 
-def stage_scan(relax_one, finish, x0, aux0, stages, status0=0, mark=None, remat=False):
+def stage_scan(relax_one, finish, x0, aux0, stages, status0=0, mark=None, remat=False, extra=None):
     """The stages of a schedule as a ``lax.scan`` of one whole relaxation each, each from the
     previous one's end (finished), the remaining ones skipped after a failure.
 
     Args:
-      relax_one: ``(k, stage, x, aux, status) -> Relaxed``: stage ``k`` (traced int32) of
-        value ``stage`` relaxed from ``x`` (nothing done for a nonzero ``status``).
+      relax_one: ``(k, stage, x, aux, status, extra) -> (Relaxed, extra)``: stage ``k``
+        (traced int32) of value ``stage`` relaxed from ``x`` (nothing done for a nonzero
+        ``status``); ``extra`` a solver's own state carried from stage to stage.
       finish: ``(x, aux) -> (x, aux)`` after each stage.
       x0, aux0: start of the first stage.
       stages: per-stage schedule values, shape (S,).
       status0: incoming status.
       mark: static stage whose end is returned as ``marked`` (default: the last).
       remat: rematerialise each stage (``jax.checkpoint``, for reverse-mode autodiff).
+      extra: the first stage's ``extra`` (a pytree, or None).
 
     Returns:
       :class:`Relaxed` as :func:`relax_stages`.
     """
     mark = stages.shape[0] - 1 if mark is None else mark
     zero = jnp.zeros((), jnp.int32)
-    blank = jax.eval_shape(lambda: relax_one(zero, stages[0], x0, aux0, status0).info)
+    blank = jax.eval_shape(lambda: relax_one(zero, stages[0], x0, aux0, status0, extra)[0].info)
     info0 = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), blank)
 
     def stage(c, k_stage):
-        x, aux, info, steps, status, failed, marked = c
+        x, aux, info, steps, status, failed, marked, extra = c
         k, value = k_stage
-        out = relax_one(k, value, x, aux, status)
+        out, extra = relax_one(k, value, x, aux, status, extra)
         x, aux = finish(out.x, out.aux)
         ran = status == 0
         info = _where(ran, out.info, info)
         failed = jnp.where(ran & (out.status != 0), k, failed)
         marked = _where(k == mark, x, marked)
-        return (x, aux, info, steps + out.steps, out.status, failed, marked), None
+        return (x, aux, info, steps + out.steps, out.status, failed, marked, extra), None
 
     if remat:
         stage = jax.checkpoint(stage)
-    init = (x0, aux0, info0, zero, jnp.asarray(status0, jnp.int32), zero - 1, x0)
+    init = (x0, aux0, info0, zero, jnp.asarray(status0, jnp.int32), zero - 1, x0, extra)
     ks = jnp.arange(stages.shape[0], dtype=jnp.int32)
-    (x, aux, info, steps, status, failed, marked), _ = jax.lax.scan(stage, init, (ks, stages))
+    (x, aux, info, steps, status, failed, marked, _), _ = jax.lax.scan(stage, init, (ks, stages))
     return Relaxed(x, aux, info, steps, status, failed, marked)
 
 

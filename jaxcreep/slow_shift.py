@@ -66,6 +66,9 @@ class SlowShift(NamedTuple):
       period: the duration of the two ramps of a cycle (time units at V0 = 1); each
         increment lasts ``period / (2 increments)``. ``inf``: the feedback to equilibrium
         at every increment; 0: the strain held through the ramps.
+      time_tol: an increment of a ramp ends when the feedback's time left is below this
+        fraction of the increment's time (an error of that order in how far the shift
+        follows the feedback in one increment; the holds end on stress_tol alone).
       gradient_dt: None (the default): the disks relax at fixed shift by FIRE; a time step:
         by the paper's gradient flow instead (explicit Euler, unit mobility, until max |F|
         < force_tol, :func:`jaxcreep.overdamped.settle`; the XLA loop, for measuring what
@@ -75,12 +78,16 @@ class SlowShift(NamedTuple):
     shift_step: Any
     eta: Any
     period: Any
+    time_tol: Any
     gradient_dt: Any = None
 
 
 #: The paper's eta and period, shared with the overdamped solver.
 DEFAULTS = dict(
-    shift_step=1e-3, eta=overdamped.DEFAULTS["eta"], period=overdamped.DEFAULTS["period"]
+    shift_step=1e-3,
+    eta=overdamped.DEFAULTS["eta"],
+    period=overdamped.DEFAULTS["period"],
+    time_tol=0.05,
 )
 
 
@@ -101,7 +108,8 @@ def make_slow_shift(dtype=jnp.float64, **values) -> SlowShift:
     if gradient_dt is not None:
         _checks.positive("gradient_dt", gradient_dt)
         gradient_dt = jnp.asarray(gradient_dt, dtype)
-    fields = (jnp.asarray(v[k], dtype) for k in ("shift_step", "eta", "period"))
+    _checks.in_range("time_tol", v["time_tol"], 0.0, 1.0, hi_open=True)
+    fields = (jnp.asarray(v[k], dtype) for k in DEFAULTS)
     return SlowShift(*fields, gradient_dt)
 
 
@@ -116,6 +124,23 @@ def max_moves(flow_strain, shift_step):
     return (jnp.ceil(flow_strain / shift_step) + EXTRA_MOVES).astype(jnp.int32)
 
 
+class Slope(NamedTuple):
+    """The secant's slope d sigma_m / d shift, carried from one increment to the next.
+
+    Attributes:
+      value: the slope (> 0).
+      measured: False while it is the guess (:data:`MODULUS_GUESS` / l_y).
+    """
+
+    value: Any
+    measured: Any
+
+
+def first_slope(ly) -> Slope:
+    """The slope a cycle starts from: the guess :data:`MODULUS_GUESS` / l_y, unmeasured."""
+    return Slope(jnp.asarray(MODULUS_GUESS / ly), jnp.zeros((), bool))
+
+
 class _Carry(NamedTuple):
     out: Any  # the Relaxed of the last fixed-shift relaxation
     residual: Any  # sigma - sigma_m there
@@ -125,7 +150,21 @@ class _Carry(NamedTuple):
     measured: Any  # whether a move has measured the slope yet
 
 
-def settle(relax_fixed, x0, aux0, sigma, stress_tol, step, rate, time, moves, slope, flow, status0):
+def settle(
+    relax_fixed,
+    x0,
+    aux0,
+    sigma,
+    stress_tol,
+    step,
+    rate,
+    time,
+    time_tol,
+    moves,
+    slope,
+    flow,
+    status0,
+):
     """Relax the disks at the shift of ``x0``, then move the shift along its feedback for
     ``time``.
 
@@ -137,20 +176,20 @@ def settle(relax_fixed, x0, aux0, sigma, stress_tol, step, rate, time, moves, sl
       step: the largest |change of the shift| of one move (length units).
       rate: eta, d(shift)/dt per unit of sigma - sigma_m.
       time: the feedback's time (``inf``: until |sigma_m - sigma| < stress_tol).
+      time_tol: the fraction of a finite ``time`` that may be left at the end.
       moves: the moves allowed (traced int32).
-      slope: the first estimate of d sigma_m / d shift (> 0).
+      slope: the :class:`Slope` to start from (the last increment's, or the guess).
       flow: the largest total |change of the shift| (length units); past it FLOWING.
       status0: incoming status; nonzero does nothing.
 
     Returns:
-      :class:`jaxcreep.relax.Relaxed`: ``steps`` the FIRE steps of every relaxation;
-      ``NOT_CONVERGED`` if the moves ran out before the time did (in a hold: with the
-      stress off by stress_tol or more).
+      (:class:`jaxcreep.relax.Relaxed`, the :class:`Slope` at the end): ``steps`` the FIRE
+      steps of every relaxation; ``NOT_CONVERGED`` if the moves ran out first.
     """
     first = relax_fixed(x0, aux0, status0)
-    slope = jnp.asarray(slope, step.dtype)
     time = jnp.asarray(time, step.dtype)
-    c = _Carry(first, sigma - first.info.sigma_m, slope, time, 0 * moves, jnp.zeros((), bool))
+    value = jnp.asarray(slope.value, step.dtype)
+    c = _Carry(first, sigma - first.info.sigma_m, value, time, 0 * moves, slope.measured)
 
     def reach(c):
         """The part of the way to sigma_m = sigma the time left covers on the branch."""
@@ -161,8 +200,9 @@ def settle(relax_fixed, x0, aux0, sigma, stress_tol, step, rate, time, moves, sl
         before, half (the guessed slope must not carry the move past where the time ends)."""
         return jnp.where(c.measured, 1.0, 0.5) * reach(c)
 
-    def left(c):  # the stress the feedback would still restore
-        return jnp.abs(c.residual) * reach(c) >= stress_tol
+    def left(c):  # the stress the feedback would still restore, and time for it
+        enough = (c.time > time_tol * time) | jnp.isinf(time)
+        return (jnp.abs(c.residual) * reach(c) >= stress_tol) & enough
 
     def cond(c):
         return (c.out.status == 0) & left(c) & (c.moves < moves)
@@ -189,4 +229,5 @@ def settle(relax_fixed, x0, aux0, sigma, stress_tol, step, rate, time, moves, sl
     c = jax.lax.while_loop(cond, body, c)
     status = relax.final_status(c.out.status, ~left(c))
     failed = jnp.where(status != 0, 0, -1).astype(jnp.int32)
-    return c.out._replace(status=status, failed_stage=failed, marked=c.out.x)
+    out = c.out._replace(status=status, failed_stage=failed, marked=c.out.x)
+    return out, Slope(c.slope, c.measured)

@@ -19,7 +19,8 @@ from jaxcreep.status import Status
 @functools.partial(jax.jit, static_argnames=("scene", "compiled"))
 def _slow(scene, state, nb, packing, params, slow, phase, time, compiled):
     context = scene.context(state, packing, params)
-    return scene.relax_slow_shift(packing, params, context, phase, state, nb, compiled, slow, time)
+    args = (packing, params, context, phase, state, nb, compiled, slow, time)
+    return scene.relax_slow_shift(*args)[0]
 
 
 @functools.partial(jax.jit, static_argnames=("scene", "compiled"))
@@ -87,7 +88,8 @@ def test_an_increment_moves_the_shift_as_the_feedback_does_in_its_time(held):
     stress is off sigma (no NOT_CONVERGED: it is not held there). On an elastic branch (a
     stress step of 1e-5 from an equilibrium) the residual r = sigma - sigma_m decays in a
     time t as exp(-eta k t), k = d sigma_m / d shift measured by a hold: the moves in that
-    time land there to the secant's accuracy on a nearly linear branch (1 per cent)."""
+    time land there to the secant's accuracy on a nearly linear branch (1 per cent) with
+    time_tol 0, and within the time the default time_tol may leave otherwise."""
     scene, packing, state, nb, params = held
     ramp = slow_shift.make_slow_shift(period=0.0)
     time = slow_shift.increment_time(ramp, scene.increments, False)
@@ -98,7 +100,7 @@ def test_an_increment_moves_the_shift_as_the_feedback_does_in_its_time(held):
     assert abs(0.002 - float(fixed.info.sigma_m)) > 1e-6
 
     p = params._replace(sigma=jnp.asarray(0.00201))
-    slow = slow_shift.make_slow_shift()
+    slow = slow_shift.make_slow_shift(time_tol=0.0)
     r0 = 1e-5  # held was relaxed at 0.002 to stress_tol 1e-8: r0 to 0.1 per cent
     there = _slow(scene, state, nb, packing, p, slow, 0.0, np.inf, _compiled(nb))
     k = r0 / (float(there.x.shift) - float(state.shift))  # d sigma_m / d shift
@@ -107,6 +109,11 @@ def test_an_increment_moves_the_shift_as_the_feedback_does_in_its_time(held):
     assert int(part.status) == 0
     r = 0.00201 - float(part.info.sigma_m)
     assert r / r0 == pytest.approx(np.exp(-0.5), rel=0.01)
+    # The default time_tol may leave that fraction of the time: ln(r / r0) within it.
+    default = slow_shift.make_slow_shift()
+    part = _slow(scene, state, nb, packing, p, default, 0.0, t, _compiled(nb))
+    r = 0.00201 - float(part.info.sigma_m)
+    assert abs(np.log(r / r0) + 0.5) <= 0.5 * float(default.time_tol) + 0.01
 
 
 def test_above_the_yield_stress_it_flows_and_says_so(held):

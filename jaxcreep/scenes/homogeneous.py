@@ -353,14 +353,30 @@ class Homogeneous(Scene):
         )
 
     def relax_slow_shift(
-        self, packing, params, context, phase, state, nb, compiled, slow, time, status0=0
-    ) -> relax.Relaxed:
+        self,
+        packing,
+        params,
+        context,
+        phase,
+        state,
+        nb,
+        compiled,
+        slow,
+        time,
+        slope=None,
+        status0=0,
+    ):
         """One increment of the slow-shift solver at ``phase`` from ``state``
         (:func:`jaxcreep.slow_shift.settle`): the disks relaxed at fixed shift, then
         the shift moved along its feedback for ``time`` (``inf``: until sigma_m = sigma).
 
+        Args:
+          slope: the :class:`jaxcreep.slow_shift.Slope` of the last increment (None: the
+            guess).
+
         Returns:
-          :class:`jaxcreep.relax.Relaxed`, not finished (the shift not remapped).
+          (:class:`jaxcreep.relax.Relaxed`, not finished (the shift not remapped), the
+          :class:`jaxcreep.slow_shift.Slope` at its end).
         """
         fire = relax.fire_params(params.dt_max, params.v0)
 
@@ -386,8 +402,9 @@ class Homogeneous(Scene):
             slow.shift_step * ly,
             slow.eta,
             time,
+            slow.time_tol,
             slow_shift.max_moves(params.flow_strain, slow.shift_step),
-            slow_shift.MODULUS_GUESS / ly,
+            slow_shift.first_slope(ly) if slope is None else slope,
             params.flow_strain * ly,
             status0,
         )
