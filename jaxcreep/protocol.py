@@ -163,7 +163,7 @@ def _cycle(scene, carry, index, packing, params, active, slow=None):
                 packing, params, context, phase, x, aux, compiled, slow, time, slope, st
             )
 
-        slope = slow_shift.first_slope(packing.lengths[1])
+        slope = slow_shift.first_slope(packing.lengths[1], params.v0)
         out = relax.stage_scan(
             relax_one, finish, state, nb, phases, status | skip, mark, extra=slope
         )

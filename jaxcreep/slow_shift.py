@@ -49,9 +49,10 @@ from .status import Status
 #: move of a relaxation uses it, every later one the slope measured by the moves before.
 MODULUS_GUESS = 0.3
 
-#: A move's measured slope replaces the current one only above this fraction of it: a
-#: smaller or negative one is a stress drop (a plastic event), not the elastic slope.
-SLOPE_KEEP = 0.25
+#: A move's measured slope is taken as the elastic slope only within this factor of the
+#: guess (G from 0.3 / 8 to 0.3 x 8 V0 / r_min^2): a smaller or negative one is a stress drop
+#: (a plastic event) in a move forward, a much larger one a stress drop in a move back.
+SLOPE_RANGE = 8.0
 
 #: Moves allowed beyond the flow limit's ``flow_strain / shift_step`` (the secant's own).
 EXTRA_MOVES = 200
@@ -136,9 +137,14 @@ class Slope(NamedTuple):
     measured: Any
 
 
-def first_slope(ly) -> Slope:
-    """The slope a cycle starts from: the guess :data:`MODULUS_GUESS` / l_y, unmeasured."""
-    return Slope(jnp.asarray(MODULUS_GUESS / ly), jnp.zeros((), bool))
+def guessed_slope(ly, v0):
+    """The guess of d sigma_m / d shift: :data:`MODULUS_GUESS` V0 / l_y."""
+    return MODULUS_GUESS * v0 / ly
+
+
+def first_slope(ly, v0) -> Slope:
+    """The slope a cycle starts from: :func:`guessed_slope`, unmeasured."""
+    return Slope(jnp.asarray(guessed_slope(ly, v0)), jnp.zeros((), bool))
 
 
 class _Carry(NamedTuple):
@@ -162,6 +168,7 @@ def settle(
     time_tol,
     moves,
     slope,
+    guess,
     flow,
     status0,
 ):
@@ -179,6 +186,8 @@ def settle(
       time_tol: the fraction of a finite ``time`` that may be left at the end.
       moves: the moves allowed (traced int32).
       slope: the :class:`Slope` to start from (the last increment's, or the guess).
+      guess: :func:`guessed_slope`: a measured slope is taken only within
+        :data:`SLOPE_RANGE` of it.
       flow: the largest total |change of the shift| (length units); past it FLOWING.
       status0: incoming status; nonzero does nothing.
 
@@ -213,7 +222,7 @@ def settle(
         out = relax_fixed(x, c.out.aux, c.out.status)
         residual = sigma - out.info.sigma_m
         measured = (c.residual - residual) / d
-        elastic = measured > SLOPE_KEEP * c.slope
+        elastic = (measured > guess / SLOPE_RANGE) & (measured < guess * SLOPE_RANGE)
         slope = jnp.where(elastic, measured, c.slope)
         # The time the move takes on the branch of that slope (all that was left where the
         # move went as far as the branch allows, or past it).

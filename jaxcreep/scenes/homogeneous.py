@@ -404,7 +404,8 @@ class Homogeneous(Scene):
             time,
             slow.time_tol,
             slow_shift.max_moves(params.flow_strain, slow.shift_step),
-            slow_shift.first_slope(ly) if slope is None else slope,
+            slow_shift.first_slope(ly, params.v0) if slope is None else slope,
+            slow_shift.guessed_slope(ly, params.v0),
             params.flow_strain * ly,
             status0,
         )
