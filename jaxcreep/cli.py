@@ -87,14 +87,16 @@ _DYNAMICS_HELP = dict(
 _SLOW_SHIFT_HELP = dict(shift_step="largest strain step of one move of the shift")
 
 
-def _solver_options(p, solver_help: str, fields: dict, solvers=("fire", "overdamped")):
+def _solver_options(
+    p, solver_help: str, fields: dict, solvers=("fire", "overdamped"), default="fire"
+):
     """``--solver`` (one of ``solvers``), the overdamped fields named in ``fields`` (name ->
     help line) with the overdamped solver's defaults, and the slow-shift solver's options
     where it is offered."""
     from . import slow_shift
     from .overdamped import DEFAULTS
 
-    p.add_argument("--solver", choices=solvers, default="fire", help=solver_help)
+    p.add_argument("--solver", choices=solvers, default=default, help=solver_help)
     shared = "slow-shift" in solvers and {"eta", "period"}
     for name, text in fields.items():
         who = "overdamped and slow-shift" if shared and name in shared else "overdamped"
@@ -120,6 +122,7 @@ def _run_options(p, cls, defaults: dict):
         "shift (docs/how-it-works.md)",
         {name: _DYNAMICS_HELP[name] for name in cls.dynamics_fields},
         cls.solvers,
+        cls.default_solver,
     )
     p.add_argument(
         "--allow-kernel-change",
@@ -454,8 +457,7 @@ def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
         "--shift-step",
         type=float,
         default=None,
-        help="slow-shift: largest strain step of one move of the shift (default: the "
-        "solver's)",
+        help="slow-shift: largest strain step of one move of the shift (default: the solver's)",
     )
     c.set_defaults(func=_cmd_critical)
 

@@ -605,7 +605,7 @@ def run(
     chunk: int = 5,
     transient: int = 0,
     setup=None,
-    solver: str = "fire",
+    solver: str | None = None,
     eta=None,
     dt=None,
     period=None,
@@ -630,7 +630,9 @@ def run(
         checkpoint interval).
       transient: cycles left out of the summary.
       setup: the scene's Setup (default: its defaults).
-      solver: ``"fire"`` (quasistatic: 2 increments FIRE relaxations per cycle) or
+      solver: None (the scene's ``default_solver``: ``"slow-shift"`` in the homogeneous
+        scene, ``"fire"`` in the layered one), ``"fire"`` (quasistatic: 2 increments FIRE
+        relaxations per cycle),
         ``"overdamped"`` (the paper's dynamics, explicit Euler; ``eta``, ``dt``,
         ``period``, ``hold``, ``hold_shift_step`` as
         :func:`jaxcreep.overdamped.make_dynamics`, dt checked
@@ -652,6 +654,7 @@ def run(
     """
     seed = _checks.integer("seed", seed, lo=0)
     setup = setup or scene.Setup()
+    solver = scene.default_solver if solver is None else solver
     dynamics = dynamics_for(solver, scene, eta, dt, period, hold, shift_step, hold_shift_step)
     grid = Grid({}, np.array([seed]))
     return execute(

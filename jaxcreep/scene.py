@@ -69,6 +69,8 @@ class Scene(abc.ABC):
       dynamics_fields: the overdamped solver's parameters the scene uses.
       solvers: the solvers the scene offers (``"slow-shift"`` needs
         :meth:`relax_slow_shift`, a Lees-Edwards shift).
+      default_solver: the one a run or sweep uses unless told otherwise: the solver that
+        gives the paper's dynamics at an affordable cost (docs/solvers.md).
       keeps_top: whether the record needs the state at maximum expansion.
       CLI_DEFAULTS: the command line's defaults that differ from DEFAULTS,
         ``{"run": {...}, "sweep": {...}}`` (also ``cycles``, ``chunk``, ``transient``;
@@ -96,6 +98,7 @@ class Scene(abc.ABC):
     sweep_records: ClassVar[tuple]
     dynamics_fields: ClassVar[tuple]
     solvers: ClassVar[tuple] = ("fire", "overdamped")
+    default_solver: ClassVar[str] = "fire"
     keeps_top: ClassVar[bool] = False
     CLI_DEFAULTS: ClassVar[dict]
 

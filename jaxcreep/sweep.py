@@ -116,7 +116,7 @@ def run(
     chunk: int = 5,
     transient: int = 0,
     setup=None,
-    solver: str = "fire",
+    solver: str | None = None,
     eta=None,
     dt=None,
     period=None,
@@ -173,6 +173,7 @@ def run(
             raise ValueError(f"give either points or lists of {sorted(lists)}, not both")
         grid = points
     setup = setup or scene.Setup()
+    solver = scene.default_solver if solver is None else solver
     dynamics = runner.dynamics_for(
         solver, scene, eta, dt, period, hold, shift_step, hold_shift_step
     )

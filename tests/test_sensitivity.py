@@ -108,10 +108,11 @@ def test_smoothed_matches_the_ensemble_finite_difference(tmp_path):
     width 0.0005) against a central difference of the ensemble mean over sigma +- 0.001 on 16
     independent seeds (1000-1015, each seed on both sides), within two combined standard
     errors. (At this size both are noisy, of order 5 per unit sigma; the benchmark
-    benchmarks/sensitivity.py resolves the slopes at N = 200.)"""
+    benchmarks/sensitivity.py resolves the slopes at N = 200.) The runs are FIRE's, on which
+    benchmarks/sensitivity.py measured the estimator's bias (docs/sensitivity.md)."""
     scene = Homogeneous(n=64, increments=6)
     rates = sensitivity.homogeneous_rates(
-        tmp_path, scene, 6, 1, {"delta": 0.1}, names=("sigma",), progress=False
+        tmp_path, scene, 6, 1, {"delta": 0.1}, names=("sigma",), progress=False, solver="fire"
     )
     h, pairs = 0.001, 16
     seeds = np.concatenate([np.arange(pairs), np.arange(pairs)]) + 1000

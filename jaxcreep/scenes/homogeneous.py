@@ -204,6 +204,7 @@ class Homogeneous(Scene):
     sweep_records: ClassVar[tuple] = ("strain", "stress", "pressure", "energy", "steps", "status")
     dynamics_fields: ClassVar[tuple] = ("eta", "dt", "period", "hold")
     solvers: ClassVar[tuple] = ("fire", "overdamped", "slow-shift")
+    default_solver: ClassVar[str] = "slow-shift"
     CLI_DEFAULTS: ClassVar[dict] = dict(
         run=dict(n=500, sigma=0.007, delta=0.06, cycles=12, chunk=4, transient=2),
         sweep=dict(sigma="0.002:0.008:4", delta="0.03,0.06", cycles=6, chunk=2, transient=2),
