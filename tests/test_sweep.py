@@ -35,8 +35,9 @@ SLOPE_SETUP = SlopeSetup(lx=14.0, yb=10.0, bin_width=10.0)
 SLOPE_GRID = dict(gx=[0.0005, 0.004], delta0=[0.1], y0=[30.0, 35.0], seeds=[1])
 SLOPE_CLI = [
     "sweep", "--scene", "layered", "--n", "120", "--lx", "14", "--bin-width", "10",
-    "--gy", "0.01", "--gx", "0.0003,0.0005", "--delta0", "0.1", "--y0", "30", "--seeds", "1", "--cycles", "3",
-    "--chunk", "1", "--transient", "1", "--increments", "6", "--quiet", "--cpu-devices", "1",
+    "--gy", "0.01", "--gx", "0.0003,0.0005", "--delta0", "0.1", "--y0", "30", "--seeds", "1",
+    "--cycles", "3", "--chunk", "1", "--transient", "1", "--increments", "6", "--quiet",
+    "--cpu-devices", "1",
 ]  # fmt: skip
 
 
