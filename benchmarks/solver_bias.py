@@ -21,7 +21,7 @@ each solver:
   (mean +- s.e. over seeds, and in standard errors) and the ratio of the means;
 - the wall seconds of its sweep (this process's run; a sweep resumed from a complete file
   reports the seconds stored beside it);
-- ``--pair A=B``: the paired difference of two other specs (e.g. each solver against the
+- ``--pair A@B``: the paired difference of two other specs (e.g. each solver against the
   paper's dynamics at its own eta) and in how many seeds their first cycles agree.
 
 One block is printed and appended to ``--out`` (default
@@ -143,7 +143,7 @@ def report(results, reference: str, args) -> list[str]:
         )
     lines.append("")
     for pair in args.pair or ():
-        a, b = (next(r for r in results if r["spec"] == s) for s in pair.split("="))
+        a, b = (next(r for r in results if r["spec"] == s) for s in pair.split("@"))
         both = a["ok"] & b["ok"]
         d, de = mean_se((a["rate"] - b["rate"])[both])
         same = int(np.sum(np.abs(a["first"] - b["first"])[both] < 1e-3))
@@ -167,7 +167,7 @@ def main(argv=None):
     p.add_argument("--dir", default="solver_bias_runs", help="folder of the sweeps' files")
     p.add_argument("--solver", action="append", required=True, help="NAME[:key=value,...]")
     p.add_argument("--reference", default=None, help="the spec the others are compared with")
-    p.add_argument("--pair", action="append", help="A=B: also the paired difference of two specs")
+    p.add_argument("--pair", action="append", help="A@B: also the paired difference of two specs")
     p.add_argument("--out", default=str(Path(__file__).parent / "results" / "solver_bias.txt"))
     args = p.parse_args(argv)
     runs = Path(args.dir)
