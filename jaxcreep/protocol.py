@@ -231,8 +231,10 @@ def _overdamped_cycle(scene, carry, index, packing, params, dynamics, active):
 
     settle = None
     if dynamics.hold_shift_step is not None:  # adiabatic holds (the slow-shift solver's)
-        slow = slow_shift.make_slow_shift()._replace(
-            shift_step=dynamics.hold_shift_step, eta=dynamics.eta
+        time_tol = jnp.asarray(slow_shift.DEFAULTS["time_tol"], dynamics.eta.dtype)
+        # A hold's time is unbounded: the period and time_tol of a ramp play no part.
+        slow = slow_shift.SlowShift(
+            dynamics.hold_shift_step, dynamics.eta, dynamics.period, time_tol
         )
         compiled = disks.native_lists(nb.nbrs)
 

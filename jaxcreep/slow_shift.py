@@ -104,7 +104,7 @@ def make_slow_shift(dtype=jnp.float64, **values) -> SlowShift:
     v = _checks.with_defaults(DEFAULTS, values)
     _checks.in_range("shift_step", v["shift_step"], 0.0, 0.1, lo_open=True)
     _checks.positive("eta", v["eta"])
-    if not float(v["period"]) >= 0.0:
+    if not float(v["period"]) >= 0.0:  # inf is allowed; in_range names a negative or NaN
         _checks.in_range("period", v["period"], 0.0)
     if gradient_dt is not None:
         _checks.positive("gradient_dt", gradient_dt)

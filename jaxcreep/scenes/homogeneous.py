@@ -386,7 +386,9 @@ class Homogeneous(Scene):
                 system = self.system(packing, params, context, phase, x, compiled, True)
                 return relax.relax(system, x, aux, fire, self.max_steps, status)
             system = self.system(packing, params, context, phase, x, False, True)
-            flow = overdamped.make_dynamics(dt=1.0)._replace(dt=slow.gradient_dt)
+            # settle reads dt and hold only (no ramp, no feedback: the shift is held).
+            hold = jnp.asarray(overdamped.DEFAULTS["hold"], slow.gradient_dt.dtype)
+            flow = overdamped.Dynamics(0.0 * hold, slow.gradient_dt, jnp.inf * hold, hold)
             out = overdamped.settle(
                 system, lambda f, info: (f[0], 0.0 * f[1]), x, aux, flow, status
             )
