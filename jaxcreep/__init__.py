@@ -30,6 +30,7 @@ _LAZY = {
     "run_cycles": ("protocol", "run_cycles"),
     "run_overdamped": ("protocol", "run_overdamped"),
     "run": ("runner", "run"),
+    "RunSettings": ("settings", "RunSettings"),
     "run_sweep": ("sweep", "run"),
     "critical_stress": ("scenes.homogeneous", "critical_stress"),
     "static_yield": ("scenes.homogeneous", "static_yield"),

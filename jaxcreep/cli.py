@@ -142,19 +142,27 @@ def _setup_of(cls, a):
     return cls.Setup(**{f.name: getattr(a, f.name) for f in dataclasses.fields(cls.Setup)})
 
 
-def _solver_of(cls, a) -> dict:
-    """The solver, its dynamics and the kernel-change permission of a run or sweep."""
-    values = {k: getattr(a, k) for k in cls.dynamics_fields}
+def _settings_of(cls, a, kind: str):
+    """The run settings of a ``run`` or ``sweep`` command line: cycles, chunk, the
+    ``--transient`` given (or the scene's default capped at cycles - 1), the solver and its
+    options, progress and the kernel-change permission."""
+    from .settings import RunSettings
+
+    options = {k: getattr(a, k) for k in cls.dynamics_fields}
     if "slow-shift" in cls.solvers:
-        values.update({k: getattr(a, k) for k in _SLOW_SHIFT_HELP})
-    return dict(solver=a.solver, allow_kernel_change=a.allow_kernel_change, **values)
-
-
-def _transient(cls, a, kind: str) -> int:
-    """The ``--transient`` given, or the scene's default capped at cycles - 1."""
-    if a.transient is not None:
-        return a.transient
-    return max(0, min(cls.CLI_DEFAULTS[kind]["transient"], a.cycles - 1))
+        options.update({k: getattr(a, k) for k in _SLOW_SHIFT_HELP})
+    transient = a.transient
+    if transient is None:
+        transient = max(0, min(cls.CLI_DEFAULTS[kind]["transient"], a.cycles - 1))
+    return RunSettings(
+        cycles=a.cycles,
+        chunk=a.chunk,
+        transient=transient,
+        solver=a.solver,
+        progress=not a.quiet,
+        allow_kernel_change=a.allow_kernel_change,
+        **options,
+    )
 
 
 def _cmd_run(cls, a):
@@ -164,18 +172,7 @@ def _cmd_run(cls, a):
     scene = _scene_of(cls, a)
     params = {k: getattr(a, k) for k in cls.DEFAULTS}
     t0 = time.perf_counter()
-    res = runner.run(
-        scene,
-        a.out,
-        seed=a.seed,
-        cycles=a.cycles,
-        chunk=a.chunk,
-        transient=_transient(cls, a, "run"),
-        setup=_setup_of(cls, a),
-        progress=not a.quiet,
-        **_solver_of(cls, a),
-        **params,
-    )
+    res = runner.run(scene, a.out, a.seed, _setup_of(cls, a), _settings_of(cls, a, "run"), **params)
     print(f"wrote {res['path']} in {time.perf_counter() - t0:.1f} s")
     for line in scene.report(res):
         print(line)
@@ -233,16 +230,7 @@ def _cmd_sweep(cls, a):
         values[k] = sweep.parse_values(values[k], k)
     t0 = time.perf_counter()
     res = sweep.run(
-        scene,
-        a.out,
-        seeds=a.seeds,
-        cycles=a.cycles,
-        chunk=a.chunk,
-        transient=_transient(cls, a, "sweep"),
-        setup=_setup_of(cls, a),
-        progress=not a.quiet,
-        **_solver_of(cls, a),
-        **values,
+        scene, a.out, a.seeds, _setup_of(cls, a), _settings_of(cls, a, "sweep"), **values
     )
     print(f"wrote {res['path']} in {time.perf_counter() - t0:.1f} s")
     g = res["grid"]
@@ -278,9 +266,9 @@ def _cmd_critical(a):
 
     slow = None
     if a.solver == "slow-shift":
-        from . import runner
+        from .settings import dynamics_for
 
-        slow = runner.dynamics_for("slow-shift", scene, shift_step=a.shift_step)
+        slow = dynamics_for("slow-shift", scene, shift_step=a.shift_step)
     res = hom.critical_stress(
         scene,
         prep.packing,
@@ -396,26 +384,30 @@ def _cmd_export(a):
     print(f"wrote {a.out}")
 
 
-def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
-    """The parser; ``sweep_scene`` chooses the options of ``sweep`` (its ``--scene``)."""
-    from .export import FORMATS, XYZ_SUFFIXES
+_FMT = argparse.ArgumentDefaultsHelpFormatter
+
+
+def _add_scene_commands(sub) -> None:
+    """One command per scene: a single run."""
     from .scenes import SCENES
 
-    fmt = argparse.ArgumentDefaultsHelpFormatter
-    p = argparse.ArgumentParser(prog="jaxcreep", description=__doc__, formatter_class=fmt)
-    sub = p.add_subparsers(dest="command", required=True)
     for name, cls in SCENES.items():
-        s = sub.add_parser(name, help=cls.__doc__.splitlines()[0], formatter_class=fmt)
+        s = sub.add_parser(name, help=cls.__doc__.splitlines()[0], formatter_class=_FMT)
         _scene_options(s, cls, cls.CLI_DEFAULTS["run"])
         s.add_argument("--seed", type=int, default=0, help="seed of the packing")
         _run_options(s, cls, cls.CLI_DEFAULTS["run"])
         s.set_defaults(func=lambda a, cls=cls: _cmd_run(cls, a))
 
+
+def _add_sweep(sub, sweep_scene: str) -> None:
+    """``sweep``, with the options of ``sweep_scene``."""
+    from .scenes import SCENES
+
     cls = SCENES[sweep_scene]
     w = sub.add_parser(
         "sweep",
         help="a grid of points as one vmapped, sharded batch (--scene S --help: its options)",
-        formatter_class=fmt,
+        formatter_class=_FMT,
     )
     w.add_argument("--scene", choices=sorted(SCENES), default="homogeneous", help="the scene")
     _scene_options(
@@ -439,8 +431,13 @@ def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
     )
     w.set_defaults(func=lambda a, cls=cls: _cmd_sweep(cls, a))
 
+
+def _add_critical_stress(sub) -> None:
+    """``critical-stress``: sigma_c of the homogeneous scene from above."""
+    from .scenes import SCENES
+
     c = sub.add_parser(
-        "critical-stress", help="sigma_c from above (descending stress)", formatter_class=fmt
+        "critical-stress", help="sigma_c from above (descending stress)", formatter_class=_FMT
     )
     _scene_options(c, SCENES["homogeneous"], _shared_defaults(SCENES["homogeneous"]))
     c.add_argument("--seed", type=int, default=0, help="seed of the packing")
@@ -461,8 +458,13 @@ def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
     )
     c.set_defaults(func=_cmd_critical)
 
+
+def _add_rest_angle(sub) -> None:
+    """``rest-angle``: the largest stable g_x/g_y of a layered slope."""
+    from .scenes import SCENES
+
     r = sub.add_parser(
-        "rest-angle", help="largest stable gx/gy of a deposited slope", formatter_class=fmt
+        "rest-angle", help="largest stable gx/gy of a deposited slope", formatter_class=_FMT
     )
     _scene_options(r, SCENES["layered"], _shared_defaults(SCENES["layered"]))
     r.add_argument("--seed", type=int, default=0, help="seed of the deposit")
@@ -479,10 +481,15 @@ def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
     )
     r.set_defaults(func=_cmd_rest_angle)
 
+
+def _add_sensitivity(sub) -> None:
+    """``sensitivity``: d(delta eps)/d(sigma, Delta) by one of three estimators."""
+    from .scenes import SCENES
+
     g = sub.add_parser(
         "sensitivity",
         help="d(delta eps)/d(sigma, Delta) by one of three estimators",
-        formatter_class=fmt,
+        formatter_class=_FMT,
     )
     g.add_argument(
         "--estimator",
@@ -510,7 +517,10 @@ def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.set_defaults(func=_cmd_sensitivity)
 
-    q = sub.add_parser("plot", help="figure from result files", formatter_class=fmt)
+
+def _add_plot(sub) -> None:
+    """``plot``: a figure from result files."""
+    q = sub.add_parser("plot", help="figure from result files", formatter_class=_FMT)
     q.add_argument("files", nargs="+", help="one run or sweep file, or layered runs to overlay")
     q.add_argument("--out", required=True, help="PNG path")
     q.add_argument("--cycle", type=int, default=None, help="cycle of the displacement field")
@@ -522,10 +532,15 @@ def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
     )
     q.set_defaults(func=_cmd_plot)
 
+
+def _add_export(sub) -> None:
+    """``export``: a configuration to LAMMPS or OVITO."""
+    from .export import FORMATS, XYZ_SUFFIXES
+
     e = sub.add_parser(
         "export",
         help="a configuration to LAMMPS (data file) or OVITO (extxyz)",
-        formatter_class=fmt,
+        formatter_class=_FMT,
     )
     e.add_argument("file", help="a single run's file")
     e.add_argument(
@@ -543,6 +558,19 @@ def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
     )
     e.add_argument("--out", required=True, help="output path")
     e.set_defaults(func=_cmd_export)
+
+
+def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
+    """The parser; ``sweep_scene`` chooses the options of ``sweep`` (its ``--scene``)."""
+    p = argparse.ArgumentParser(prog="jaxcreep", description=__doc__, formatter_class=_FMT)
+    sub = p.add_subparsers(dest="command", required=True)
+    _add_scene_commands(sub)
+    _add_sweep(sub, sweep_scene)
+    _add_critical_stress(sub)
+    _add_rest_angle(sub)
+    _add_sensitivity(sub)
+    _add_plot(sub)
+    _add_export(sub)
     return p
 
 

@@ -38,9 +38,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _checks, batch, disks, io, native, overdamped, slow_shift
+from .settings import RunSettings, solver_name, split
 from .status import STATUS_CODES, SimulationError
-
-SOLVERS = ("fire", "overdamped", "slow-shift")
 
 
 class Grid(NamedTuple):
@@ -55,60 +54,13 @@ class Grid(NamedTuple):
     seed: np.ndarray
 
 
-def solver_name(dynamics) -> str:
-    """The ``--solver`` name of a run's solver settings (None: quasistatic FIRE)."""
-    if dynamics is None:
-        return "fire"
-    return "overdamped" if isinstance(dynamics, overdamped.Dynamics) else "slow-shift"
-
-
-def dynamics_for(
-    solver: str,
-    scene,
-    eta=None,
-    dt=None,
-    period=None,
-    hold=None,
-    shift_step=None,
-    hold_shift_step=None,
-):
-    """The settings of a solver: None for ``"fire"`` (quasistatic FIRE), a validated
-    :class:`jaxcreep.overdamped.Dynamics` for ``"overdamped"``, a
-    :class:`jaxcreep.slow_shift.SlowShift` for ``"slow-shift"``. Unset values take
-    the defaults.
-
-    Raises:
-      ValueError: an unknown solver, one the scene does not offer, or a bad value.
-    """
-    _checks.choice("solver", solver, SOLVERS)
-    if solver not in scene.solvers:
-        raise ValueError(
-            f"solver must be one of {', '.join(scene.solvers)} in the {scene.name} scene; got "
-            f"{solver!r} (the slow-shift solver needs a Lees-Edwards shift)"
-        )
-    if solver == "fire":
-        return None
-    if solver == "slow-shift":
-        given = dict(shift_step=shift_step, eta=eta, period=period)
-        return slow_shift.make_slow_shift(**{k: v for k, v in given.items() if v is not None})
-    given = dict(eta=eta, dt=dt, period=period, hold=hold)
-    values = {k: v for k, v in given.items() if v is not None and k in scene.dynamics_fields}
-    if hold_shift_step is not None:
-        if "slow-shift" not in scene.solvers:
-            raise ValueError(
-                f"hold_shift_step needs a Lees-Edwards shift: the {scene.name} scene has none"
-            )
-        values["hold_shift_step"] = hold_shift_step
-    return overdamped.make_dynamics(**values)
-
-
 def run_attrs(scene, params, dynamics, setup, **extra) -> dict:
     """Root attributes of a run file: the scene, every traced parameter and static setting.
 
     Args:
       scene: the scene (its structure becomes attributes).
       params: the Params shared by every point (varying ones are left out by the caller).
-      dynamics: the solver's settings (:func:`dynamics_for`), None for FIRE.
+      dynamics: the solver's settings (:meth:`RunSettings.dynamics`), None for FIRE.
       setup: the scene's Setup.
       **extra: the run's settings (seed, cycles, chunk, ...).
     """
@@ -188,14 +140,9 @@ def execute(
     grid: Grid,
     base: dict,
     setup,
-    cycles: int,
-    chunk: int,
-    transient: int,
-    dynamics=None,
-    progress: bool = True,
+    settings: RunSettings,
     single: bool = False,
     extra_attrs: dict | None = None,
-    allow_kernel_change: bool = False,
 ) -> dict:
     """Run (or resume) the points of ``grid`` into one HDF5 file: the one driver.
 
@@ -203,7 +150,11 @@ def execute(
     a second run on it is refused. The kernels that ran (``"native"``: the
     compiled engine; ``"xla"``: the XLA path) are a file attribute; a resume on
     the other kernels would not repeat the uninterrupted run bit for bit and is
-    refused unless ``allow_kernel_change`` (recorded in ``kernel_changes``).
+    refused unless ``settings.allow_kernel_change`` (recorded in ``kernel_changes``).
+
+    The steps: open the file or resume it (:func:`_open`), load every new point
+    (:func:`_load`), the chunk loop (:func:`_chunks`), each chunk saved
+    (:func:`_save`); the result (:func:`_result`).
 
     Args:
       scene: the scene.
@@ -211,13 +162,9 @@ def execute(
       grid: the points (parameters varying by point, seeds).
       base: the other Params values, shared by every point.
       setup: the scene's Setup.
-      cycles, chunk: breathing cycles, and cycles per checkpoint.
-      transient: cycles left out of the summary.
-      dynamics: the solver's settings (:func:`dynamics_for`), None for quasistatic FIRE.
-      progress: show a tqdm bar.
+      settings: the run's settings (cycles, chunk, transient, solver, progress, ...).
       single: one point stored without the point axis; a failure raises.
       extra_attrs: more root attributes (checked on resume like the rest).
-      allow_kernel_change: resume a file written with the other kernels.
 
     Returns:
       ``dict(path, grid, completed_cycles, transient, cycles, status,
@@ -232,26 +179,37 @@ def execute(
       SimulationError: a single run's numerical failure (after writing everything
         done before it), or a neighbor list that keeps overflowing.
     """
-    cycles = _checks.integer("cycles", cycles, lo=1)
-    chunk = _checks.integer("chunk", chunk, lo=1)
-    transient = _checks.integer("transient", transient, lo=0, hi=cycles - 1)
-    points = len(grid.seed)
+    dynamics = settings.dynamics(scene)
     params = [
         scene.make_params(**base, **{k: v[i] for k, v in grid.params.items()})
-        for i in range(points)
+        for i in range(len(grid.seed))
     ]
     for p in params:
         scene.validate(p, setup)
-    common = params[0]
+    attrs = _file_attrs(scene, grid, params[0], dynamics, setup, settings, single, extra_attrs)
+    out = Path(out)
+    with io.exclusive(out, jax.process_index() == 0):
+        run = _open(scene, out, grid, params, setup, settings, dynamics, single, attrs)
+        if run.rows is None:
+            _load(run)
+        if isinstance(dynamics, overdamped.Dynamics):
+            _check_time_step(run)
+        _chunks(run)
+        return _result(run)
+
+
+def _file_attrs(scene, grid, common, dynamics, setup, settings, single, extra) -> dict:
+    """The root attributes of the run's file: the physics, the settings, the points and the
+    kernels."""
     attrs = run_attrs(
         scene,
         common,
         dynamics,
         setup,
-        cycles=cycles,
-        chunk=chunk,
-        transient=transient,
-        **(extra_attrs or {}),
+        cycles=settings.cycles,
+        chunk=settings.chunk,
+        transient=settings.transient,
+        **(extra or {}),
     )
     if single:
         attrs.update(kind="run", seed=int(grid.seed[0]))
@@ -260,267 +218,365 @@ def execute(
             attrs.pop(k)
             attrs[f"{k}_values"] = ",".join(repr(float(v)) for v in dict.fromkeys(grid.params[k]))
         seeds = ",".join(str(int(k)) for k in dict.fromkeys(grid.seed))
+        points = len(grid.seed)
         attrs.update(kind="sweep", points=points, seed_values=seeds, grid_key=_grid_key(grid))
     attrs["kernel"] = "native" if native.available(jnp.result_type(common[0]), "int32") else "xla"
     if attrs["kernel"] == "native":
         attrs["kernel_sources"] = native.sources_digest()
-    out = Path(out)
-    with io.exclusive(out, jax.process_index() == 0):
-        return _execute(
-            scene,
-            out,
-            grid,
-            params,
-            setup,
-            cycles,
-            chunk,
-            transient,
-            dynamics,
-            progress,
-            single,
-            attrs,
-            allow_kernel_change,
-        )
+    return attrs
 
 
-def _execute(
-    scene,
-    out,
-    grid,
-    params,
-    setup,
-    cycles,
-    chunk,
-    transient,
-    dynamics,
-    progress,
-    single,
-    attrs,
-    allow_kernel_change,
-):
-    """:func:`execute` once the file is locked."""
-    points = len(grid.seed)
-    mesh = batch.make_mesh(points)
-    size = batch.padded(points, mesh)
-    pad = np.concatenate([np.arange(points), np.zeros(size - points, np.int64)])
+@dataclasses.dataclass
+class _Run:
+    """One run while its file is locked: what stays fixed (the scene, the points, the
+    device batch) and what each chunk advances (the state, the records, the checkpoint)."""
+
+    scene: object
+    out: Path
+    grid: Grid
+    params: list
+    setup: object
+    settings: RunSettings
+    dynamics: object
+    single: bool
+    attrs: dict
+    mesh: object
+    pad: np.ndarray
+    params_b: object
+    params_d: object
+    dyn_d: object
+    seeds: list
+    template: disks.Neighbors
+    packing: object
+    packing_d: object = None
+    reach: object = None
+    state: object = None  # host state (P, ...): what the next checkpoint saves
+    state_d: object = None  # the same on the mesh (padded): what the next chunk starts from
+    layout: tuple = ()
+    rows: dict | None = None
+    book: dict | None = None
+    seed_data: dict = dataclasses.field(default_factory=dict)
+    done: int = 0
+    saved: list = dataclasses.field(default_factory=list)
+
+    @property
+    def points(self) -> int:
+        return len(self.grid.seed)
+
+
+def _open(scene, out, grid, params, setup, settings, dynamics, single, attrs) -> _Run:
+    """The run resumed from ``out`` (checked against ``attrs``) or prepared from the seeds,
+    its batch placed on the device mesh."""
+    mesh = batch.make_mesh(len(grid.seed))
+    size = batch.padded(len(grid.seed), mesh)
+    pad = np.concatenate([np.arange(len(grid.seed)), np.zeros(size - len(grid.seed), np.int64)])
     params_b = _stack(params)
-    params_d = batch.shard(_take(params_b, pad), mesh)
     dyn_d = None
     if dynamics is not None:
         dyn_d = batch.shard(jax.tree.map(lambda a: np.full(size, np.asarray(a)), dynamics), mesh)
-    writer = jax.process_index() == 0
-    seeds = list(dict.fromkeys(int(k) for k in grid.seed))
+    fixed = dict(
+        scene=scene,
+        out=out,
+        grid=grid,
+        params=params,
+        setup=setup,
+        settings=settings,
+        dynamics=dynamics,
+        single=single,
+        mesh=mesh,
+        pad=pad,
+        params_b=params_b,
+        params_d=batch.shard(_take(params_b, pad), mesh),
+        dyn_d=dyn_d,
+        seeds=list(dict.fromkeys(int(k) for k in grid.seed)),
+    )
+    run = _resume(fixed, attrs)
+    if run is None:
+        run = _prepare(fixed, attrs)
+    run.packing_d = batch.shard(_take(run.packing, pad), mesh)
+    run.reach = scene.neighbor_reach(_take(run.packing, pad))  # each point, its own radii
+    run.state_d = batch.shard(_take(run.state, pad), mesh)
+    return run
 
+
+def _resume(fixed: dict, attrs: dict) -> _Run | None:
+    """The run read back from its file's last checkpoint, or None where there is no file.
+    A changed ``cycles`` or ``transient`` is saved at once."""
+    scene, single, out = fixed["scene"], fixed["single"], fixed["out"]
     required = [f"state/{k}" for k in scene.State._fields]
     required += [f"packing/{k}" for k in scene.Packing._fields]
     required += [f"cycles/{k}" for k in _kept(scene, single)] + [f"points/{k}" for k in _BOOK]
     required += ["neighbors/max_occupancy", "neighbors/cell_capacity"]
     ignore = ("kernel", "kernel_sources", "kernel_changes", "cycles", "cycles_changes")
-    ignore += ("transient",)
-    resumed = io.resume(out, attrs, required, ignore=ignore)
-    if resumed is not None:
-        file_attrs, data = resumed
-        done = int(file_attrs["completed_cycles"])
-        attrs = _kernel_checked(out, attrs, file_attrs, done, allow_kernel_change)
-        attrs = _cycles_checked(out, attrs, file_attrs, done)
-        lift = (lambda a: np.asarray(a)[None]) if single else np.asarray
-        state = scene.State(*(jnp.asarray(lift(data[f"state/{k}"])) for k in scene.State._fields))
-        packing = scene.Packing(
-            *(jnp.asarray(lift(data[f"packing/{k}"])) for k in scene.Packing._fields)
-        )
-        template = scene.allocate(_take(state, 0), _take(packing, 0), params_b)
-        cell = int(data["neighbors/cell_capacity"])
-        layout = (int(data["neighbors/max_occupancy"]), None if cell < 0 else cell)
-        rows = {k: _resized(lift(data[f"cycles/{k}"]), cycles) for k in _kept(scene, single)}
-        book = {k: lift(data[f"points/{k}"]).copy() for k in _BOOK}
-        seed_data = {k[6:]: np.atleast_1d(v) for k, v in data.items() if k.startswith("seeds/")}
-        seed_data.pop("seed", None)
-    else:
-        done = 0
-        prepared = {}
-        for k in seeds:
-            first = int(np.flatnonzero(grid.seed == k)[0])
-            prepared[k] = scene.prepare(k, params[first], setup)
-        seed_data = {
-            name: np.array([prepared[k].seed_data[name] for k in seeds])
-            for name in prepared[seeds[0]].seed_data
-        }
-        p0 = prepared[seeds[0]]
-        template = scene.allocate(p0.state, p0.packing, params_b)
-        layout = shared_layout(scene, template, p0.packing)
-        state = _stack([prepared[int(k)].state for k in grid.seed])
-        packing = _stack([prepared[int(k)].packing for k in grid.seed])
-        rows = book = None
+    resumed = io.resume(out, attrs, required, ignore=(*ignore, "transient"))
+    if resumed is None:
+        return None
+    file_attrs, data = resumed
+    done = int(file_attrs["completed_cycles"])
+    allow = fixed["settings"].allow_kernel_change
+    attrs = _kernel_checked(out, attrs, file_attrs, done, allow)
+    attrs = _cycles_checked(out, attrs, file_attrs, done)
+    lift = (lambda a: np.asarray(a)[None]) if single else np.asarray
+    state = scene.State(*(jnp.asarray(lift(data[f"state/{k}"])) for k in scene.State._fields))
+    packing = scene.Packing(
+        *(jnp.asarray(lift(data[f"packing/{k}"])) for k in scene.Packing._fields)
+    )
+    cell = int(data["neighbors/cell_capacity"])
+    seed_data = {k[6:]: np.atleast_1d(v) for k, v in data.items() if k.startswith("seeds/")}
+    seed_data.pop("seed", None)
+    cycles = fixed["settings"].cycles
+    run = _Run(
+        **fixed,
+        attrs=attrs,
+        template=scene.allocate(_take(state, 0), _take(packing, 0), fixed["params_b"]),
+        packing=packing,
+        state=state,
+        layout=(int(data["neighbors/max_occupancy"]), None if cell < 0 else cell),
+        rows={k: _resized(lift(data[f"cycles/{k}"]), cycles) for k in _kept(scene, single)},
+        book={k: lift(data[f"points/{k}"]).copy() for k in _BOOK},
+        seed_data=seed_data,
+        done=done,
+        saved=[done],
+    )
+    if any(file_attrs[k] != attrs[k] for k in ("cycles", "transient")):
+        _save(run)  # the new settings (and the summary's new transient) on disk
+    return run
 
-    packing_d = batch.shard(_take(packing, pad), mesh)
-    reach = scene.neighbor_reach(_take(packing, pad))  # each point lists with its radii
-    state_d = batch.shard(_take(state, pad), mesh)
 
-    def on_layout(fn, status_of, layout, where):
-        """``fn(nb)`` on the shared layout, grown and rerun while any point overflows."""
+def _prepare(fixed: dict, attrs: dict) -> _Run:
+    """A new run: every seed's packing prepared once, shared by its points; the neighbor
+    layout set from the geometry."""
+    scene, grid, params = fixed["scene"], fixed["grid"], fixed["params"]
+    prepared = {}
+    for k in fixed["seeds"]:
+        first = int(np.flatnonzero(grid.seed == k)[0])
+        prepared[k] = scene.prepare(k, params[first], fixed["setup"])
+    p0 = prepared[fixed["seeds"][0]]
+    template = scene.allocate(p0.state, p0.packing, fixed["params_b"])
+    return _Run(
+        **fixed,
+        attrs=attrs,
+        template=template,
+        packing=_stack([prepared[int(k)].packing for k in grid.seed]),
+        state=_stack([prepared[int(k)].state for k in grid.seed]),
+        layout=shared_layout(scene, template, p0.packing),
+        seed_data={
+            name: np.array([prepared[k].seed_data[name] for k in fixed["seeds"]])
+            for name in p0.seed_data
+        },
+    )
 
-        def attempt(layout):
-            result = fn(batch.shard(_layout_nb(template, layout, reach), mesh))
-            codes = batch.host(status_of(result))
-            return np.bitwise_or.reduce(codes), (result, codes)
 
-        _, (result, codes), layout = disks.with_reallocation(
-            attempt, _grow_layout, layout, f"{'' if single else 'sweep '}{where}"
-        )
-        return result, codes, layout
+def _on_layout(run: _Run, fn, status_of, where: str):
+    """``fn(nb)`` on the run's shared neighbor layout, grown and rerun while any point
+    overflows; the layout kept grown."""
 
-    saved = [done] if resumed is not None else []
+    def attempt(layout):
+        result = fn(batch.shard(_layout_nb(run.template, layout, run.reach), run.mesh))
+        codes = batch.host(status_of(result))
+        return np.bitwise_or.reduce(codes), (result, codes)
 
-    def save(state_h, layout, done, failure=""):
-        if not writer:
-            return
-        per_point, shared = scene.summarize(rows, done, transient, packing, params_b, setup)
-        data = {f"cycles/{k}": v for k, v in rows.items()}
-        data.update({f"points/{k}": v for k, v in book.items()})
-        data.update({f"state/{k}": getattr(state_h, k)[:points] for k in scene.State._fields})
-        data["state/positions"] = np.asarray(
-            jax.vmap(scene.positions)(_take(state_h, np.arange(points)), packing)
-        )
-        data.update({f"packing/{k}": np.asarray(v) for k, v in packing._asdict().items()})
-        data.update({f"summary/{k}": v for k, v in per_point.items()})
-        per_seed = {f"seeds/{k}": v for k, v in seed_data.items()}
-        if single:
-            data = {k: v[0] for k, v in {**data, **per_seed}.items()}
-        else:
-            data.update({f"points/{k}": np.asarray(v) for k, v in grid.params.items()})
-            data["points/seed"] = np.asarray(grid.seed)
-            data.update(per_seed, **{"seeds/seed": np.asarray(seeds)})
-        data.update({f"summary/{k}": v for k, v in shared.items()})
-        data["neighbors/max_occupancy"] = np.asarray(layout[0])
-        data["neighbors/cell_capacity"] = np.asarray(-1 if layout[1] is None else layout[1])
-        status = int(book["status"][0]) if single else 0
-        a = dict(attrs, completed_cycles=int(done), status_codes=STATUS_CODES)
-        if single:
-            a.update(failure=failure, failure_status=status)
-        try:
-            io.write_atomic(out, a, data)
-        except OSError as e:
-            last = f"{saved[0]} cycles done" if saved else "none written yet"
-            raise io.WriteFailed(
-                f"could not write the checkpoint {str(out)!r} ({e}); the file on disk is the last "
-                f"good checkpoint ({last}): fix the cause (disk space, permissions) and run the "
-                "same command again to resume"
-            ) from e
-        saved[:] = [done]
+    _, (result, codes), run.layout = disks.with_reallocation(
+        attempt, _grow_layout, run.layout, f"{'' if run.single else 'sweep '}{where}"
+    )
+    return result, codes
 
-    if resumed is not None and any(file_attrs[k] != attrs[k] for k in ("cycles", "transient")):
-        save(state, layout, done)  # the new settings (and the summary's new transient) on disk
-    if rows is None:
-        (loaded, rec0), codes, layout = on_layout(
-            lambda nb: batch.load(scene, state_d, nb, packing_d, params_d, mesh),
-            lambda result: result[0].status,
-            layout,
-            "loading",
-        )
-        state_h, rec0, failed = batch.host((loaded.x, rec0, loaded.failed_stage))
-        state_d = loaded.x  # already sharded on the mesh; state_h is the host copy to save
-        rows = {}
-        for k in _kept(scene, single):
-            v = np.asarray(getattr(rec0, k))[:points]
-            floating = np.issubdtype(v.dtype, np.floating)
-            rows[k] = np.full(
-                (points, cycles + 1, *v.shape[1:]),
-                np.nan if floating else -1,
-                v.dtype if floating else np.int64,
-            )
-            rows[k][:, 0] = v
-        status = codes[:points].astype(np.int64)
-        book = dict(
-            status=status,
-            failed_cycle=np.where(status != 0, 0, -1),
-            failed_increment=np.where(status != 0, failed[:points], -1).astype(np.int64),
-        )
-        failure = scene.load_where(params[0], int(failed[0])) if single and status[0] else ""
-        save(state_h, layout, 0, failure)
-        if failure:
-            raise SimulationError(int(status[0]), failure)
 
-    if isinstance(dynamics, overdamped.Dynamics):
-        state_h = batch.host(state_d)
-        for i in np.flatnonzero(book["status"] == 0):
-            st, pk = _take(state_h, int(i)), _take(packing, int(i))
-            nb = scene.allocate(st, pk, params[i])
-            overdamped.check_time_step(dynamics.dt, scene.euler_bound(st, nb, pk, params[i]))
+def _load(run: _Run) -> None:
+    """Every point loaded (:meth:`Scene.load`), cycle 0 of its records written and saved.
 
+    Raises:
+      SimulationError: a single run whose loading failed (after saving it).
+    """
+    scene, points, cycles = run.scene, run.points, run.settings.cycles
+    (loaded, rec0), codes = _on_layout(
+        run,
+        lambda nb: batch.load(scene, run.state_d, nb, run.packing_d, run.params_d, run.mesh),
+        lambda result: result[0].status,
+        "loading",
+    )
+    run.state, rec0, failed = batch.host((loaded.x, rec0, loaded.failed_stage))
+    run.state_d = loaded.x  # already sharded on the mesh
+    run.rows = {}
+    for k in _kept(scene, run.single):
+        v = np.asarray(getattr(rec0, k))[:points]
+        floating = np.issubdtype(v.dtype, np.floating)
+        shape, fill = (points, cycles + 1, *v.shape[1:]), np.nan if floating else -1
+        run.rows[k] = np.full(shape, fill, v.dtype if floating else np.int64)
+        run.rows[k][:, 0] = v
+    status = codes[:points].astype(np.int64)
+    run.book = dict(
+        status=status,
+        failed_cycle=np.where(status != 0, 0, -1),
+        failed_increment=np.where(status != 0, failed[:points], -1).astype(np.int64),
+    )
+    failure = ""
+    if run.single and status[0]:
+        failure = scene.load_where(run.params[0], int(failed[0]))
+    _save(run, failure)
+    if failure:
+        raise SimulationError(int(status[0]), failure)
+
+
+def _check_time_step(run: _Run) -> None:
+    """The overdamped time step checked against every held point's Euler bound."""
+    for i in np.flatnonzero(run.book["status"] == 0):
+        st, pk = _take(run.state, int(i)), _take(run.packing, int(i))
+        nb = run.scene.allocate(st, pk, run.params[i])
+        bound = run.scene.euler_bound(st, nb, pk, run.params[i])
+        overdamped.check_time_step(run.dynamics.dt, bound)
+
+
+def _chunks(run: _Run) -> None:
+    """The chunk loop: each chunk of cycles run as one compiled batch, its failures booked,
+    saved; a progress bar where asked."""
     bar = None
-    if progress and writer:
+    if run.settings.progress and jax.process_index() == 0:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=cycles, initial=done, unit="cycle", desc=f"{scene.name} x{points}")
-    t_start, done_before = time.perf_counter(), done  # the rate of this process's cycles
+        desc = f"{run.scene.name} x{run.points}"
+        bar = tqdm(total=run.settings.cycles, initial=run.done, unit="cycle", desc=desc)
+    t_start, done_before = time.perf_counter(), run.done  # the rate of this process's cycles
     try:
-        while done < cycles:
-            active = min(chunk, cycles - done)
-            status_d = batch.shard(book["status"][pad].astype(np.int32), mesh)
-            active_d = batch.shard(np.full(size, active, np.int32), mesh)
-            (st, _, _, recs), _, layout = on_layout(
-                lambda nb, state_d=state_d, status_d=status_d, active_d=active_d: batch.run(
-                    scene,
-                    state_d,
-                    nb,
-                    packing_d,
-                    params_d,
-                    dyn_d,
-                    status_d,
-                    active_d,
-                    chunk,
-                    mesh,
-                ),
-                lambda result: result[2],
-                layout,
-                f"cycles {done + 1}-{done + active}",
-            )
-            state_h, recs = batch.host((st, recs))
-            state_d = st  # already sharded on the mesh; state_h is the host copy to save
-            codes = np.asarray(recs.status)[:points, :active]
-            last = active
-            for p in range(points):
-                bad = np.flatnonzero(codes[p])
-                if book["status"][p] == 0 and bad.size:
-                    book["status"][p] = int(codes[p, bad[0]])
-                    book["failed_cycle"][p] = done + 1 + int(bad[0])
-                    book["failed_increment"][p] = int(recs.failed_increment[p, bad[0]])
-                    if single:
-                        last = int(bad[0]) + 1
-            sl = slice(done + 1, done + last + 1)
-            for k in rows:
-                rows[k][:, sl] = np.asarray(getattr(recs, k))[:points, :last]
-            done += last
-            failure = ""
-            if single and book["status"][0]:
-                failure = f"cycle {done}, increment {int(book['failed_increment'][0])}"
-            save(state_h, layout, done, failure)
-            if failure:
-                raise SimulationError(int(book["status"][0]), failure)
+        while run.done < run.settings.cycles:
+            last = _chunk(run)
             if bar is not None:
                 bar.update(last)
-                failed = int(np.count_nonzero(book["status"]))
-                bar.set_postfix_str(
-                    (f"failed {failed}/{points}, " if not single else "")
-                    + f"{(time.perf_counter() - t_start) / (done - done_before):.1f} s/cycle"
-                )
+                failed = int(np.count_nonzero(run.book["status"]))
+                rate = (time.perf_counter() - t_start) / (run.done - done_before)
+                head = "" if run.single else f"failed {failed}/{run.points}, "
+                bar.set_postfix_str(f"{head}{rate:.1f} s/cycle")
     finally:
         if bar is not None:
             bar.close()
-    per_point, shared = scene.summarize(rows, done, transient, packing, params_b, setup)
+
+
+def _chunk(run: _Run) -> int:
+    """One chunk of cycles from the run's state, booked and saved; the cycles it kept.
+
+    Raises:
+      SimulationError: a single run's failure in it (after saving the cycles before it).
+    """
+    settings, book, size = run.settings, run.book, run.pad.shape[0]
+    active = min(settings.chunk, settings.cycles - run.done)
+    status_d = batch.shard(book["status"][run.pad].astype(np.int32), run.mesh)
+    active_d = batch.shard(np.full(size, active, np.int32), run.mesh)
+    (st, _, _, recs), _ = _on_layout(
+        run,
+        lambda nb: batch.run(
+            run.scene,
+            run.state_d,
+            nb,
+            run.packing_d,
+            run.params_d,
+            run.dyn_d,
+            status_d,
+            active_d,
+            settings.chunk,
+            run.mesh,
+        ),
+        lambda result: result[2],
+        f"cycles {run.done + 1}-{run.done + active}",
+    )
+    run.state, recs = batch.host((st, recs))
+    run.state_d = st  # already sharded on the mesh
+    codes = np.asarray(recs.status)[: run.points, :active]
+    last = active
+    for p in range(run.points):
+        bad = np.flatnonzero(codes[p])
+        if book["status"][p] == 0 and bad.size:
+            book["status"][p] = int(codes[p, bad[0]])
+            book["failed_cycle"][p] = run.done + 1 + int(bad[0])
+            book["failed_increment"][p] = int(recs.failed_increment[p, bad[0]])
+            if run.single:
+                last = int(bad[0]) + 1
+    sl = slice(run.done + 1, run.done + last + 1)
+    for k in run.rows:
+        run.rows[k][:, sl] = np.asarray(getattr(recs, k))[: run.points, :last]
+    run.done += last
+    failure = ""
+    if run.single and book["status"][0]:
+        failure = f"cycle {run.done}, increment {int(book['failed_increment'][0])}"
+    _save(run, failure)
+    if failure:
+        raise SimulationError(int(book["status"][0]), failure)
+    return last
+
+
+def _checkpoint(run: _Run) -> dict:
+    """The datasets of the run's checkpoint (:mod:`jaxcreep.runner`'s file layout)."""
+    scene, points, packing = run.scene, run.points, run.packing
+    per_point, shared = scene.summarize(
+        run.rows, run.done, run.settings.transient, packing, run.params_b, run.setup
+    )
+    data = {f"cycles/{k}": v for k, v in run.rows.items()}
+    data.update({f"points/{k}": v for k, v in run.book.items()})
+    data.update({f"state/{k}": getattr(run.state, k)[:points] for k in scene.State._fields})
+    data["state/positions"] = np.asarray(
+        jax.vmap(scene.positions)(_take(run.state, np.arange(points)), packing)
+    )
+    data.update({f"packing/{k}": np.asarray(v) for k, v in packing._asdict().items()})
+    data.update({f"summary/{k}": v for k, v in per_point.items()})
+    per_seed = {f"seeds/{k}": v for k, v in run.seed_data.items()}
+    if run.single:
+        data = {k: v[0] for k, v in {**data, **per_seed}.items()}
+    else:
+        data.update({f"points/{k}": np.asarray(v) for k, v in run.grid.params.items()})
+        data["points/seed"] = np.asarray(run.grid.seed)
+        data.update(per_seed, **{"seeds/seed": np.asarray(run.seeds)})
+    data.update({f"summary/{k}": v for k, v in shared.items()})
+    data["neighbors/max_occupancy"] = np.asarray(run.layout[0])
+    cell = run.layout[1]
+    data["neighbors/cell_capacity"] = np.asarray(-1 if cell is None else cell)
+    return data
+
+
+def _save(run: _Run, failure: str = "") -> None:
+    """The checkpoint written atomically (process 0 only).
+
+    Raises:
+      WriteFailed: naming the last good checkpoint on disk.
+    """
+    if jax.process_index() != 0:
+        return
+    a = dict(run.attrs, completed_cycles=int(run.done), status_codes=STATUS_CODES)
+    if run.single:
+        a.update(failure=failure, failure_status=int(run.book["status"][0]))
+    try:
+        io.write_atomic(run.out, a, _checkpoint(run))
+    except OSError as e:
+        last = f"{run.saved[0]} cycles done" if run.saved else "none written yet"
+        raise io.WriteFailed(
+            f"could not write the checkpoint {str(run.out)!r} ({e}); the file on disk is the "
+            f"last good checkpoint ({last}): fix the cause (disk space, permissions) and run "
+            "the same command again to resume"
+        ) from e
+    run.saved[:] = [run.done]
+
+
+def _result(run: _Run) -> dict:
+    """What :func:`execute` returns (single runs without the point axis)."""
+    per_point, shared = run.scene.summarize(
+        run.rows, run.done, run.settings.transient, run.packing, run.params_b, run.setup
+    )
     result = dict(
-        cycles=rows,
-        status=book["status"],
-        failed_cycle=book["failed_cycle"],
-        failed_increment=book["failed_increment"],
+        cycles=run.rows,
+        status=run.book["status"],
+        failed_cycle=run.book["failed_cycle"],
+        failed_increment=run.book["failed_increment"],
         summary={**per_point},
     )
-    if single:
+    seed_data = run.seed_data
+    if run.single:
         result = jax.tree.map(lambda v: v[0], result)
+        seed_data = {k: v[0] for k, v in seed_data.items()}
     result["summary"].update(shared)
-    seed_data = {k: v[0] for k, v in seed_data.items()} if single else seed_data
     result.update(
-        path=str(out), grid=grid, completed_cycles=done, transient=transient, seeds=seed_data
+        path=str(run.out),
+        grid=run.grid,
+        completed_cycles=run.done,
+        transient=run.settings.transient,
+        seeds=seed_data,
     )
     return result
 
@@ -541,7 +597,7 @@ def _kernel_checked(out, attrs, file_attrs, done, allow: bool) -> dict:
             f"jaxcreep: {str(out)!r} was run with other compiled kernels (sources {was}) than "
             f"this jaxcreep's ({now}); the resume goes on with these: it repeats the "
             "uninterrupted run to round-off, not bit for bit (recorded in kernel_changes)",
-            stacklevel=4,
+            stacklevel=5,
         )
         changes = f"{changes}cycle {done}: native sources {was} -> {now}; "
     if old != new:
@@ -601,48 +657,27 @@ def run(
     scene,
     out,
     seed: int = 0,
-    cycles: int = 10,
-    chunk: int = 5,
-    transient: int = 0,
     setup=None,
-    solver: str | None = None,
-    eta=None,
-    dt=None,
-    period=None,
-    hold=None,
-    shift_step=None,
-    hold_shift_step=None,
-    progress: bool = True,
-    allow_kernel_change: bool = False,
-    **param_values,
+    settings: RunSettings | None = None,
+    **values,
 ) -> dict:
     """Prepare (or resume), load, cycle and checkpoint one run of ``scene`` into ``out``.
 
     The file is rewritten atomically after the loading and after every chunk
-    of ``chunk`` cycles. Started again with the same arguments, the run resumes
-    from the last checkpoint; a file from other parameters raises.
+    of ``settings.chunk`` cycles. Started again with the same arguments, the run
+    resumes from the last checkpoint; a file from other parameters raises.
 
     Args:
       scene: the scene (its structure: n, increments, ...).
       out: HDF5 path.
       seed: seed of the packing.
-      cycles, chunk: breathing cycles, and cycles per compiled chunk (the
-        checkpoint interval).
-      transient: cycles left out of the summary.
       setup: the scene's Setup (default: its defaults).
-      solver: None (the scene's ``default_solver``: ``"slow-shift"`` in the homogeneous
-        scene, ``"fire"`` in the layered one), ``"fire"`` (quasistatic: 2 increments FIRE
-        relaxations per cycle),
-        ``"overdamped"`` (the paper's dynamics, explicit Euler; ``eta``, ``dt``,
-        ``period``, ``hold``, ``hold_shift_step`` as
-        :func:`jaxcreep.overdamped.make_dynamics`, dt checked
-        against the Euler bound 2/lambda_max before cycling) or ``"slow-shift"`` (the
-        paper's shift dynamics with the disks relaxed adiabatically, the homogeneous scene
-        only; ``shift_step``, ``eta``, ``period`` as
-        :func:`jaxcreep.slow_shift.make_slow_shift`).
-      progress: show a tqdm bar.
-      allow_kernel_change: resume a file written with the other kernels (native or XLA).
-      **param_values: the scene's Params (the rest take its DEFAULTS).
+      settings: the run's settings (:class:`jaxcreep.settings.RunSettings`: cycles, chunk,
+        transient, solver and its options, progress, allow_kernel_change); default its
+        defaults with the scene's default solver.
+      **values: the scene's Params (the rest take its DEFAULTS), and any
+        :class:`~jaxcreep.settings.RunSettings` field by name (``cycles=12``,
+        ``solver="fire"``, ...), which replaces that field of ``settings``.
 
     Returns:
       ``dict(path, cycles, status, summary, seeds, ...)`` (see :func:`execute`):
@@ -653,21 +688,6 @@ def run(
       SimulationError: a numerical failure, with where it happened.
     """
     seed = _checks.integer("seed", seed, lo=0)
-    setup = setup or scene.Setup()
-    solver = scene.default_solver if solver is None else solver
-    dynamics = dynamics_for(solver, scene, eta, dt, period, hold, shift_step, hold_shift_step)
+    settings, param_values = split(values, settings)
     grid = Grid({}, np.array([seed]))
-    return execute(
-        scene,
-        out,
-        grid,
-        param_values,
-        setup,
-        cycles,
-        chunk,
-        transient,
-        dynamics,
-        progress,
-        single=True,
-        allow_kernel_change=allow_kernel_change,
-    )
+    return execute(scene, out, grid, param_values, setup or scene.Setup(), settings, single=True)

@@ -28,6 +28,7 @@ import numpy as np
 
 from . import _checks, runner
 from .runner import Grid
+from .settings import RunSettings, split
 
 
 def make_grid(scene, seeds, **values) -> Grid:
@@ -112,46 +113,32 @@ def run(
     scene,
     out,
     seeds=1,
-    cycles: int = 10,
-    chunk: int = 5,
-    transient: int = 0,
     setup=None,
-    solver: str | None = None,
-    eta=None,
-    dt=None,
-    period=None,
-    hold=None,
-    shift_step=None,
-    hold_shift_step=None,
-    progress: bool = True,
+    settings: RunSettings | None = None,
     points: Grid | None = None,
-    allow_kernel_change: bool = False,
     **values,
 ) -> dict:
     """Run (or resume) a sweep of ``scene`` into one HDF5 file.
 
     Every point is prepared from its seed's packing, loaded at its parameters
     and cycled; the file is rewritten atomically after the loading and after
-    every chunk of ``chunk`` cycles, and the same call resumes from the last
-    checkpoint. Only process 0 writes (all processes read, so the file must be
-    on a shared filesystem).
+    every chunk of ``settings.chunk`` cycles, and the same call resumes from the
+    last checkpoint. Only process 0 writes (all processes read, so the file must
+    be on a shared filesystem).
 
     Args:
       scene: the scene.
       out: HDF5 path.
       seeds: number of seeds (0 .. seeds - 1) or a list of seeds.
-      cycles, chunk: breathing cycles, and cycles per checkpoint.
-      transient: cycles left out of the summary.
       setup: the scene's Setup (homogeneous ``critical=True`` also measures
         sigma_c of every seed into ``seeds/sigma_c``).
-      solver, eta, dt, period, hold, shift_step, hold_shift_step: as
+      settings: the run's settings (:class:`jaxcreep.settings.RunSettings`), as
         :func:`jaxcreep.runner.run`.
-      progress: show a tqdm bar.
       points: an explicit :class:`Grid` (:func:`points_grid`) instead of the
         product of the lists in ``values`` and ``seeds``.
-      allow_kernel_change: resume a file written with the other kernels.
       **values: a list for each grid parameter to vary (:func:`make_grid`), a
-        single value for any other Params field.
+        single value for any other Params field, and any ``RunSettings`` field by
+        name (``cycles=12``, ...), which replaces that field of ``settings``.
 
     Returns:
       ``dict(path, grid, cycles, status, failed_cycle, failed_increment, summary,
@@ -162,6 +149,7 @@ def run(
       SimulationError: if the neighbor list keeps overflowing (points that flow
         or fail are reported in ``status``, never raised).
     """
+    settings, values = split(values, settings)
     lists = {k: v for k, v in values.items() if k in scene.grid_names}
     base = {k: v for k, v in values.items() if k not in scene.grid_names}
     if points is None:
@@ -172,21 +160,4 @@ def run(
         if lists:
             raise ValueError(f"give either points or lists of {sorted(lists)}, not both")
         grid = points
-    setup = setup or scene.Setup()
-    solver = scene.default_solver if solver is None else solver
-    dynamics = runner.dynamics_for(
-        solver, scene, eta, dt, period, hold, shift_step, hold_shift_step
-    )
-    return runner.execute(
-        scene,
-        out,
-        grid,
-        base,
-        setup,
-        cycles,
-        chunk,
-        transient,
-        dynamics,
-        progress,
-        allow_kernel_change=allow_kernel_change,
-    )
+    return runner.execute(scene, out, grid, base, setup or scene.Setup(), settings)

@@ -12,7 +12,7 @@ import pytest
 import reference
 from conftest import requires_native
 
-from jaxcreep import boxes, protocol, relax, runner, slow_shift
+from jaxcreep import boxes, protocol, relax, runner, settings, slow_shift
 from jaxcreep.status import Status
 
 
@@ -145,7 +145,7 @@ def test_fixed_shift_engine_takes_the_xla_loops_steps(held):
 def test_scenes_without_a_shift_refuse_it(slope):
     scene = slope[0]
     with pytest.raises(ValueError, match="solver must be one of fire, overdamped"):
-        runner.dynamics_for("slow-shift", scene)
+        settings.dynamics_for("slow-shift", scene)
     with pytest.raises(ValueError, match="shift_step must be in"):
         slow_shift.make_slow_shift(shift_step=0.0)
     with pytest.raises(ValueError, match="period must be in"):
@@ -186,7 +186,7 @@ def test_adiabatic_holds_end_where_the_euler_holds_do(held):
     with pytest.raises(ValueError, match="hold_shift_step needs a Lees-Edwards shift"):
         from jaxcreep.scenes.layered import Layered
 
-        runner.dynamics_for("overdamped", Layered(n=120), hold_shift_step=1e-3)
+        settings.dynamics_for("overdamped", Layered(n=120), hold_shift_step=1e-3)
 
 
 def test_relax_state_by_the_slow_shift_hold(held):

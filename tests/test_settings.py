@@ -1,0 +1,56 @@
+"""The run settings: one frozen object, validated where it is made, the same run whether it
+is given whole or field by field."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from jaxcreep import runner
+from jaxcreep.settings import RunSettings, split
+
+
+@pytest.mark.parametrize(
+    "fields, name",
+    [
+        (dict(cycles=0), "cycles"),
+        (dict(chunk=1.5), "chunk"),
+        (dict(cycles=3, transient=3), "transient"),
+        (dict(solver="rk4"), "solver"),
+    ],
+)
+def test_bad_settings_are_refused_naming_the_field(fields, name):
+    with pytest.raises(ValueError, match=f"^{name} must be"):
+        RunSettings(**fields)
+
+
+def test_settings_are_frozen():
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        RunSettings().cycles = 3
+
+
+def test_split_takes_the_settings_fields_and_leaves_the_parameters():
+    base = RunSettings(cycles=4, solver="fire")
+    settings, rest = split(dict(sigma=0.004, chunk=2, eta=0.3), base)
+    assert settings == RunSettings(cycles=4, chunk=2, solver="fire", eta=0.3)
+    assert rest == dict(sigma=0.004)
+    with pytest.raises(ValueError, match="^transient must be"):
+        split(dict(transient=4), base)
+
+
+def test_a_settings_object_runs_what_its_fields_run(tmp_path, run_kwargs):
+    """``run(settings=RunSettings(...))`` and the same fields as keywords write the same
+    file: attributes and every cycle's record, bit for bit."""
+    kw = dict(run_kwargs)
+    fields = {k: kw.pop(k) for k in ("cycles", "chunk", "progress")}
+    loose = runner.run(out=tmp_path / "loose.h5", solver="fire", **fields, **kw)
+    whole = runner.run(
+        out=tmp_path / "whole.h5", settings=RunSettings(solver="fire", **fields), **kw
+    )
+    assert loose["completed_cycles"] == whole["completed_cycles"] == fields["cycles"]
+    for k, v in loose["cycles"].items():
+        np.testing.assert_array_equal(v, whole["cycles"][k], err_msg=k)
+    from jaxcreep import io
+
+    attrs_loose, attrs_whole = io.read(tmp_path / "loose.h5")[0], io.read(tmp_path / "whole.h5")[0]
+    assert attrs_loose == attrs_whole
