@@ -12,19 +12,23 @@ shape (P, N and the scene's structure).
 from __future__ import annotations
 
 import functools
+from typing import TYPE_CHECKING, Any
 
 import jax
 import numpy as np
-from jax.sharding import NamedSharding
+from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from . import overdamped, protocol
+from . import disks, overdamped, protocol, relax, slow_shift
+
+if TYPE_CHECKING:
+    from .scene import Scene
 
 #: Name of the vmapped (and sharded) batch axis.
 AXIS = "points"
 
 
-def make_mesh(points: int):
+def make_mesh(points: int) -> Mesh:
     """A one-axis device mesh for ``points`` points.
 
     One process: as many devices as there are points, at most all of them.
@@ -39,13 +43,13 @@ def make_mesh(points: int):
     )
 
 
-def padded(points: int, mesh) -> int:
+def padded(points: int, mesh: Mesh) -> int:
     """The batch size: ``points`` rounded up to a multiple of the mesh's devices."""
     size = mesh.devices.size
     return -(-points // size) * size
 
 
-def shard(tree, mesh):
+def shard(tree: Any, mesh: Mesh) -> Any:
     """Place host arrays (leading axis divisible by the device count) on the mesh."""
     sharding = NamedSharding(mesh, P(AXIS))
 
@@ -56,7 +60,7 @@ def shard(tree, mesh):
     return jax.tree.map(put, tree)
 
 
-def host(tree):
+def host(tree: Any) -> Any:
     """Every process's full copy of (possibly multi-process) global arrays, as numpy."""
     if jax.process_count() == 1:
         return jax.tree.map(np.asarray, tree)
@@ -72,7 +76,9 @@ def _per_device(fn, mesh):
 
 
 @functools.partial(jax.jit, static_argnames=("scene", "mesh"))
-def load(scene, state, nb, packing, params, mesh):
+def load(
+    scene: Scene, state: Any, nb: disks.Neighbors, packing: Any, params: Any, mesh: Mesh
+) -> tuple[relax.Relaxed, Any]:
     """:func:`jaxcreep.protocol.load` of every point.
 
     Args:
@@ -91,7 +97,18 @@ def load(scene, state, nb, packing, params, mesh):
 
 
 @functools.partial(jax.jit, static_argnames=("scene", "cycles", "mesh"))
-def run(scene, state, nb, packing, params, dynamics, status, active, cycles: int, mesh):
+def run(
+    scene: Scene,
+    state: Any,
+    nb: disks.Neighbors,
+    packing: Any,
+    params: Any,
+    dynamics: overdamped.Dynamics | slow_shift.SlowShift | None,
+    status: jax.Array,
+    active: jax.Array,
+    cycles: int,
+    mesh: Mesh,
+) -> tuple[Any, disks.Neighbors, jax.Array, Any]:
     """``cycles`` breathing cycles of every point (:func:`jaxcreep.protocol.run_cycles`, or
     :func:`~jaxcreep.protocol.run_overdamped` when ``dynamics`` is the overdamped solver's).
 

@@ -12,6 +12,7 @@ stage of a cycle is a pure function of ``(shift, D)``; on a square box
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 #: Deformation direction of the first half cycle: x shrinks by 1 + Delta and y grows
@@ -19,7 +20,7 @@ import jax.numpy as jnp
 DIRECTIONS = ("compress_x", "stretch_x")
 
 
-def deformation(scale, direction: str = "compress_x"):
+def deformation(scale: jax.Array, direction: str = "compress_x") -> jax.Array:
     """Area-preserving stretch factors (a_x, a_y) of a breathing stage.
 
     Args:
@@ -37,7 +38,7 @@ def deformation(scale, direction: str = "compress_x"):
     raise ValueError(f"direction must be one of {DIRECTIONS}, got {direction!r}")
 
 
-def box_matrix(lengths, shift, stretch):
+def box_matrix(lengths: jax.Array, shift: jax.Array, stretch: jax.Array) -> jax.Array:
     """Box matrix of a Lees-Edwards box.
 
     Args:
@@ -53,12 +54,12 @@ def box_matrix(lengths, shift, stretch):
     return stretch[:, None] * ref
 
 
-def remap_count(shift, lengths):
+def remap_count(shift: jax.Array, lengths: jax.Array) -> jax.Array:
     """Multiples k of l_x0 to remove so that the shift lies in [-l_x0/2, l_x0/2]."""
     return jnp.round(shift / lengths[0])
 
 
-def relabel(s, k):
+def relabel(s: jax.Array, k: jax.Array) -> jax.Array:
     """Fractional coordinates of the same real positions after the shift loses k l_x0.
 
     A shift changed by ``k l_x0`` describes the same periodic lattice: the
@@ -75,7 +76,9 @@ def relabel(s, k):
     return s - jnp.floor(s)
 
 
-def remap(s, shift, wraps, lengths):
+def remap(
+    s: jax.Array, shift: jax.Array, wraps: jax.Array, lengths: jax.Array
+) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
     """Bring the shift into [-l_x0/2, l_x0/2] without changing the lattice.
 
     ``wraps`` counts the multiples removed, so the unwrapped shift is
@@ -95,12 +98,12 @@ def remap(s, shift, wraps, lengths):
     return relabel(s, k), shift - k * lengths[0], wraps + k.astype(wraps.dtype), k
 
 
-def strain(shift, wraps, lengths):
+def strain(shift: jax.Array, wraps: jax.Array, lengths: jax.Array) -> jax.Array:
     """Unwrapped strain epsilon = delta / l_y on the square (reference) box."""
     return (shift + wraps.astype(shift.dtype) * lengths[0]) / lengths[1]
 
 
-def shear_stress(grad_box, box):
+def shear_stress(grad_box: jax.Array, box: jax.Array) -> jax.Array:
     """sigma_m = (1/A) dU/dgamma for the affine shear x -> x + gamma y.
 
     Under that shear ``B[0, 1]`` grows by ``gamma l_y``, so
@@ -116,7 +119,7 @@ def shear_stress(grad_box, box):
     return grad_box[0, 1] / box[0, 0]
 
 
-def pressure(grad_box, box):
+def pressure(grad_box: jax.Array, box: jax.Array) -> jax.Array:
     """P = -(1/2A) sum_pairs V'(d) d, the pair virial pressure.
 
     With ``dU/dB = sum_pairs dV/dr (x) wrap(s_i - s_j)`` at fixed fractional
@@ -133,7 +136,7 @@ def pressure(grad_box, box):
     return -virial / (2.0 * box[0, 0] * box[1, 1])
 
 
-def inverse(box):
+def inverse(box: jax.Array) -> jax.Array:
     """Inverse of an upper-triangular 2x2 box matrix, in closed form.
 
     Cheaper inside the solver loop than ``jnp.linalg.inv`` (a LAPACK call per
@@ -144,7 +147,7 @@ def inverse(box):
     return jnp.stack([jnp.stack([1.0 / a, -b / (a * c)]), jnp.stack([zero, 1.0 / c])])
 
 
-def apply(m, v):
+def apply(m: jax.Array, v: jax.Array) -> jax.Array:
     """``m @ v`` for every row vector of ``v`` (``v @ m.T``), m upper triangular (2, 2).
 
     Written out element by element: under ``vmap`` XLA:CPU lowers the matrix
@@ -160,12 +163,12 @@ def apply(m, v):
     return jnp.stack([m[0, 0] * v[..., 0] + m[0, 1] * v[..., 1], m[1, 1] * v[..., 1]], -1)
 
 
-def apply_transpose(m, v):
+def apply_transpose(m: jax.Array, v: jax.Array) -> jax.Array:
     """``m.T @ v`` for every row vector of ``v`` (``v @ m``), m upper triangular (2, 2)."""
     return jnp.stack([m[0, 0] * v[..., 0], m[0, 1] * v[..., 0] + m[1, 1] * v[..., 1]], -1)
 
 
-def product(a, b):
+def product(a: jax.Array, b: jax.Array) -> jax.Array:
     """``a @ b`` of two upper-triangular (2, 2) matrices, element by element (see :func:`apply`)."""
     zero = jnp.zeros_like(a[0, 0])
     return jnp.stack(
@@ -176,12 +179,12 @@ def product(a, b):
     )
 
 
-def cartesian(s, box):
+def cartesian(s: jax.Array, box: jax.Array) -> jax.Array:
     """Real positions r = B s, shape (N, 2)."""
     return apply(box, s)
 
 
-def fractional(r, box):
+def fractional(r: jax.Array, box: jax.Array) -> jax.Array:
     """Fractional positions s = B^{-1} r wrapped into [0, 1), shape (N, 2)."""
     s = apply(inverse(box), r)
     return s - jnp.floor(s)

@@ -392,7 +392,7 @@ def _add_scene_commands(sub) -> None:
     from .scenes import SCENES
 
     for name, cls in SCENES.items():
-        s = sub.add_parser(name, help=cls.__doc__.splitlines()[0], formatter_class=_FMT)
+        s = sub.add_parser(name, help=(cls.__doc__ or name).splitlines()[0], formatter_class=_FMT)
         _scene_options(s, cls, cls.CLI_DEFAULTS["run"])
         s.add_argument("--seed", type=int, default=0, help="seed of the packing")
         _run_options(s, cls, cls.CLI_DEFAULTS["run"])

@@ -16,11 +16,13 @@ import dataclasses
 import functools
 import math
 import warnings
+from collections.abc import Callable, Iterator
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import DTypeLike
 from jax_md import energy, partition, smap, space
 
 from . import boxes, native
@@ -30,7 +32,7 @@ from .status import RECOVERABLE, SimulationError, Status
 
 
 @contextlib.contextmanager
-def _jax_md_scatter():
+def _jax_md_scatter() -> Iterator[None]:
     """jax-md 0.2.29's own FutureWarning, silenced where its list code runs: ``partition.py``
     line 978 (``prune_neighbor_list_sparse``) scatters its int64 pair indices into an int32
     array (``out_idx.at[index].set(receiver_idx)``), which a future JAX will refuse. The
@@ -46,7 +48,9 @@ def _jax_md_scatter():
         yield
 
 
-def sample_radii(key: jax.Array, n: int, ratio: float = 2.0, dtype=jnp.float64) -> jax.Array:
+def sample_radii(
+    key: jax.Array, n: int, ratio: float = 2.0, dtype: DTypeLike = jnp.float64
+) -> jax.Array:
     """Radii uniform in [1, ratio] (r_min = 1).
 
     Args:
@@ -79,7 +83,7 @@ def square_box_side(n: int, packing_fraction: float, ratio: float = 2.0) -> floa
     return math.sqrt(n * math.pi * mean_r2 / packing_fraction)
 
 
-def displacement(sa: jax.Array, sb: jax.Array, box: jax.Array = None, **unused) -> jax.Array:
+def displacement(sa: jax.Array, sb: jax.Array, box: jax.Array | None = None, **unused) -> jax.Array:
     """Minimum-image real-space displacement between fractional positions.
 
     ``box`` is the 2x2 upper-triangular box matrix ``[[l_x, shift], [0, l_y]]``;
@@ -102,13 +106,15 @@ def displacement(sa: jax.Array, sb: jax.Array, box: jax.Array = None, **unused) 
     return space.raw_transform(box, ds)
 
 
-def interaction_range(max_radius) -> float:
+def interaction_range(max_radius: float) -> float:
     """Largest contact distance 2 R_max: pairs farther apart do not interact."""
     return 2.0 * max_radius
 
 
 @functools.cache
-def pair_energy_fn(fmt: partition.NeighborListFormat = partition.OrderedSparse):
+def pair_energy_fn(
+    fmt: partition.NeighborListFormat = partition.OrderedSparse,
+) -> Callable[..., jax.Array]:
     """Total pair energy on a neighbor list, for V0 = 1.
 
     Cached per format so that every scene shares one function object (and so
@@ -129,7 +135,13 @@ def pair_energy_fn(fmt: partition.NeighborListFormat = partition.OrderedSparse):
     )
 
 
-def energy_on(s, neighbor, box, radii, v0=1.0):
+def energy_on(
+    s: jax.Array,
+    neighbor: partition.NeighborList,
+    box: jax.Array,
+    radii: jax.Array,
+    v0: float | jax.Array = 1.0,
+) -> jax.Array:
     """U = V0 sum_pairs (d - R_i - R_j)^2 over overlapping pairs.
 
     Args:
@@ -150,7 +162,14 @@ def energy_on(s, neighbor, box, radii, v0=1.0):
 _BLOCK = 512
 
 
-def energy_and_gradients(s, neighbor, box, radii, v0=1.0, live=True):
+def energy_and_gradients(
+    s: jax.Array,
+    neighbor: partition.NeighborList,
+    box: jax.Array,
+    radii: jax.Array,
+    v0: float | jax.Array = 1.0,
+    live: bool | jax.Array = True,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
     """U with its gradients dU/ds and dU/dB, in closed form on an ``OrderedSparse`` list.
 
     The same quantity as ``jax.value_and_grad(energy_on, argnums=(0, 2))``
@@ -225,7 +244,13 @@ def _pair_geometry(s, idx, box, radii) -> _Pairs:
     return _Pairs(i, j, dsx, dsy, drx, dry, d, overlap)
 
 
-def pair_virials(s, neighbor, box, radii, v0=1.0):
+def pair_virials(
+    s: jax.Array,
+    neighbor: partition.NeighborList,
+    box: jax.Array,
+    radii: jax.Array,
+    v0: float | jax.Array = 1.0,
+) -> jax.Array:
     """Each disk's share of the pair virial, w_i = -(1/4) sum_j V'(d_ij) d_ij.
 
     The 2D virial pressure is P = -(1/2A) sum_pairs V'(d) d; each pair's term is split
@@ -298,7 +323,9 @@ _pairs_native.defvjp(_pairs_native_fwd, _pairs_native_bwd)
 
 
 @functools.cache
-def neighbor_fns(cutoff: float, fmt: partition.NeighborListFormat, capacity_multiplier: float):
+def neighbor_fns(
+    cutoff: float, fmt: partition.NeighborListFormat, capacity_multiplier: float
+) -> partition.NeighborListFns:
     """jax-md neighbor-list functions in fractional coordinates, rebuilt on every call.
 
     ``dr_threshold = 0`` makes ``update`` always rebuild: the decision to
@@ -320,15 +347,15 @@ _CANONICAL_CELL_FNS: dict = {}
 
 
 def allocate_neighbors(
-    s,
-    box,
-    allocation_box,
+    s: jax.Array,
+    box: jax.Array,
+    allocation_box: jax.Array,
     cutoff: float,
-    fmt=partition.OrderedSparse,
-    capacity_multiplier=1.5,
+    fmt: partition.NeighborListFormat = partition.OrderedSparse,
+    capacity_multiplier: float = 1.5,
     extra_capacity: int = 0,
-    reach=None,
-):
+    reach: jax.Array | None = None,
+) -> partition.NeighborList:
     """Allocate a neighbor list (host side, not jittable).
 
     The cell list is sized for ``allocation_box`` (the most deformed box the
@@ -389,7 +416,14 @@ def _native_only(position, nbrs, **kwargs):
     )
 
 
-def needs_rebuild(s, s_ref, box, box_ref, r_int, cutoff) -> jax.Array:
+def needs_rebuild(
+    s: jax.Array,
+    s_ref: jax.Array,
+    box: jax.Array,
+    box_ref: jax.Array,
+    r_int: float,
+    cutoff: float,
+) -> jax.Array:
     """Whether a list built at (s_ref, box_ref) may miss an interacting pair at (s, box).
 
     A pair separation changes by at most ``2 u_max + e |r_ref|`` where
@@ -433,7 +467,7 @@ class Neighbors(NamedTuple):
     reach: jax.Array
 
 
-def pair_reach(contact_radii, skin):
+def pair_reach(contact_radii: jax.Array, skin: float) -> jax.Array:
     """The :class:`Neighbors` reach ``R_i + skin / 2`` (shape (N,)).
 
     With ``R_i + R_j`` never above the interaction range, a pair farther
@@ -454,10 +488,10 @@ def listing_area(nb: Neighbors, cutoff: float) -> float:
     if not native_lists(nb.nbrs):
         return math.pi * cutoff**2
     r = np.asarray(nb.reach, np.float64)
-    return math.pi * (2.0 * np.mean(r**2) + 2.0 * np.mean(r) ** 2)
+    return math.pi * float(2.0 * np.mean(r**2) + 2.0 * np.mean(r) ** 2)
 
 
-def native_lists(nbrs) -> bool:
+def native_lists(nbrs: partition.NeighborList) -> bool:
     """Whether ``nbrs`` is built (and may be relaxed) by the compiled kernels of
     :mod:`jaxcreep.native`: an ``OrderedSparse`` list of dtypes they serve on the CPU."""
     return nbrs.format == partition.OrderedSparse and native.available(
@@ -465,7 +499,13 @@ def native_lists(nbrs) -> bool:
     )
 
 
-def build(s, nbrs, box, reach, need=True):
+def build(
+    s: jax.Array,
+    nbrs: partition.NeighborList,
+    box: jax.Array,
+    reach: jax.Array,
+    need: bool | jax.Array = True,
+) -> partition.NeighborList:
     """The list rebuilt at (s, box) where ``need``: the native build on the CPU, else jax-md's.
 
     Args:
@@ -486,7 +526,12 @@ def build(s, nbrs, box, reach, need=True):
     return with_pairs(nbrs, idx, ref, count > nbrs.max_occupancy)
 
 
-def with_pairs(nbrs, idx, reference_position, overflow):
+def with_pairs(
+    nbrs: partition.NeighborList,
+    idx: jax.Array,
+    reference_position: jax.Array,
+    overflow: jax.Array,
+) -> partition.NeighborList:
     """The ``NeighborList`` holding pairs ``idx`` (2, M) built elsewhere at ``reference_position``
     (N, 2) (the native kernels); a traced ``overflow`` sets its overflow error."""
     error = nbrs.error.update(partition.PartitionErrorCode.NEIGHBOR_LIST_OVERFLOW, overflow)
@@ -527,7 +572,7 @@ def _rebuild_if_batched(axis_size, in_batched, need, s, nbrs, box):
     return out, jax.tree.map(lambda _: True, out)
 
 
-def refresh(s, nb: Neighbors, box, r_int, cutoff) -> Neighbors:
+def refresh(s: jax.Array, nb: Neighbors, box: jax.Array, r_int: float, cutoff: float) -> Neighbors:
     """Rebuild the list (inside jit) when :func:`needs_rebuild` says it may miss a pair.
 
     Under ``jax.vmap`` (a batch of replicas) only the replicas that need a
@@ -541,7 +586,7 @@ def refresh(s, nb: Neighbors, box, r_int, cutoff) -> Neighbors:
     return Neighbors(nbrs, jnp.where(rebuild, box, nb.box_ref), nb.reach)
 
 
-def rebuild(s, nb: Neighbors, box) -> Neighbors:
+def rebuild(s: jax.Array, nb: Neighbors, box: jax.Array) -> Neighbors:
     """Rebuild the list unconditionally at (s, box) (inside jit).
 
     Scenes call this at the start of every compiled chunk, so the list then
@@ -551,7 +596,7 @@ def rebuild(s, nb: Neighbors, box) -> Neighbors:
     return Neighbors(build(s, nb.nbrs, box, nb.reach), box, nb.reach)
 
 
-def with_layout(nb: Neighbors, max_occupancy: int, cell_capacity) -> Neighbors:
+def with_layout(nb: Neighbors, max_occupancy: int, cell_capacity: int | None) -> Neighbors:
     """The same list with another static layout (pair capacity, cell capacity).
 
     The list must be rebuilt (:func:`rebuild`) before use: extra pair slots are
@@ -579,7 +624,13 @@ def grown(nb: Neighbors) -> Neighbors:
     return with_layout(nb, 2 * nb.nbrs.max_occupancy, cells)
 
 
-def with_reallocation(run, grow, nb, where: str, tries: int = 8):
+def with_reallocation(
+    run: Callable[[Any], tuple[Any, Any]],
+    grow: Callable[[Any], Any],
+    nb: Any,
+    where: str,
+    tries: int = 8,
+) -> tuple[int, Any, Any]:
     """Host loop: run, and on neighbor overflow reallocate with ``grow`` and run again.
 
     Args:
@@ -604,7 +655,7 @@ def with_reallocation(run, grow, nb, where: str, tries: int = 8):
     raise SimulationError(status, f"{where}: neighbor list kept overflowing")
 
 
-def neighbor_status(nbrs) -> jax.Array:
+def neighbor_status(nbrs: partition.NeighborList) -> jax.Array:
     """jax-md partition errors of a list as :class:`~jaxcreep.status.Status` bits (int32)."""
     err = nbrs.error.code.astype(jnp.int32)
     pec = partition.PartitionErrorCode

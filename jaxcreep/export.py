@@ -7,6 +7,7 @@ Lees-Edwards shift is LAMMPS's ``xy`` tilt). Units are jaxcreep's (r_min = 1, V0
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,13 @@ FORMATS = ("lammps-data", "extxyz")
 XYZ_SUFFIXES = (".xyz", ".extxyz")
 
 
-def lammps_data(path, positions, radii, box, title="jaxcreep configuration") -> None:
+def lammps_data(
+    path: str | os.PathLike[str],
+    positions: np.ndarray,
+    radii: np.ndarray,
+    box: np.ndarray,
+    title: str = "jaxcreep configuration",
+) -> None:
     """A LAMMPS data file for ``atom_style sphere`` in 2D (``dimension 2``).
 
     One atom type; each disk its diameter 2 R_i and a density 1 / (pi R_i^2), so that every
@@ -54,7 +61,13 @@ def lammps_data(path, positions, radii, box, title="jaxcreep configuration") -> 
     Path(path).write_text("\n".join(lines) + "\n")
 
 
-def extxyz(path, positions, radii, box, comment="") -> None:
+def extxyz(
+    path: str | os.PathLike[str],
+    positions: np.ndarray,
+    radii: np.ndarray,
+    box: np.ndarray,
+    comment: str = "",
+) -> None:
     """An extended XYZ file: ``Lattice`` from the box (its columns the lattice vectors),
     ``Properties=species:S:1:pos:R:3:radius:R:1``, periodic in x and y."""
     positions, radii, box = (np.asarray(a, np.float64) for a in (positions, radii, box))
@@ -70,13 +83,18 @@ def extxyz(path, positions, radii, box, comment="") -> None:
     Path(path).write_text("\n".join([str(len(radii)), header, *rows]) + "\n")
 
 
-def format_of(out) -> str:
+def format_of(out: str | os.PathLike[str]) -> str:
     """The format an output path asks for: ``"extxyz"`` if its name ends in one of
     :data:`XYZ_SUFFIXES` (any case), ``"lammps-data"`` otherwise."""
     return "extxyz" if Path(out).suffix.lower() in XYZ_SUFFIXES else "lammps-data"
 
 
-def export(source, out, fmt: str | None = None, cycle=None) -> None:
+def export(
+    source: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    fmt: str | None = None,
+    cycle: int | None = None,
+) -> None:
     """Write one configuration of the run file ``source`` to ``out`` in ``fmt``.
 
     Args:

@@ -11,15 +11,24 @@ it gives lambda_max = 11.67 after 535 products (0.65 s), so dt < 0.171.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from . import boxes, disks
 
+if TYPE_CHECKING:
+    from jax_md import partition
 
-def pair_hvp(s, neighbor, box, radii, v0=1.0) -> Callable:
+
+def pair_hvp(
+    s: jax.Array,
+    neighbor: partition.NeighborList,
+    box: jax.Array,
+    radii: jax.Array,
+    v0: float | jax.Array = 1.0,
+) -> Callable[[jax.Array], jax.Array]:
     """``v -> H v`` for U as a function of real positions at a fixed box.
 
     Args:
@@ -51,7 +60,13 @@ class Eigen(NamedTuple):
     converged: jax.Array
 
 
-def max_eigenvalue(hvp: Callable, shape, key, tol=1e-6, max_iter: int = 500) -> Eigen:
+def max_eigenvalue(
+    hvp: Callable[[jax.Array], jax.Array],
+    shape: tuple[int, ...],
+    key: jax.Array,
+    tol: float = 1e-6,
+    max_iter: int = 500,
+) -> Eigen:
     """The eigenvalue of largest magnitude of a symmetric operator, by power iteration.
 
     At a mechanical equilibrium the Hessian is positive semi-definite and this
@@ -92,4 +107,4 @@ def max_eigenvalue(hvp: Callable, shape, key, tol=1e-6, max_iter: int = 500) -> 
     v, lam, lam_old, k = jax.lax.while_loop(
         cond, body, (w / jnp.linalg.norm(w), lam0, jnp.full_like(lam0, jnp.inf), 1)
     )
-    return Eigen(lam, k, jnp.abs(lam - lam_old) <= tol * jnp.abs(lam))
+    return Eigen(lam, jnp.asarray(k), jnp.abs(lam - lam_old) <= tol * jnp.abs(lam))

@@ -19,6 +19,7 @@ import fcntl
 import math
 import os
 import warnings
+from collections.abc import Collection, Iterable, Iterator
 from pathlib import Path
 
 import h5py
@@ -44,7 +45,7 @@ class WriteFailed(RuntimeError):
     checkpoint on disk is intact."""
 
 
-def write_atomic(path, attrs: dict, datasets: dict) -> None:
+def write_atomic(path: str | os.PathLike[str], attrs: dict, datasets: dict) -> None:
     """Write a whole file atomically.
 
     Args:
@@ -82,7 +83,7 @@ def write_atomic(path, attrs: dict, datasets: dict) -> None:
         os.close(fd)
 
 
-def _opened(path: Path):
+def _opened(path: Path) -> h5py.File:
     """The open h5py file, or a FileProblem that says why it cannot be opened."""
     if not path.exists():
         raise FileProblem(f"{str(path)!r} does not exist")
@@ -110,7 +111,7 @@ def _opened(path: Path):
         ) from e
 
 
-def read(path) -> tuple[dict, dict]:
+def read(path: str | os.PathLike[str]) -> tuple[dict, dict]:
     """Read every root attribute and dataset of one of our files.
 
     Raises:
@@ -132,7 +133,7 @@ def read(path) -> tuple[dict, dict]:
             )
         try:
             attrs = {k: _plain(v) for k, v in f.attrs.items()}
-            data = {}
+            data: dict = {}
             f.visititems(
                 lambda name, obj: (
                     data.__setitem__(name, obj[()]) if isinstance(obj, h5py.Dataset) else None
@@ -171,7 +172,9 @@ def _same(a, b) -> bool:
 IMPLIED = {"weight": "pi_r2"}
 
 
-def check_compatible(path, run_attrs: dict, ignore=()) -> dict:
+def check_compatible(
+    path: str | os.PathLike[str], run_attrs: dict, ignore: Collection[str] = ()
+) -> dict:
     """Check that an existing file holds a run of the same scene, kind and parameters.
 
     Args:
@@ -208,7 +211,12 @@ def check_compatible(path, run_attrs: dict, ignore=()) -> dict:
     return attrs
 
 
-def resume(path, run_attrs: dict, required=(), ignore=()):
+def resume(
+    path: str | os.PathLike[str],
+    run_attrs: dict,
+    required: Iterable[str] = (),
+    ignore: Collection[str] = (),
+) -> tuple[dict, dict] | None:
     """(file attributes, datasets) of a compatible existing file to resume, or None.
 
     Args:
@@ -239,7 +247,7 @@ def resume(path, run_attrs: dict, required=(), ignore=()):
 
 
 @contextlib.contextmanager
-def exclusive(path, enabled: bool = True):
+def exclusive(path: str | os.PathLike[str], enabled: bool = True) -> Iterator[None]:
     """Hold an exclusive lock on ``path`` (its ``.lock`` beside it) while the block runs.
 
     Leftover temporary files of an interrupted write (``path.tmp.*``) are removed

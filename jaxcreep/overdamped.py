@@ -18,13 +18,16 @@ iteration and :func:`check_time_step` refuses a larger step.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from . import _checks, hessian, relax
 from .status import Status
+
+if TYPE_CHECKING:
+    from jax_md import partition
 
 #: Fraction of the explicit-Euler bound 2 / lambda_max a time step may use
 #: (lambda_max grows with compression during a cycle; the estimate is at its start).
@@ -55,11 +58,11 @@ class Dynamics(NamedTuple):
         The ramps stay the Euler flow. Whether it is None is static.
     """
 
-    eta: Any
-    dt: Any
-    period: Any
-    hold: Any
-    hold_shift_step: Any = None
+    eta: jax.Array
+    dt: jax.Array
+    period: jax.Array
+    hold: jax.Array
+    hold_shift_step: jax.Array | None = None
 
 
 DEFAULTS = dict(eta=0.03, dt=0.1, period=1e4, hold=1e6)
@@ -93,7 +96,14 @@ def _largest_eigenvalue(s, nbrs, box, radii, v0, key):
     return hessian.max_eigenvalue(hvp, s.shape, key, 1e-6, 5000)
 
 
-def stability_bound(s, nbrs, box, radii, v0, key=None) -> float:
+def stability_bound(
+    s: jax.Array,
+    nbrs: partition.NeighborList,
+    box: jax.Array,
+    radii: jax.Array,
+    v0: float | jax.Array,
+    key: jax.Array | None = None,
+) -> float:
     """The explicit-Euler bound 2 / lambda_max of the pair Hessian (power iteration).
 
     The bound covers every disk; frozen disks and the linear gravity add
@@ -114,7 +124,7 @@ def stability_bound(s, nbrs, box, radii, v0, key=None) -> float:
     return 2.0 / abs(float(est.value))
 
 
-def check_time_step(dt, bound: float) -> None:
+def check_time_step(dt: float | jax.Array, bound: float) -> None:
     """Refuse ``dt`` above ``STABILITY_MARGIN`` times the Euler bound ``bound``.
 
     Raises:
@@ -129,7 +139,7 @@ def check_time_step(dt, bound: float) -> None:
         )
 
 
-def cycle_steps(dynamics: Dynamics):
+def cycle_steps(dynamics: Dynamics) -> jax.Array:
     """Euler steps of one cycle, round(period / dt), an even int32 (two equal halves)."""
     half = jnp.maximum(jnp.round(0.5 * dynamics.period / dynamics.dt), 1.0)
     return 2 * half.astype(jnp.int32)
@@ -220,7 +230,14 @@ def _result(c: _Carry, half, status) -> Euler:
     return Euler(c.x, c.aux, c.info, half, steps, c.status, failed)
 
 
-def settle(system, rate: Callable, x0, aux0, dynamics: Dynamics, status=0) -> Euler:
+def settle(
+    system: relax.System,
+    rate: Callable[..., Any],
+    x0: Any,
+    aux0: Any,
+    dynamics: Dynamics,
+    status: int | jax.Array = 0,
+) -> Euler:
     """Overdamped motion on a fixed ``system`` (one phase, one load) until nothing moves.
 
     Explicit Euler steps until the scene's convergence test holds (the state is then an
@@ -243,13 +260,13 @@ def settle(system, rate: Callable, x0, aux0, dynamics: Dynamics, status=0) -> Eu
 
 
 def cycle(
-    system_at: Callable,
-    rate: Callable,
-    x0,
-    aux0,
+    system_at: Callable[..., relax.System],
+    rate: Callable[..., Any],
+    x0: Any,
+    aux0: Any,
     dynamics: Dynamics,
-    status,
-    settle_at: Callable | None = None,
+    status: int | jax.Array,
+    settle_at: Callable[..., relax.Relaxed] | None = None,
 ) -> Euler:
     """One breathing cycle of explicit Euler: a ramp up, a hold, a ramp down, a hold.
 

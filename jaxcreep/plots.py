@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -9,8 +12,19 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
-def nonaffine_displacements(pos0, pos1, strain0, strain1, shift1, lengths):
+
+def nonaffine_displacements(
+    pos0: np.ndarray,
+    pos1: np.ndarray,
+    strain0: float,
+    strain1: float,
+    shift1: float,
+    lengths: tuple[float, float],
+) -> np.ndarray:
     """Non-affine displacement of each disk over one cycle (box square at both ends).
 
     The affine part of the Lees-Edwards strain change is ``x -> x + d_eps y``;
@@ -53,7 +67,9 @@ def checked_cycle(attrs: dict, cycle: int | None) -> int:
     return int(cycle)
 
 
-def homogeneous_figure(attrs: dict, data: dict, cycle: int | None = None, scale: float = 1.0):
+def homogeneous_figure(
+    attrs: dict, data: dict, cycle: int | None = None, scale: float = 1.0
+) -> Figure:
     """Strain against cycle and the non-affine displacement field of one cycle.
 
     Args:
@@ -84,7 +100,7 @@ def homogeneous_figure(attrs: dict, data: dict, cycle: int | None = None, scale:
         p0[:, 0] %= lx
         seg = np.stack([p0, p0 + scale * d], axis=1)
         mag = np.linalg.norm(d, axis=1)
-        lc = LineCollection(seg, array=mag, cmap="viridis", linewidths=1.2)
+        lc = LineCollection(list(seg), array=mag, cmap="viridis", linewidths=1.2)
         ax1.add_collection(lc)
         ax1.scatter(p0[:, 0], p0[:, 1], s=2, c="0.6")
         fig.colorbar(lc, ax=ax1, label="|non-affine displacement|")
@@ -127,7 +143,13 @@ def _disks(ax, xy, radii, frozen, lx, title):
     ax.set_title(title, fontsize=9)
 
 
-def layered_breathing(axes, attrs: dict, data: dict, cycle: int | None = None, scale: float = 10.0):
+def layered_breathing(
+    axes: Sequence[Axes] | np.ndarray,
+    attrs: dict,
+    data: dict,
+    cycle: int | None = None,
+    scale: float = 10.0,
+) -> None:
     """The packing at a cycle's start, at maximum expansion and after contraction.
 
     The one-cycle displacements are drawn as segments (magnified by ``scale``)
@@ -161,7 +183,7 @@ def layered_breathing(axes, attrs: dict, data: dict, cycle: int | None = None, s
     d = (end - start) * scale
     p0 = np.c_[np.mod(start[:, 0], lx), start[:, 1]]
     axes[2].add_collection(
-        LineCollection(np.stack([p0, p0 + d], axis=1), colors="navy", linewidths=1.0)
+        LineCollection(list(np.stack([p0, p0 + d], axis=1)), colors="navy", linewidths=1.0)
     )
     for ax in axes:
         ax.axhline(attrs["y0"], color="tab:blue", lw=0.8, ls="--")
@@ -189,7 +211,7 @@ def _profiles(attrs, data):
     return out
 
 
-def layered_profiles(axes, runs):
+def layered_profiles(axes: Sequence[Axes] | np.ndarray, runs: Sequence[tuple[dict, dict]]) -> None:
     """Creep profiles, the breathing profile, and the local-rheology plot of several runs.
 
     Args:
@@ -214,7 +236,9 @@ def layered_profiles(axes, runs):
         ax.grid(alpha=0.3)
 
 
-def layered_figure(runs, cycle: int | None = None, scale: float = 10.0):
+def layered_figure(
+    runs: Sequence[tuple[dict, dict]], cycle: int | None = None, scale: float = 10.0
+) -> Figure:
     """Breathing of the first run (top row) and the profiles of every run and sweep point
     overlaid (bottom row); a sweep alone draws the profiles only."""
     attrs, data = runs[0]
@@ -228,7 +252,7 @@ def layered_figure(runs, cycle: int | None = None, scale: float = 10.0):
     return fig
 
 
-def sweep_points(attrs: dict, data: dict):
+def sweep_points(attrs: dict, data: dict) -> dict[float, tuple[np.ndarray, ...]]:
     """Creep rate per (Delta, sigma) of a sweep file, averaged over seeds.
 
     The error bar is the standard error over seeds when there are several,
@@ -258,7 +282,7 @@ def sweep_points(attrs: dict, data: dict):
     return out
 
 
-def sweep_figure(attrs: dict, data: dict):
+def sweep_figure(attrs: dict, data: dict) -> Figure:
     """The creep-rate figure: mean strain increase per cycle against sigma, one curve per Delta.
 
     Error bars as in :func:`sweep_points`; points that flowed (or failed) are

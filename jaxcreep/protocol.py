@@ -24,6 +24,7 @@ Shapes: N disks; C cycles of 2 ``scene.increments`` stages.
 from __future__ import annotations
 
 import functools
+from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
@@ -31,8 +32,13 @@ import jax.numpy as jnp
 from . import _checks, disks, overdamped, relax, schedules, slow_shift
 from .status import SimulationError, Status
 
+if TYPE_CHECKING:
+    from .scene import Scene
 
-def _rebuilt(scene, state, nb, packing, context=None):
+
+def _rebuilt(
+    scene: Scene, state: Any, nb: disks.Neighbors, packing: Any, context: Any = None
+) -> tuple[disks.Neighbors, bool]:
     """The list rebuilt at ``state`` in the undeformed box (with the scene's reach for the
     cycle of ``context``, if it has one), and whether it is native."""
     reach = None if context is None else scene.cycle_reach(packing, context)
@@ -41,7 +47,9 @@ def _rebuilt(scene, state, nb, packing, context=None):
     return nb, disks.native_lists(nb.nbrs)
 
 
-def _for_cycle(scene, state, nb, packing, context):
+def _for_cycle(
+    scene: Scene, state: Any, nb: disks.Neighbors, packing: Any, context: Any
+) -> disks.Neighbors:
     """The list for a cycle of ``context``: rebuilt with the scene's reach for it, if the
     scene has one (a reach that follows the breathing amplitude); otherwise as it is."""
     if scene.cycle_reach(packing, context) is None:
@@ -50,7 +58,15 @@ def _for_cycle(scene, state, nb, packing, context):
 
 
 @functools.partial(jax.jit, static_argnames=("scene",))
-def relax_at(scene, state, nb, packing, params, phase=0.0, status0=0) -> relax.Relaxed:
+def relax_at(
+    scene: Scene,
+    state: Any,
+    nb: disks.Neighbors,
+    packing: Any,
+    params: Any,
+    phase: float | jax.Array = 0.0,
+    status0: int | jax.Array = 0,
+) -> relax.Relaxed:
     """Relax ``state`` to the equilibrium at breathing phase ``phase`` (context from ``state``).
 
     Args:
@@ -70,7 +86,15 @@ def relax_at(scene, state, nb, packing, params, phase=0.0, status0=0) -> relax.R
 
 
 @functools.partial(jax.jit, static_argnames=("scene",))
-def settle_at(scene, state, nb, packing, params, dynamics, phase=0.0) -> relax.Relaxed:
+def settle_at(
+    scene: Scene,
+    state: Any,
+    nb: disks.Neighbors,
+    packing: Any,
+    params: Any,
+    dynamics: overdamped.Dynamics,
+    phase: float | jax.Array = 0.0,
+) -> relax.Relaxed:
     """:func:`relax_at` by the overdamped dynamics: explicit Euler at fixed phase and load
     until nothing moves (:func:`jaxcreep.overdamped.settle`; at most ``dynamics.hold``
     time units, then NOT_CONVERGED). The XLA path (no compiled engine); the caller checks
@@ -92,7 +116,15 @@ def settle_at(scene, state, nb, packing, params, dynamics, phase=0.0) -> relax.R
 
 
 @functools.partial(jax.jit, static_argnames=("scene",))
-def slow_shift_at(scene, state, nb, packing, params, slow, phase=0.0) -> relax.Relaxed:
+def slow_shift_at(
+    scene: Scene,
+    state: Any,
+    nb: disks.Neighbors,
+    packing: Any,
+    params: Any,
+    slow: slow_shift.SlowShift,
+    phase: float | jax.Array = 0.0,
+) -> relax.Relaxed:
     """:func:`relax_at` by the slow-shift solver: the disks relaxed at fixed shift, the
     shift moved until sigma_m = sigma (a hold: the time unbounded;
     :meth:`~jaxcreep.scenes.homogeneous.Homogeneous.relax_slow_shift`).
@@ -103,14 +135,16 @@ def slow_shift_at(scene, state, nb, packing, params, slow, phase=0.0) -> relax.R
     context = scene.context(state, packing, params)
     nb, compiled = _rebuilt(scene, state, nb, packing, context)
     phase = jnp.asarray(phase, packing.lengths.dtype)
-    out, _ = scene.relax_slow_shift(
+    out, _ = scene.relax_slow_shift(  # type: ignore[attr-defined]  # scenes offering slow-shift
         packing, params, context, phase, state, nb, compiled, slow, jnp.inf
     )
     x, nb = scene.finish(packing, out.x, out.aux)
     return out._replace(x=x, aux=nb, marked=x)
 
 
-def _load(scene, state, nb, packing, params):
+def _load(
+    scene: Scene, state: Any, nb: disks.Neighbors, packing: Any, params: Any
+) -> tuple[relax.Relaxed, Any]:
     nb, compiled = _rebuilt(scene, state, nb, packing, scene.context(state, packing, params))
     out = scene.load(state, nb, packing, params, compiled)
     context = scene.context(out.x, packing, params)
@@ -193,7 +227,17 @@ def _recorded(
     return (state, nb, status), record
 
 
-def _run_cycles(scene, state, nb, packing, params, cycles: int, active=None, status=0, slow=None):
+def _run_cycles(
+    scene: Scene,
+    state: Any,
+    nb: disks.Neighbors,
+    packing: Any,
+    params: Any,
+    cycles: int,
+    active: int | jax.Array | None = None,
+    status: int | jax.Array = 0,
+    slow: slow_shift.SlowShift | None = None,
+) -> tuple[Any, disks.Neighbors, jax.Array, Any]:
     active = cycles if active is None else active
     nb, _ = _rebuilt(scene, state, nb, packing)
     body = functools.partial(
@@ -262,8 +306,16 @@ def _overdamped_cycle(scene, carry, index, packing, params, dynamics, active):
 
 
 def _run_overdamped(
-    scene, state, nb, packing, params, dynamics, cycles: int, active=None, status=0
-):
+    scene: Scene,
+    state: Any,
+    nb: disks.Neighbors,
+    packing: Any,
+    params: Any,
+    dynamics: overdamped.Dynamics,
+    cycles: int,
+    active: int | jax.Array | None = None,
+    status: int | jax.Array = 0,
+) -> tuple[Any, disks.Neighbors, jax.Array, Any]:
     active = cycles if active is None else active
     nb, _ = _rebuilt(scene, state, nb, packing)
     body = functools.partial(
@@ -282,8 +334,15 @@ run_overdamped = jax.jit(_run_overdamped, static_argnames=("scene", "cycles"))
 
 
 def relax_state(
-    scene, state, packing, params, nb=None, phase=0.0, where="relaxation", dynamics=None
-):
+    scene: Scene,
+    state: Any,
+    packing: Any,
+    params: Any,
+    nb: disks.Neighbors | None = None,
+    phase: float | jax.Array = 0.0,
+    where: str = "relaxation",
+    dynamics: overdamped.Dynamics | slow_shift.SlowShift | None = None,
+) -> tuple[Any, disks.Neighbors, Any, int, int]:
     """:func:`relax_at` on the host side, reallocating the neighbor list on overflow.
 
     Args:
@@ -311,8 +370,8 @@ def relax_state(
 
     euler = isinstance(dynamics, overdamped.Dynamics)
     if euler:
-        _checks.positive("hold", float(dynamics.hold))  # the longest settling time
-        overdamped.check_time_step(dynamics.dt, scene.euler_bound(state, nb, packing, params))
+        _checks.positive("hold", float(dynamics.hold))  # type: ignore[union-attr]  # the longest settling time
+        overdamped.check_time_step(dynamics.dt, scene.euler_bound(state, nb, packing, params))  # type: ignore[union-attr]
 
     def run(nb):
         if dynamics is None:
@@ -329,7 +388,7 @@ def relax_state(
     return out.x, out.aux, out.info, int(out.steps), status
 
 
-def check_precision(scene, packing, params) -> None:
+def check_precision(scene: Scene, packing: Any, params: Any) -> None:
     """Refuse a force tolerance below :meth:`Scene.force_floor` (float32 cannot reach 1e-8).
 
     Raises:

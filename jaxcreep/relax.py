@@ -55,7 +55,7 @@ class Fire(NamedTuple):
     dt_max: Any
 
 
-def fire_params(dt_max, v0) -> Fire:
+def fire_params(dt_max: float | jax.Array, v0: float | jax.Array) -> Fire:
     """FIRE steps for contact stiffness ~V0: dt_max V0^-1/2, starting at a quarter of it."""
     dt = dt_max / jnp.sqrt(v0)
     return Fire(0.25 * dt, dt)
@@ -142,7 +142,7 @@ class FireState(NamedTuple):
     status: jax.Array
 
 
-def tree_dot(a, b):
+def tree_dot(a: Any, b: Any) -> jax.Array | int:
     """Sum of ``vdot`` over the leaves of two pytrees of one structure (a scalar)."""
     return sum(jnp.vdot(u, w) for u, w in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True))
 
@@ -179,7 +179,9 @@ def _fire_update(f, v, dt, alpha, n_pos, fire: Fire):
     return dx, v, dt, alpha, n_pos
 
 
-def fire_init(system: System, x, aux, fire: Fire, status0=0) -> FireState:
+def fire_init(
+    system: System, x: Any, aux: Any, fire: Fire, status0: int | jax.Array = 0
+) -> FireState:
     """FIRE at rest at ``x``: the list refreshed, the forces evaluated, the failures checked."""
     aux = system.refresh(x, aux)
     f, info = system.forces(x, aux, True)
@@ -190,7 +192,13 @@ def fire_init(system: System, x, aux, fire: Fire, status0=0) -> FireState:
     return FireState(x, system.velocity_like(x), f, info, aux, dt, alpha, zero, zero, status)
 
 
-def fire_step(system: System, fire: Fire, c: FireState, live=True, move=True) -> FireState:
+def fire_step(
+    system: System,
+    fire: Fire,
+    c: FireState,
+    live: bool | jax.Array = True,
+    move: bool | jax.Array = True,
+) -> FireState:
     """One FIRE step: update the velocity, move, refresh the list, evaluate the forces.
 
     Args:
@@ -217,14 +225,16 @@ def fire_step(system: System, fire: Fire, c: FireState, live=True, move=True) ->
     return FireState(x, v, f, info, aux, dt, alpha, n_pos, steps, status)
 
 
-def final_status(status, converged):
+def final_status(status: jax.Array, converged: jax.Array) -> jax.Array:
     """A relaxation's status bits with ``NOT_CONVERGED`` where it stopped unconverged and
     without another failure (the step cap)."""
     hit_cap = (status == 0) & ~converged
     return status | jnp.where(hit_cap, Status.NOT_CONVERGED.value, 0).astype(jnp.int32)
 
 
-def finished(x, aux, info, steps, status, converged) -> Relaxed:
+def finished(
+    x: Any, aux: Any, info: Any, steps: jax.Array, status: jax.Array, converged: jax.Array
+) -> Relaxed:
     """The :class:`Relaxed` of one relaxation that stopped at ``x`` with ``status`` (its
     ``NOT_CONVERGED`` added where it stopped unconverged, :func:`final_status`)."""
     status = final_status(status, converged)
@@ -236,7 +246,9 @@ def _relaxed(system: System, c: FireState) -> Relaxed:
     return finished(c.x, c.aux, c.info, c.steps, c.status, system.converged(c.info))
 
 
-def relax(system: System, x, aux, fire: Fire, max_steps: int, status0=0) -> Relaxed:
+def relax(
+    system: System, x: Any, aux: Any, fire: Fire, max_steps: int, status0: int | jax.Array = 0
+) -> Relaxed:
     """Relax ``x`` with FIRE until converged, failed, or ``max_steps`` steps.
 
     With :attr:`System.engine` set, the engine runs the relaxation in one call;
@@ -265,7 +277,9 @@ def relax(system: System, x, aux, fire: Fire, max_steps: int, status0=0) -> Rela
     return _relaxed(system, c)
 
 
-def relax_fixed(system: System, x, aux, fire: Fire, steps: int, status0=0) -> Relaxed:
+def relax_fixed(
+    system: System, x: Any, aux: Any, fire: Fire, steps: int, status0: int | jax.Array = 0
+) -> Relaxed:
     """Exactly ``steps`` FIRE steps as a ``lax.scan``: the relaxation reverse-mode autodiff
     can go through (a ``while_loop`` cannot).
 
@@ -290,14 +304,14 @@ def relax_fixed(system: System, x, aux, fire: Fire, steps: int, status0=0) -> Re
 
 
 def relax_stages(
-    system_at: Callable,
-    finish: Callable,
-    x0,
-    aux0,
-    stages,
+    system_at: Callable[..., System],
+    finish: Callable[..., tuple[Any, Any]],
+    x0: Any,
+    aux0: Any,
+    stages: jax.Array,
     fire: Fire,
     max_steps: int,
-    status0=0,
+    status0: int | jax.Array = 0,
     mark: int | None = None,
     fixed_steps: int | None = None,
 ) -> Relaxed:
@@ -400,7 +414,17 @@ def _stage_scan(system_at, finish, x0, aux0, stages, fire, max_steps, status0, m
     return stage_scan(relax_one, finish, x0, aux0, stages, status0, mark, remat)
 
 
-def stage_scan(relax_one, finish, x0, aux0, stages, status0=0, mark=None, remat=False, extra=None):
+def stage_scan(
+    relax_one: Callable[..., tuple[Relaxed, Any]],
+    finish: Callable[..., tuple[Any, Any]],
+    x0: Any,
+    aux0: Any,
+    stages: jax.Array,
+    status0: int | jax.Array = 0,
+    mark: int | None = None,
+    remat: bool = False,
+    extra: Any = None,
+) -> Relaxed:
     """The stages of a schedule as a ``lax.scan`` of one whole relaxation each, each from the
     previous one's end (finished), the remaining ones skipped after a failure.
 
@@ -443,7 +467,13 @@ def stage_scan(relax_one, finish, x0, aux0, stages, status0=0, mark=None, remat=
     return Relaxed(x, aux, info, steps, status, failed, marked)
 
 
-def scan_cycles(cycle: Callable, state, aux, status, cycles: int):
+def scan_cycles(
+    cycle: Callable[..., tuple[Any, Any]],
+    state: Any,
+    aux: Any,
+    status: int | jax.Array,
+    cycles: int,
+) -> tuple[Any, Any, jax.Array, Any]:
     """A protocol's chunk: ``lax.scan`` of ``cycle((state, aux, status), index)`` over
     ``cycles`` cycles (static).
 
@@ -452,4 +482,4 @@ def scan_cycles(cycle: Callable, state, aux, status, cycles: int):
     """
     carry = (state, aux, jnp.asarray(status, jnp.int32))
     (state, aux, status), records = jax.lax.scan(cycle, carry, jnp.arange(cycles))
-    return state, aux, status, records
+    return state, aux, status, records  # type: ignore[return-value]  # status: the scan's int32

@@ -31,7 +31,7 @@ import hashlib
 import time
 import warnings
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -40,6 +40,9 @@ import numpy as np
 from . import _checks, batch, disks, io, native, overdamped, slow_shift
 from .settings import RunSettings, solver_name, split
 from .status import STATUS_CODES, SimulationError
+
+if TYPE_CHECKING:
+    from .scene import Scene
 
 
 class Grid(NamedTuple):
@@ -190,7 +193,7 @@ def execute(
     out = Path(out)
     with io.exclusive(out, jax.process_index() == 0):
         run = _open(scene, out, grid, params, setup, settings, dynamics, single, attrs)
-        if run.rows is None:
+        if not run.rows:
             _load(run)
         if isinstance(dynamics, overdamped.Dynamics):
             _check_time_step(run)
@@ -231,30 +234,30 @@ class _Run:
     """One run while its file is locked: what stays fixed (the scene, the points, the
     device batch) and what each chunk advances (the state, the records, the checkpoint)."""
 
-    scene: object
+    scene: Scene
     out: Path
     grid: Grid
     params: list
-    setup: object
+    setup: Any
     settings: RunSettings
-    dynamics: object
+    dynamics: Any
     single: bool
     attrs: dict
-    mesh: object
+    mesh: Any
     pad: np.ndarray
-    params_b: object
-    params_d: object
-    dyn_d: object
+    params_b: Any
+    params_d: Any
+    dyn_d: Any
     seeds: list
     template: disks.Neighbors
-    packing: object
-    packing_d: object = None
-    reach: object = None
-    state: object = None  # host state (P, ...): what the next checkpoint saves
-    state_d: object = None  # the same on the mesh (padded): what the next chunk starts from
+    packing: Any
+    packing_d: Any = None
+    reach: Any = None
+    state: Any = None  # host state (P, ...): what the next checkpoint saves
+    state_d: Any = None  # the same on the mesh (padded): what the next chunk starts from
     layout: tuple = ()
-    rows: dict | None = None
-    book: dict | None = None
+    rows: dict = dataclasses.field(default_factory=dict)  # empty until loaded
+    book: dict = dataclasses.field(default_factory=dict)
     seed_data: dict = dataclasses.field(default_factory=dict)
     done: int = 0
     saved: list = dataclasses.field(default_factory=list)
@@ -274,7 +277,7 @@ def _open(scene, out, grid, params, setup, settings, dynamics, single, attrs) ->
     dyn_d = None
     if dynamics is not None:
         dyn_d = batch.shard(jax.tree.map(lambda a: np.full(size, np.asarray(a)), dynamics), mesh)
-    fixed = dict(
+    fixed: dict[str, Any] = dict(
         scene=scene,
         out=out,
         grid=grid,

@@ -86,10 +86,12 @@ class Scene(abc.ABC):
     """
 
     name: ClassVar[str]
-    Params: ClassVar[type]
-    Packing: ClassVar[type]
-    State: ClassVar[type]
-    Record: ClassVar[type]
+    # NamedTuple classes (pytrees with ``_fields``), typed Any: typing has no type for "a
+    # NamedTuple class".
+    Params: ClassVar[Any]
+    Packing: ClassVar[Any]
+    State: ClassVar[Any]
+    Record: ClassVar[Any]
     Setup: ClassVar[type]
     DEFAULTS: ClassVar[dict]
     HELP: ClassVar[dict]
@@ -108,8 +110,9 @@ class Scene(abc.ABC):
 
     def __init_subclass__(cls, **kwargs):
         """Check, when a scene is defined, that it sets every class attribute listed above
-        (those without a default here), so that a scene missing one fails at its definition
-        with the name, not later with an AttributeError."""
+        (those without a default here), that DEFAULTS has one value per Params field in
+        their order and HELP a line for each Params and Setup field, so that a scene missing
+        one fails at its definition with the name, not later with an AttributeError."""
         super().__init_subclass__(**kwargs)
         required = [
             name
@@ -121,6 +124,19 @@ class Scene(abc.ABC):
             raise TypeError(
                 f"scene {cls.__name__} does not set the class attribute(s) {', '.join(missing)} "
                 "(jaxcreep.Scene lists what a scene provides)"
+            )
+        fields = tuple(cls.Params._fields)
+        if tuple(cls.DEFAULTS) != fields:
+            raise TypeError(
+                f"scene {cls.__name__}: DEFAULTS names ({', '.join(cls.DEFAULTS)}) but its Params "
+                f"has ({', '.join(fields)}): one default per field, in the fields' order"
+            )
+        setup = tuple(f.name for f in dataclasses.fields(cls.Setup))
+        undocumented = [k for k in (*fields, *setup) if k not in cls.HELP]
+        if undocumented:
+            raise TypeError(
+                f"scene {cls.__name__}: HELP has no line for {', '.join(undocumented)} "
+                "(every Params and Setup field has one: the command line's help)"
             )
 
     # ------------------------------------------------------------------ parameters
@@ -338,6 +354,6 @@ class Scene(abc.ABC):
     def attrs(self) -> dict:
         """The structure as file attributes (plain str, int, float, bool)."""
         out = {}
-        for k, v in dataclasses.asdict(self).items():
+        for k, v in dataclasses.asdict(self).items():  # type: ignore[call-overload]
             out[k] = v if isinstance(v, (bool, int, float, str)) else str(v)
         return out

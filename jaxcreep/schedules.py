@@ -2,10 +2,17 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+import jax
 import jax.numpy as jnp
+from jax.typing import DTypeLike
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
-def breathing_phases(increments: int, dtype=jnp.float64):
+def breathing_phases(increments: int, dtype: DTypeLike = jnp.float64) -> jax.Array:
     """Phases lambda of one cycle, 0 -> 1 -> 0 in ``increments`` steps each way.
 
     Stage k of the first half is ``k / n`` (k = 1..n); the second half runs back
@@ -22,7 +29,7 @@ def breathing_phases(increments: int, dtype=jnp.float64):
     return (k / increments).astype(dtype)
 
 
-def breathing_scales(delta, increments: int):
+def breathing_scales(delta: float | jax.Array, increments: int) -> jax.Array:
     """Scale factors ``1 + Delta lambda`` of one cycle (see :func:`breathing_phases`).
 
     Args:
@@ -35,7 +42,12 @@ def breathing_scales(delta, increments: int):
     return 1.0 + delta * breathing_phases(increments, jnp.result_type(delta))
 
 
-def depth_profile(y, delta0, y0, surface):
+def depth_profile(
+    y: jax.Array | np.ndarray,
+    delta0: float | jax.Array,
+    y0: float | jax.Array,
+    surface: float | jax.Array,
+) -> jax.Array:
     """Breathing amplitude Delta(y): Delta0 at the surface, linear to 0 at y0, 0 below.
 
     Args:

@@ -76,11 +76,11 @@ class SlowShift(NamedTuple):
         FIRE's inertia changes). Whether it is None is static.
     """
 
-    shift_step: Any
-    eta: Any
-    period: Any
-    time_tol: Any
-    gradient_dt: Any = None
+    shift_step: jax.Array
+    eta: jax.Array
+    period: jax.Array
+    time_tol: jax.Array
+    gradient_dt: jax.Array | None = None
 
 
 #: The paper's eta and period, shared with the overdamped solver.
@@ -110,8 +110,7 @@ def make_slow_shift(dtype=jnp.float64, **values) -> SlowShift:
         _checks.positive("gradient_dt", gradient_dt)
         gradient_dt = jnp.asarray(gradient_dt, dtype)
     _checks.in_range("time_tol", v["time_tol"], 0.0, 1.0, hi_open=True)
-    fields = (jnp.asarray(v[k], dtype) for k in DEFAULTS)
-    return SlowShift(*fields, gradient_dt)
+    return SlowShift(**{k: jnp.asarray(v[k], dtype) for k in DEFAULTS}, gradient_dt=gradient_dt)
 
 
 def increment_time(slow: SlowShift, increments: int, hold):

@@ -77,7 +77,7 @@ def describe(code: int) -> str:
     if code == Status.OK:
         return "converged"
     return "; ".join(
-        f"{flag.name.lower()} ({msg})" for flag, msg in _ADVICE.items() if flag in code
+        f"{str(flag.name).lower()} ({msg})" for flag, msg in _ADVICE.items() if flag & code
     )
 
 

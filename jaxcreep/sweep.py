@@ -98,8 +98,8 @@ def parse_values(text: str, name: str) -> list[float]:
     form = f"{name} must be comma-separated numbers or start:stop:count; got {text!r}"
     try:
         if ":" in text:
-            start, stop, count = text.split(":")
-            count = _checks.integer(f"{name} count", float(count), lo=1)
+            start, stop, count_text = text.split(":")
+            count = _checks.integer(f"{name} count", float(count_text), lo=1)
             return [float(v) for v in np.linspace(float(start), float(stop), count)]
         values = [float(v) for v in text.split(",") if v.strip()]
     except ValueError as e:

@@ -44,3 +44,21 @@ def test_a_scene_missing_a_class_attribute_fails_where_it_is_defined():
     del attrs["grid_names"]
     with pytest.raises(TypeError, match=r"does not set the class attribute\(s\) grid_names "):
         type("NoGrid", (Scene,), attrs)
+
+
+def test_a_scene_whose_defaults_or_help_miss_a_field_fails_where_it_is_defined():
+    """DEFAULTS must hold one value per Params field, in their order, and HELP a line for
+    every Params and Setup field: a scene breaking either is refused at its definition."""
+    import pytest
+
+    from jaxcreep.scene import Scene
+    from jaxcreep.scenes.homogeneous import Homogeneous
+
+    names = [k for k, v in Scene.__annotations__.items() if "ClassVar" in str(v)]
+    attrs = {k: getattr(Homogeneous, k) for k in names}
+    reordered = dict(reversed(list(Homogeneous.DEFAULTS.items())))
+    with pytest.raises(TypeError, match="DEFAULTS names .* but its Params has"):
+        type("Reordered", (Scene,), dict(attrs, DEFAULTS=reordered))
+    help_lines = {k: v for k, v in Homogeneous.HELP.items() if k != "packing_fraction"}
+    with pytest.raises(TypeError, match="HELP has no line for packing_fraction"):
+        type("Undocumented", (Scene,), dict(attrs, HELP=help_lines))

@@ -1,4 +1,5 @@
-"""The code passes the project's linter and formatter (ruff, configured in pyproject.toml)."""
+"""The code passes the project's linter, formatter and type checker (ruff and mypy, configured in
+pyproject.toml)."""
 
 import subprocess
 import sys
@@ -13,6 +14,17 @@ ROOT = Path(__file__).parent.parent
 def test_ruff(args):
     res = subprocess.run(
         [sys.executable, "-m", "ruff", *args, "jaxcreep", "tests", "benchmarks"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == 0, res.stdout + res.stderr
+
+
+def test_mypy():
+    """The package type-checks (its annotations, ``py.typed``, are what users' checkers see)."""
+    res = subprocess.run(
+        [sys.executable, "-m", "mypy", "--no-incremental"],
         cwd=ROOT,
         capture_output=True,
         text=True,

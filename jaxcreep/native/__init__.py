@@ -28,11 +28,17 @@ import os
 import subprocess
 import tempfile
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import DTypeLike
+
+if TYPE_CHECKING:
+    from jax_md import partition
 
 _HERE = Path(__file__).parent
 #: Each scene's engine terms, ``scenes/<name>.cc``: the engine named after the file.
@@ -76,7 +82,7 @@ def _build(lib: Path, include: str) -> None:
     os.replace(tmp, lib)
 
 
-def _register(lib: Path):
+def _register(lib: Path) -> ctypes.CDLL:
     """Load ``lib`` and register its handlers with XLA.
 
     Raises:
@@ -122,7 +128,7 @@ def library_path() -> Path:
 
 
 @functools.cache
-def _library():
+def _library() -> ctypes.CDLL | None:
     """The compiled kernels, built on first use and cached; None (with a warning that says
     what it costs) where they cannot be built or loaded."""
     include = jax.ffi.include_dir()
@@ -150,7 +156,7 @@ def _library():
         return None
 
 
-def _loaded():
+def _loaded() -> None:
     if _library() is None:
         raise RuntimeError("jaxcreep.native: the kernels are not built (see available())")
 
@@ -164,7 +170,7 @@ def enabled() -> bool:
     return os.environ.get("JAXCREEP_NATIVE", "1") != "0"
 
 
-def available(dtype, index_dtype) -> bool:
+def available(dtype: DTypeLike, index_dtype: DTypeLike) -> bool:
     """Whether the native kernels serve these dtypes on the default backend (and are not
     switched off by ``JAXCREEP_NATIVE=0``)."""
     key = (jnp.dtype(dtype).name, jnp.dtype(index_dtype).name)
@@ -173,7 +179,14 @@ def available(dtype, index_dtype) -> bool:
     return _library() is not None
 
 
-def pairs(s, idx, box, radii, v0, live=True):
+def pairs(
+    s: jax.Array,
+    idx: jax.Array,
+    box: jax.Array,
+    radii: jax.Array,
+    v0: float | jax.Array,
+    live: bool | jax.Array = True,
+) -> Sequence[jax.Array]:
     """(U, dU/ds (N, 2), dU/dB (2, 2)) from the compiled kernel; see ``pairs.cc``.
 
     Args:
@@ -196,7 +209,13 @@ def pairs(s, idx, box, radii, v0, live=True):
     return call(s, idx, box.astype(s.dtype), radii.astype(s.dtype), jnp.asarray(v0, s.dtype), live)
 
 
-def build(s, box, reach, idx, need=True):
+def build(
+    s: jax.Array,
+    box: jax.Array,
+    reach: jax.Array,
+    idx: jax.Array,
+    need: bool | jax.Array = True,
+) -> Sequence[jax.Array]:
     """Pairs i < j closer than ``reach_i + reach_j`` in the Lees-Edwards box; see ``neighbors.cc``.
 
     Args:
@@ -221,7 +240,20 @@ def build(s, box, reach, idx, need=True):
     return call(s, box.astype(s.dtype), reach.astype(s.dtype), need, idx)
 
 
-def fire(engine: str, s, q, counts, nbrs, box_ref, reach, radii, disk, p, status0, **attrs):
+def fire(
+    engine: str,
+    s: jax.Array,
+    q: jax.Array,
+    counts: jax.Array,
+    nbrs: partition.NeighborList,
+    box_ref: jax.Array,
+    reach: jax.Array,
+    radii: jax.Array,
+    disk: jax.Array,
+    p: NamedTuple,
+    status0: int | jax.Array,
+    **attrs,
+) -> Sequence[jax.Array]:
     """One FIRE relaxation of a scene in the compiled engine; see ``fire.h``.
 
     Args:

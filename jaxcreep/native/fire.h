@@ -8,21 +8,28 @@
 //   kExtra       extra coordinates q moved by FIRE beside the disks (the Lees-Edwards shift);
 //   kDisk        rows of per-disk data (masses, the frozen mask);
 //   kCounts      1 if the disks carry integer counts (periodic image counts), else 0;
-//   kInfo        length of the info vector returned;
+//   kInfoNames   the info vector's fields, comma-separated; kInfo = count_names(kInfoNames)
+//                its length;
 //   Params       the traced parameters, a struct of T read from the p buffer, whose field
-//                names kParamNames must equal the Python side's (checked at every call);
+//                names kParamNames must equal the Python side's (checked at every call;
+//                the struct, kParamNames and kInfoNames are checked against the scene's
+//                Python classes when it is imported, jaxcreep/native/terms.py);
 //   Terms(p, disk, n, s0, q0, counts0, radii)  the relaxation's start;
 //   box(q)                                  the box [[a, b], [0, c]] (a and c fixed);
 //   dt_start(), dt_max(), v0()              FIRE's steps, the pair energy scale;
 //   pairs_done(g_box, box)                  after the pair sums (dU/dB01: the shear stress);
 //   finite_extra(q), begin_pass()           before the pass over the disks;
-//   disk_force(i, s, counts, gx, gy, fx, fy)  the force on disk i from its pair gradient;
+//   disk_force(i, s, counts, dux, duy, fx, fy)  the force on disk i from its pair gradient
+//                                           dU/dr_i = (dux, duy);
 //   extra_forces(q, fq)                     the generalized forces on q;
 //   failure(q, finite, k)                   status bits after an evaluation (not overflow);
 //   converged(max_force)                    the end of the relaxation;
 //   displace_begin(box), displace_disk(i, s, counts, ex, ey), displace_extra(q, dq);
 //   energy(u_pairs, s, counts), write_info(energy, max_force, finite, g_box, box, info)
 //                                           (g_box: the full dU/dB of the end state).
+// Terms<T> derives from TermsBase<T>, which gives the terms a scene without extra coordinates
+// or per-pass bookkeeping does not write (pairs_done, finite_extra, begin_pass,
+// extra_forces, displace_begin, displace_extra, energy = the pair energy).
 // A scene instantiates its handlers with JAXCREEP_FIRE_ENGINE(name, Terms): symbols
 // Fire_<name>_F64I32 etc., registered by jaxcreep.native.
 //
@@ -63,6 +70,28 @@ struct FireConstants {
   int64_t max_steps, n_delay;
   double r_int, cutoff, f_inc, f_dec, alpha_start, f_alpha;
   int64_t nan_bit, flowing_bit, overflow_bit, escaped_bit;
+};
+
+// The number of comma-separated names in a string ("a,b,c": 3), for kInfo.
+constexpr int64_t count_names(const char* names) {
+  int64_t count = *names ? 1 : 0;
+  for (; *names; ++names) count += *names == ',';
+  return count;
+}
+
+template <typename T>
+struct Box;
+
+// The defaults of the optional terms (see the top of this file).
+template <typename T>
+struct TermsBase {
+  void pairs_done(const T*, const Box<T>&) {}
+  bool finite_extra(const T*) const { return true; }
+  void begin_pass() {}
+  void extra_forces(const T*, T*) const {}
+  void displace_begin(const Box<T>&) {}
+  void displace_extra(T*, const T*) const {}
+  T energy(T u_pairs, const T*, const int32_t*) const { return u_pairs; }
 };
 
 template <typename T>

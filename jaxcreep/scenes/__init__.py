@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 from .homogeneous import Homogeneous
 from .layered import Layered
@@ -27,7 +28,7 @@ def from_attrs(attrs: dict):
     if name not in SCENES:
         raise ValueError(f"unknown scene {name!r} in the file; known: {sorted(SCENES)}")
     cls = SCENES[name]
-    values = {}
+    values: dict[str, Any] = {}
     for f in dataclasses.fields(cls):
         kind = int if f.default is dataclasses.MISSING else type(f.default)
         if f.name in attrs and kind in (int, float, str, bool):

@@ -7,8 +7,11 @@
 #include "fire.h"
 
 template <typename T>
-struct HomogeneousTerms {
-  static constexpr int64_t kExtra = 1, kDisk = 0, kCounts = 0, kInfo = 5;
+struct HomogeneousTerms : jaxcreep::TermsBase<T> {
+  static constexpr int64_t kExtra = 1, kDisk = 0, kCounts = 0;
+  // homogeneous.py's Info, field by field.
+  static constexpr const char* kInfoNames = "energy,sigma_m,max_force,finite,pressure";
+  static constexpr int64_t kInfo = jaxcreep::count_names(kInfoNames);
   // homogeneous.py's _Engine, field by field.
   struct Params {
     T sigma, v0, force_tol, stress_tol, flow_strain, dt_start, dt_max, lx, ly, ax, ay,
@@ -35,10 +38,9 @@ struct HomogeneousTerms {
     f_shift = p.shift_free * (work * (p.sigma - sigma_m));
   }
   bool finite_extra(const T* q) const { return std::isfinite(q[0]); }
-  void begin_pass() {}
-  inline void disk_force(int64_t, const T*, const int32_t*, T gx, T gy, T& fx, T& fy) const {
-    fx = -gx;
-    fy = -gy;
+  inline void disk_force(int64_t, const T*, const int32_t*, T dux, T duy, T& fx, T& fy) const {
+    fx = -dux;
+    fy = -duy;
   }
   void extra_forces(const T*, T* fq) const { fq[0] = f_shift; }
   int32_t failure(const T* q, bool finite, const jaxcreep::FireConstants& k) const {
@@ -60,7 +62,6 @@ struct HomogeneousTerms {
     s[2 * i] = jaxcreep::wrap_unit(s[2 * i] + (i00 * ex + i01 * ey));
     s[2 * i + 1] = jaxcreep::wrap_unit(s[2 * i + 1] + i11 * ey);
   }
-  T energy(T u_pairs, const T*, const int32_t*) const { return u_pairs; }
   // boxes.pressure: P = -(g00 a + g01 b + g11 c) / (2 a c).
   void write_info(T energy, T max_force, bool finite, const T* g_box,
                   const jaxcreep::Box<T>& bx, T* info) const {

@@ -29,6 +29,7 @@ import numpy as np
 from jax_md import partition
 
 from .. import _checks, boxes, disks, overdamped, protocol, relax, slow_shift
+from ..native import terms
 from ..scene import Prepared, Scene
 from ..status import SimulationError, Status
 
@@ -49,13 +50,18 @@ class Params(NamedTuple):
       v0: energy scale V0 of the pair potential.
     """
 
-    sigma: Any
-    delta: Any
-    force_tol: Any
-    stress_tol: Any
-    dt_max: Any
-    flow_strain: Any
-    v0: Any
+    sigma: jax.Array
+    delta: jax.Array
+    force_tol: jax.Array
+    stress_tol: jax.Array
+    dt_max: jax.Array
+    flow_strain: jax.Array
+    v0: jax.Array
+
+
+# The Params class under a name that annotations inside the scene class can use (there
+# ``Params`` is the class attribute).
+_ParamsT = Params
 
 
 class Packing(NamedTuple):
@@ -134,20 +140,24 @@ class Setup:
 
 
 class _Engine(NamedTuple):
-    """The compiled engine's parameters, in the order of ``homogeneous.cc``'s ``Params``."""
+    """The compiled engine's parameters, in the order of ``homogeneous.cc``'s ``Params``
+    (checked at import, :func:`jaxcreep.native.terms.check`)."""
 
-    sigma: Any
-    v0: Any
-    force_tol: Any
-    stress_tol: Any
-    flow_strain: Any
-    dt_start: Any
-    dt_max: Any
-    lx: Any
-    ly: Any
-    ax: Any
-    ay: Any
-    shift_free: Any
+    sigma: jax.Array
+    v0: jax.Array
+    force_tol: jax.Array
+    stress_tol: jax.Array
+    flow_strain: jax.Array
+    dt_start: jax.Array
+    dt_max: jax.Array
+    lx: jax.Array
+    ly: jax.Array
+    ax: jax.Array
+    ay: jax.Array
+    shift_free: jax.Array
+
+
+terms.check("homogeneous", _Engine._fields, Info._fields)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -238,7 +248,7 @@ class Homogeneous(Scene):
 
     # ------------------------------------------------------------------ parameters
 
-    def make_params(self, dtype=jnp.float64, **values) -> Params:
+    def make_params(self, dtype=jnp.float64, **values) -> _ParamsT:
         v = _checks.with_defaults(self.DEFAULTS, values)
         _checks.finite("sigma", v["sigma"])
         _checks.in_range("delta", v["delta"], -1.0, 1.0, lo_open=True)
@@ -313,18 +323,18 @@ class Homogeneous(Scene):
 
         def engine(x, aux, fire, max_steps, status0):
             p = _Engine(
-                params.sigma,
-                params.v0,
-                params.force_tol,
-                params.stress_tol,
-                params.flow_strain,
-                fire.dt_start,
-                fire.dt_max,
-                lengths[0],
-                lengths[1],
-                stretch[0],
-                stretch[1],
-                jnp.asarray(free, lengths.dtype),
+                sigma=params.sigma,
+                v0=params.v0,
+                force_tol=params.force_tol,
+                stress_tol=params.stress_tol,
+                flow_strain=params.flow_strain,
+                dt_start=fire.dt_start,
+                dt_max=fire.dt_max,
+                lx=lengths[0],
+                ly=lengths[1],
+                ax=stretch[0],
+                ay=stretch[1],
+                shift_free=jnp.asarray(free, lengths.dtype),
             )
             s, shift, _, nb, info, steps, status = self.relax_in_engine(
                 x,
@@ -336,9 +346,9 @@ class Homogeneous(Scene):
                 jnp.zeros(0, jnp.int32),
                 radii,
                 jnp.zeros((0, self.n), x.s.dtype),
-                5,
+                len(Info._fields),
             )
-            info = Info(info[0], info[1], info[2], info[3] > 0, info[4])
+            info = Info(*info)._replace(finite=info[Info._fields.index("finite")] > 0)
             x = ShearState(s, shift[0], x.wraps)
             return relax.finished(x, nb, info, steps, status, converged(info))
 
@@ -504,7 +514,7 @@ class Homogeneous(Scene):
         )
         if status:
             raise SimulationError(status, "preparation (relaxation after random placement)")
-        seed_data = {}
+        seed_data: dict = {}
         if setup.critical:
             found = critical_stress(self, packing, state, nb, params=params)
             seed_data.update(sigma_c=found.sigma_c, pressure_c=found.pressure)

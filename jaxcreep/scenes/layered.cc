@@ -6,8 +6,11 @@
 #include "fire.h"
 
 template <typename T>
-struct LayeredTerms {
-  static constexpr int64_t kExtra = 0, kDisk = 2, kCounts = 1, kInfo = 3;
+struct LayeredTerms : jaxcreep::TermsBase<T> {
+  static constexpr int64_t kExtra = 0, kDisk = 2, kCounts = 1;
+  // layered.py's Info, field by field.
+  static constexpr const char* kInfoNames = "energy,max_force,finite";
+  static constexpr int64_t kInfo = jaxcreep::count_names(kInfoNames);
   // layered.py's _Engine, field by field (wall_k = k_w V0).
   struct Params {
     T v0, force_tol, dt_start, dt_max, flow_distance, gx, gy, wall_k, lx, ly;
@@ -38,15 +41,13 @@ struct LayeredTerms {
   T dt_max() const { return p.dt_max; }
   jaxcreep::Box<T> box(const T*) const { return {p.lx, T(0), p.ly}; }
 
-  void pairs_done(const T*, const jaxcreep::Box<T>&) {}
-  bool finite_extra(const T*) const { return true; }
   void begin_pass() {
     moved = 0;
     escaped = false;
   }
   // Pairs, the wall k (R_i - y_i)^2 for y_i < R_i (contact radius) and gravity; frozen: 0.
   // The pass also sums the flow test's |x - x0| over the mobile disks and checks y in the box.
-  inline void disk_force(int64_t i, const T* s, const int32_t* counts, T gx, T gy, T& fx,
+  inline void disk_force(int64_t i, const T* s, const int32_t* counts, T dux, T duy, T& fx,
                          T& fy) {
     const T sy = s[2 * i + 1];
     escaped |= (sy < T(0)) | (sy >= T(1));
@@ -56,11 +57,10 @@ struct LayeredTerms {
     }
     const T y = sy * p.ly, r = radii[i];
     const T wall = y < r ? T(2) * p.wall_k * (r - y) : T(0);
-    fx = -gx + mass[i] * p.gx;
-    fy = -gy - mass[i] * p.gy + wall;
+    fx = -dux + mass[i] * p.gx;
+    fy = -duy - mass[i] * p.gy + wall;
     moved += std::abs((s[2 * i] - x0[i] + T(counts[i] - images0[i])) * p.lx);
   }
-  void extra_forces(const T*, T*) const {}
   int32_t failure(const T*, bool finite, const jaxcreep::FireConstants& k) const {
     // Macroscopic flow: the mean, not the largest, displacement of the mobile disks.
     const bool flowing = moved / mobile_count > p.flow_distance;
@@ -69,8 +69,6 @@ struct LayeredTerms {
     return static_cast<int32_t>(bits);
   }
   bool converged(T max_force) const { return max_force < p.force_tol; }
-  void displace_begin(const jaxcreep::Box<T>&) {}
-  void displace_extra(T*, const T*) const {}
   // s += dx / l; x wrapped into [0, 1) with its image count, y free.
   inline void displace_disk(int64_t i, T* s, int32_t* counts, T ex, T ey) const {
     const T x = s[2 * i] + ex / p.lx;

@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import _checks, disks, overdamped, protocol, relax, schedules
+from ..native import terms
 from ..scene import Prepared, Scene
 from ..status import SimulationError, Status
 
@@ -69,16 +70,21 @@ class Params(NamedTuple):
         the cycles (:meth:`Layered.load`).
     """
 
-    gx: Any
-    gy: Any
-    delta0: Any
-    y0: Any
-    force_tol: Any
-    dt_max: Any
-    flow_distance: Any
-    v0: Any
-    wall_stiffness: Any
-    tilt_step: Any
+    gx: jax.Array
+    gy: jax.Array
+    delta0: jax.Array
+    y0: jax.Array
+    force_tol: jax.Array
+    dt_max: jax.Array
+    flow_distance: jax.Array
+    v0: jax.Array
+    wall_stiffness: jax.Array
+    tilt_step: jax.Array
+
+
+# The Params class under a name that annotations inside the scene class can use (there
+# ``Params`` is the class attribute).
+_ParamsT = Params
 
 
 class Packing(NamedTuple):
@@ -151,18 +157,22 @@ class Setup:
 
 
 class _Engine(NamedTuple):
-    """The compiled engine's parameters, in the order of ``layered.cc``'s ``Params``."""
+    """The compiled engine's parameters, in the order of ``layered.cc``'s ``Params``
+    (checked at import, :func:`jaxcreep.native.terms.check`)."""
 
-    v0: Any
-    force_tol: Any
-    dt_start: Any
-    dt_max: Any
-    flow_distance: Any
-    gx: Any
-    gy: Any
-    wall_k: Any
-    lx: Any
-    ly: Any
+    v0: jax.Array
+    force_tol: jax.Array
+    dt_start: jax.Array
+    dt_max: jax.Array
+    flow_distance: jax.Array
+    gx: jax.Array
+    gy: jax.Array
+    wall_k: jax.Array
+    lx: jax.Array
+    ly: jax.Array
+
+
+terms.check("layered", _Engine._fields, Info._fields)
 
 
 def unwrapped(state: SlopeState, packing: Packing):
@@ -340,7 +350,7 @@ class Layered(Scene):
 
     # ------------------------------------------------------------------ parameters
 
-    def make_params(self, dtype=jnp.float64, **values) -> Params:
+    def make_params(self, dtype=jnp.float64, **values) -> _ParamsT:
         v = _checks.with_defaults(self.DEFAULTS, values)
         _checks.finite("gx", v["gx"])
         _checks.positive("gy", v["gy"])
@@ -451,16 +461,16 @@ class Layered(Scene):
 
         def engine(x, aux, fire, max_steps, status0):
             p = _Engine(
-                params.v0,
-                params.force_tol,
-                fire.dt_start,
-                fire.dt_max,
-                params.flow_distance,
-                params.gx,
-                params.gy,
-                params.wall_stiffness * params.v0,
-                packing.lengths[0],
-                packing.lengths[1],
+                v0=params.v0,
+                force_tol=params.force_tol,
+                dt_start=fire.dt_start,
+                dt_max=fire.dt_max,
+                flow_distance=params.flow_distance,
+                gx=params.gx,
+                gy=params.gy,
+                wall_k=params.wall_stiffness * params.v0,
+                lx=packing.lengths[0],
+                ly=packing.lengths[1],
             )
             disk = jnp.stack([mass, mobile.astype(mass.dtype)])
             s, _, images, nb, info, steps, status = self.relax_in_engine(
@@ -473,9 +483,9 @@ class Layered(Scene):
                 x.images,
                 radii_now,
                 disk,
-                3,
+                len(Info._fields),
             )
-            info = Info(info[0], info[1], info[2] > 0)
+            info = Info(*info)._replace(finite=info[Info._fields.index("finite")] > 0)
             return relax.finished(SlopeState(s, images), nb, info, steps, status, converged(info))
 
         return relax.System(

@@ -10,12 +10,15 @@ design resumes from the files already written.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from .. import _checks
 from .smoothed import smoothed
+
+if TYPE_CHECKING:
+    import optax
 
 
 class Design(NamedTuple):
@@ -35,14 +38,14 @@ class Design(NamedTuple):
 
 
 def find_delta(
-    evaluate: Callable,
+    evaluate: Callable[[np.ndarray, np.ndarray], np.ndarray],
     target: float,
     delta0: float,
     width: float = 0.01,
     pairs: int = 8,
     iterations: int = 8,
-    optimizer=None,
-    bounds=(0.005, 0.15),
+    optimizer: optax.GradientTransformation | None = None,
+    bounds: tuple[float, float] = (0.005, 0.15),
     seed: int = 0,
 ) -> Design:
     """Minimise (rate(Delta) - target)^2 at fixed sigma with the smoothed gradient.

@@ -24,7 +24,8 @@ stops the solve and is reported.
 from __future__ import annotations
 
 import functools
-from typing import NamedTuple
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -33,6 +34,9 @@ import numpy as np
 from .. import disks
 from ..relax import tree_dot
 from .gradient import Gradient
+
+if TYPE_CHECKING:
+    from ..scene import Scene
 
 
 class Solve(NamedTuple):
@@ -59,7 +63,9 @@ def _project(v):
     return u - jnp.mean(u, axis=0), h
 
 
-def conjugate_gradients(hvp, b, tol, max_iter) -> Solve:
+def conjugate_gradients(
+    hvp: Callable[[Any], Any], b: Any, tol: float | jax.Array, max_iter: int
+) -> Solve:
     """Solve H x = b for a symmetric positive semi-definite H given as ``hvp``.
 
     Stops at relative residual ``tol``, after ``max_iter`` iterations, or on a
@@ -115,14 +121,14 @@ def _response(scene, state, nb, packing, params, phase, tol, max_iter):
 
 
 def implicit(
-    scene,
-    state,
+    scene: Scene,
+    state: Any,
     nb: disks.Neighbors,
-    packing,
-    params,
-    phase=0.0,
-    tol=1e-10,
-    max_iter=20_000,
+    packing: Any,
+    params: Any,
+    phase: float | jax.Array = 0.0,
+    tol: float = 1e-10,
+    max_iter: int = 20_000,
 ) -> Gradient:
     """d(strain)/d(sigma, Delta) of the equilibrium ``state`` at breathing phase ``phase``.
 

@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import functools
 import time
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
@@ -29,6 +31,9 @@ import numpy as np
 from .. import boxes, disks, relax, schedules
 from ..status import Status, describe
 from .gradient import Gradient
+
+if TYPE_CHECKING:
+    from ..scene import Scene
 
 
 def _strain_after(theta, scene, state, nb, packing, params, phases, steps):
@@ -51,7 +56,16 @@ def _strain_after(theta, scene, state, nb, packing, params, phases, steps):
 
 
 @functools.partial(jax.jit, static_argnames=("scene", "steps"))
-def strain_and_gradient(theta, scene, state, nb, packing, params, phases, steps: int):
+def strain_and_gradient(
+    theta: jax.Array,
+    scene: Scene,
+    state: Any,
+    nb: disks.Neighbors,
+    packing: Any,
+    params: Any,
+    phases: jax.Array,
+    steps: int,
+) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]:
     """The strain after relaxing from ``state`` through the breathing ``phases``, its gradient.
 
     Args:
@@ -73,14 +87,14 @@ def strain_and_gradient(theta, scene, state, nb, packing, params, phases, steps:
 
 
 def pathwise(
-    scene,
-    state,
-    nb,
-    packing,
-    params,
+    scene: Scene,
+    state: Any,
+    nb: disks.Neighbors,
+    packing: Any,
+    params: Any,
     cycles: int = 1,
     steps: int = 2000,
-    phases=None,
+    phases: Sequence[float] | np.ndarray | jax.Array | None = None,
 ) -> Gradient:
     """d(delta eps)/d(sigma, Delta) of one trajectory: ``cycles`` cycles from ``state``.
 

@@ -20,22 +20,27 @@ explicit points), checkpointed to an HDF5 file like any sweep.
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Callable
+import os
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .. import _checks, sweep
 from .gradient import Gradient
 
+if TYPE_CHECKING:
+    from ..scene import Scene
+
 
 def smoothed(
-    evaluate: Callable,
-    theta,
-    width,
+    evaluate: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    theta: float | Sequence[float] | np.ndarray,
+    width: float | Sequence[float] | np.ndarray,
     pairs: int = 16,
     seed: int = 0,
-    names=("sigma", "delta"),
+    names: Sequence[str] = ("sigma", "delta"),
 ) -> Gradient:
     """Gradient of the Gaussian-smoothed ensemble mean of ``evaluate`` at ``theta``.
 
@@ -135,15 +140,15 @@ def _sweep_evaluator(
 
 
 def homogeneous_rates(
-    directory,
-    scene,
+    directory: str | os.PathLike[str],
+    scene: Scene,
     cycles: int,
     transient: int,
     base: dict,
-    names=("sigma", "delta"),
+    names: Sequence[str] = ("sigma", "delta"),
     seed_offset: int = 0,
     **sweep_kwargs,
-) -> Callable:
+) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
     """An ``evaluate`` for :func:`smoothed`: delta eps of homogeneous runs, one sweep per call.
 
     Args:
@@ -175,14 +180,14 @@ def homogeneous_rates(
 
 
 def layered_advances(
-    directory,
-    scene,
+    directory: str | os.PathLike[str],
+    scene: Scene,
     cycles: int,
     base: dict,
-    names=("gx",),
+    names: Sequence[str] = ("gx",),
     seed_offset: int = 0,
     **sweep_kwargs,
-) -> Callable:
+) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
     """An ``evaluate`` for :func:`smoothed`: surface advance per cycle of layered runs.
 
     Each point deposits the slope of its replica's seed (common random numbers:
