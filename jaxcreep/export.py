@@ -111,6 +111,10 @@ def export(
 
     fmt = format_of(out) if fmt is None else _checks.choice("format", fmt, FORMATS)
     attrs, data = io.read(source)
+    if attrs.get("kind") == "sweep":
+        raise ValueError("a sweep file holds no per-cycle configurations; export a single run")
+    if cycle is not None:
+        cycle = _checks.integer("cycle", cycle, lo=0, hi=int(attrs["completed_cycles"]))
     positions, radii, box = from_attrs(attrs).frame(attrs, data, cycle)
     title = f"{attrs['scene']} run {Path(source).name}, " + (
         "last checkpoint" if cycle is None else f"end of cycle {cycle}"

@@ -71,6 +71,10 @@ class Scene(abc.ABC):
         :meth:`relax_slow_shift`, a Lees-Edwards shift).
       default_solver: the one a run or sweep uses unless told otherwise: the solver that
         gives the paper's dynamics at an affordable cost (docs/solvers.md).
+      gradients: the gradient estimators (:mod:`jaxcreep.sensitivity`) the scene serves,
+        ``{estimator: observable}``; for ``"smoothed"`` the observable is the name of the
+        per-point summary entry it differentiates. An estimator not listed refuses the
+        scene at its call.
       keeps_top: whether the record needs the state at maximum expansion.
       CLI_DEFAULTS: the command line's defaults that differ from DEFAULTS,
         ``{"run": {...}, "sweep": {...}}`` (also ``cycles``, ``chunk``, ``transient``;
@@ -84,6 +88,19 @@ class Scene(abc.ABC):
     ``capacity_multiplier`` (its neighbor list); and the properties ``interaction_range``
     (the largest contact distance it reaches) and ``cutoff`` (that plus the skin).
     """
+
+    #: The help lines of the fields every scene has, for a scene's HELP.
+    HELP_SHARED: ClassVar[dict] = dict(
+        force_tol="equilibrium when max |F_i| < force_tol (V0 / r_min)",
+        dt_max="largest FIRE step (time at V0 = 1; scaled by V0^-1/2)",
+        v0="energy scale V0 of the pair potential",
+        n="number of disks",
+        increments="quasistatic increments per half cycle",
+        max_steps="FIRE steps allowed per relaxation",
+        radius_ratio="r_max / r_min",
+        skin="neighbor-list skin (r_min)",
+        capacity_multiplier="neighbor-list headroom at allocation",
+    )
 
     name: ClassVar[str]
     # NamedTuple classes (pytrees with ``_fields``), typed Any: typing has no type for "a
@@ -100,6 +117,7 @@ class Scene(abc.ABC):
     sweep_records: ClassVar[tuple]
     dynamics_fields: ClassVar[tuple]
     solvers: ClassVar[tuple] = ("fire", "overdamped")
+    gradients: ClassVar[dict] = {}
     default_solver: ClassVar[str] = "fire"
     keeps_top: ClassVar[bool] = False
     CLI_DEFAULTS: ClassVar[dict]
@@ -338,12 +356,8 @@ class Scene(abc.ABC):
     @abc.abstractmethod
     def frame(self, attrs, data, cycle=None):
         """One configuration of a single-run file: (positions (N, 2) in the box, radii (N,),
-        box matrix (2, 2)); ``cycle`` (0 .. completed) the end of that cycle, None the last
-        checkpoint.
-
-        Raises:
-          ValueError: for a sweep file or a cycle out of range.
-        """
+        box matrix (2, 2)); ``cycle`` (0 .. completed, checked by the caller,
+        :func:`jaxcreep.export.export`) the end of that cycle, None the last checkpoint."""
 
     @abc.abstractmethod
     def figure(self, runs, cycle=None, scale=None):

@@ -122,8 +122,12 @@ def test_export_command_exit_codes(runs, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("cycle", [None, 1])
-def test_a_sweep_file_is_refused(run_kwargs, layered_kwargs, cycle):
+@pytest.mark.parametrize("scene", ["homogeneous", "layered"])
+def test_a_sweep_file_is_refused(monkeypatch, tmp_path, scene, cycle):
     """A sweep file's root attribute ``kind`` says so (and ``points`` counts its points)."""
-    for scene in (run_kwargs["scene"], layered_kwargs["scene"]):
-        with pytest.raises(ValueError, match="sweep file"):
-            scene.frame(dict(kind="sweep", points=4, completed_cycles=2), {}, cycle)
+    from jaxcreep.export import export
+
+    attrs = dict(scene=scene, kind="sweep", points=4, completed_cycles=2)
+    monkeypatch.setattr(io, "read", lambda path: (attrs, {}))
+    with pytest.raises(ValueError, match="sweep file"):
+        export(tmp_path / "sweep.h5", tmp_path / "x.xyz", cycle=cycle)

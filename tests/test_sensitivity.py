@@ -149,3 +149,21 @@ def test_sensitivity_cli_prints_the_gradient(capsys, small):
     assert last.startswith("implicit (equilibrium strain at phase 0): d/dsigma = ")
     d_sigma = float(last.split("d/dsigma = ")[1].split(",")[0])
     assert d_sigma > 0 and last.endswith("d/ddelta = 0")
+
+
+def test_estimators_refuse_a_scene_that_does_not_declare_them(tmp_path):
+    """The implicit and pathwise estimators serve the scenes whose ``gradients`` list them;
+    the layered scene (smoothed only) is refused at the call, naming what it declares, and
+    each smoothed evaluator refuses the other scene's observable."""
+    from jaxcreep.scenes.layered import Layered
+
+    slope = Layered(n=120)
+    for estimator in (sensitivity.implicit, sensitivity.pathwise):
+        with pytest.raises(
+            ValueError, match="not declared by the layered scene .*smoothed: top_du"
+        ):
+            estimator(slope, None, None, None, None)
+    with pytest.raises(ValueError, match="differentiates 'deps'; the layered scene's"):
+        sensitivity.homogeneous_rates(tmp_path, slope, 2, 0, {}, names=("gx",))
+    with pytest.raises(ValueError, match="differentiates 'top_du'; the homogeneous scene's"):
+        sensitivity.layered_advances(tmp_path, Homogeneous(n=100), 2, {}, names=("sigma",))

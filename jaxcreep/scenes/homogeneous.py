@@ -192,22 +192,14 @@ class Homogeneous(Scene):
         v0=1.0,
     )
     HELP: ClassVar[dict] = dict(
+        Scene.HELP_SHARED,
         sigma="applied shear stress (V0 / r_min^2)",
         delta="breathing amplitude Delta (the box goes l_x / (1 + Delta), l_y (1 + Delta))",
-        force_tol="equilibrium when max |F_i| < force_tol (V0 / r_min)",
         stress_tol="and |sigma_m - sigma| < stress_tol",
-        dt_max="largest FIRE step (time at V0 = 1; scaled by V0^-1/2)",
         flow_strain="strain moved in one relaxation that counts as flowing",
-        v0="energy scale V0 of the pair potential",
         packing_fraction="nominal packing fraction of the random placement",
         critical="also measure sigma_c of every seed (descending stress)",
-        n="number of disks",
-        increments="quasistatic increments per half cycle",
-        max_steps="FIRE steps allowed per relaxation",
         direction="first-half deformation of the box",
-        radius_ratio="r_max / r_min",
-        skin="neighbor-list skin (r_min)",
-        capacity_multiplier="neighbor-list headroom at allocation",
     )
     CHOICES: ClassVar[dict] = dict(direction=boxes.DIRECTIONS)
     grid_names: ClassVar[tuple] = ("sigma", "delta")
@@ -215,6 +207,11 @@ class Homogeneous(Scene):
     dynamics_fields: ClassVar[tuple] = ("eta", "dt", "period", "hold")
     solvers: ClassVar[tuple] = ("fire", "overdamped", "slow-shift")
     default_solver: ClassVar[str] = "slow-shift"
+    gradients: ClassVar[dict] = dict(
+        implicit="equilibrium strain",
+        pathwise="delta eps of one trajectory",
+        smoothed="deps",
+    )
     CLI_DEFAULTS: ClassVar[dict] = dict(
         run=dict(n=500, sigma=0.007, delta=0.06, cycles=12, chunk=4, transient=2),
         sweep=dict(sigma="0.002:0.008:4", delta="0.03,0.06", cycles=6, chunk=2, transient=2),
@@ -587,12 +584,11 @@ class Homogeneous(Scene):
 
     def frame(self, attrs, data, cycle=None):
         """The Lees-Edwards box [[l_x, shift], [0, l_y]] (the square box at a cycle's end)."""
-        c = _frame_cycle(attrs, cycle)
         lx, ly = (float(v) for v in data["packing/lengths"])
-        if c is None:
+        if cycle is None:
             positions, shift = data["state/positions"], float(data["state/shift"])
         else:
-            positions, shift = data["cycles/positions"][c], float(data["cycles/shift"][c])
+            positions, shift = data["cycles/positions"][cycle], float(data["cycles/shift"][cycle])
         box = np.array([[lx, shift], [0.0, ly]])
         wrapped = np.asarray(boxes.fractional(jnp.asarray(positions), jnp.asarray(box)))
         return wrapped @ box.T, np.asarray(data["packing/radii"]), box
@@ -608,19 +604,6 @@ class Homogeneous(Scene):
         return plots.homogeneous_figure(
             attrs, data, cycle=cycle, scale=1.0 if scale is None else scale
         )
-
-
-def _frame_cycle(attrs, cycle) -> int | None:
-    """A cycle index of a single-run file, checked (0 .. completed cycles); None stays None.
-
-    Raises:
-      ValueError: for a sweep file (it holds one configuration per point, no cycles).
-    """
-    if attrs.get("kind") == "sweep":
-        raise ValueError("a sweep file holds no per-cycle configurations; export a single run")
-    if cycle is None:
-        return None
-    return _checks.integer("cycle", cycle, lo=0, hi=int(attrs["completed_cycles"]))
 
 
 # ----------------------------------------------------------------------------- host protocols

@@ -277,6 +277,7 @@ class Layered(Scene):
         tilt_step=0.005,
     )
     HELP: ClassVar[dict] = dict(
+        Scene.HELP_SHARED,
         gx="downslope gravity g_x (disk i weighs m_i (g_x, -g_y), m_i set by --weight)",
         gy="vertical gravity g_y (the command line's default is not the paper's 0.01: with "
         "--weight pi_r2 this model's rest angle at 0.01 is g_x/g_y = 0.017, below every g_x "
@@ -284,22 +285,13 @@ class Layered(Scene):
         "l_x = 125; docs/reproduction.md); --weight r2 runs the paper's 0.01 literally)",
         delta0="breathing amplitude at the free surface",
         y0="height below which the breathing amplitude is 0",
-        force_tol="equilibrium when max |F_i| < force_tol (V0 / r_min)",
-        dt_max="largest FIRE step (time at V0 = 1; scaled by V0^-1/2)",
         flow_distance="mean distance moved in one relaxation that counts as flowing",
-        v0="energy scale V0 of the pair potential",
         wall_stiffness="wall energy k_w V0 (R_i - y_i)^2, k_w",
         tilt_step="step of g_x / g_y while the slope is tilted to g_x",
         lx="width of the periodic strip",
         yb="height of the frozen buffer",
         bin_width="height bins of the creep profile",
-        n="number of disks",
-        increments="quasistatic increments per half cycle",
-        max_steps="FIRE steps allowed per relaxation",
-        radius_ratio="r_max / r_min",
         max_delta="largest delta0 the neighbor cutoff is sized for",
-        skin="neighbor-list skin (r_min)",
-        capacity_multiplier="neighbor-list headroom at allocation",
         surface_bins="x bins for measuring the surface height",
         weight="mass m_i of disk i, which weighs m_i (g_x, -g_y): pi_r2: pi R_i^2, as the "
         "paper's text writes it; r2: R_i^2, what the paper's layered numbers imply (its rest "
@@ -309,6 +301,7 @@ class Layered(Scene):
     grid_names: ClassVar[tuple] = ("gx", "delta0", "y0")
     sweep_records: ClassVar[tuple] = ("x", "y", "surface", "virial", "steps", "status")
     dynamics_fields: ClassVar[tuple] = ("dt", "period", "hold")
+    gradients: ClassVar[dict] = dict(smoothed="top_du")
     # g_y = 0.003, where this model's rest angle is the paper's 0.09 (see HELP["gy"]), at
     # the paper's ratios g_x/g_y = 0.04 ... 0.08 (the run: 0.06), well below it.
     CLI_DEFAULTS: ClassVar[dict] = dict(
@@ -703,14 +696,11 @@ class Layered(Scene):
 
     def frame(self, attrs, data, cycle=None):
         """The fixed box diag(l_x, l_y), x wrapped into it."""
-        from .homogeneous import _frame_cycle
-
-        c = _frame_cycle(attrs, cycle)
         lx, ly = (float(v) for v in data["packing/lengths"])
-        if c is None:
+        if cycle is None:
             r = np.asarray(data["state/positions"])
         else:
-            r = np.stack([data["cycles/x"][c], data["cycles/y"][c]], axis=1)
+            r = np.stack([data["cycles/x"][cycle], data["cycles/y"][cycle]], axis=1)
         r = np.stack([np.mod(r[:, 0], lx), r[:, 1]], axis=1)
         return r, np.asarray(data["packing/radii"]), np.diag([lx, ly])
 

@@ -1,10 +1,28 @@
-"""The result type shared by the three estimators."""
+"""The result type shared by the three estimators, and the check that a scene declares one."""
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from ..scene import Scene
+
+
+def require(scene: Scene, estimator: str) -> str:
+    """What ``scene`` declares for ``estimator`` (its ``gradients`` entry: the observable).
+
+    Raises:
+      ValueError: naming the scene and the estimators it declares.
+    """
+    if estimator not in scene.gradients:
+        offered = "; ".join(f"{k}: {v}" for k, v in scene.gradients.items()) or "none"
+        raise ValueError(
+            f"the {estimator} estimator is not declared by the {scene.name} scene (its "
+            f"gradients: {offered})"
+        )
+    return scene.gradients[estimator]
 
 
 class Gradient(NamedTuple):

@@ -33,7 +33,7 @@ import numpy as np
 
 from .. import disks
 from ..relax import tree_dot
-from .gradient import Gradient
+from .gradient import Gradient, require
 
 if TYPE_CHECKING:
     from ..scene import Scene
@@ -147,10 +147,12 @@ def implicit(
       (shift + wraps l_x) / l_y; ``info`` has each solve's iterations and residual.
 
     Raises:
+      ValueError: a scene that does not declare the implicit estimator (``scene.gradients``).
       ArithmeticError: if the Hessian has a direction of negative curvature
         (a saddle: the state is not a stable equilibrium) or the solve does not
         reach ``tol`` within ``max_iter``.
     """
+    require(scene, "implicit")
     phase = jnp.asarray(phase, params.sigma.dtype)
     dstrain, solves = _response(scene, state, nb, packing, params, phase, tol, max_iter)
     it, res, ok = (np.asarray(a) for a in (solves.iterations, solves.residual, solves.positive))

@@ -30,7 +30,7 @@ import numpy as np
 
 from .. import boxes, disks, relax, schedules
 from ..status import Status, describe
-from .gradient import Gradient
+from .gradient import Gradient, require
 
 if TYPE_CHECKING:
     from ..scene import Scene
@@ -118,9 +118,11 @@ def pathwise(
       final max |F|, the wall time and the steps taken.
 
     Raises:
+      ValueError: a scene that does not declare the pathwise estimator (``scene.gradients``).
       ArithmeticError: an increment did not converge in ``steps`` steps, or a
         NaN or flow appeared (the message names the reason).
     """
+    require(scene, "pathwise")
     theta = jnp.stack([params.sigma, params.delta])
     if phases is None:
         phases = jnp.tile(schedules.breathing_phases(scene.increments, theta.dtype), cycles)

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .. import _checks, sweep
-from .gradient import Gradient
+from .gradient import Gradient, require
 
 if TYPE_CHECKING:
     from ..scene import Scene
@@ -106,9 +106,20 @@ def smoothed(
 def _sweep_evaluator(
     directory, scene, cycles, transient, base, names, seed_offset, observable, sweep_kwargs
 ):
-    """An ``evaluate``: one sweep of ``scene`` per call over the points, in ``directory``;
-    ``observable(result) -> values (P,)``. A file is named after a hash of its points, so
-    the same call resumes (and a repeated one is free)."""
+    """An ``evaluate``: one sweep of ``scene`` per call over the points, in ``directory``,
+    returning the summary entry ``observable`` (P,), the one the scene declares for the
+    smoothed estimator. A file is named after a hash of its points, so the same call
+    resumes (and a repeated one is free).
+
+    Raises:
+      ValueError: a scene that does not declare the smoothed estimator of ``observable``.
+    """
+    declared = require(scene, "smoothed")
+    if declared != observable:
+        raise ValueError(
+            f"this evaluator differentiates {observable!r}; the {scene.name} scene's smoothed "
+            f"observable is {declared!r} (homogeneous_rates: deps; layered_advances: top_du)"
+        )
     for name in names:
         _checks.choice("name", name, scene.grid_names)
     directory = Path(directory)
@@ -134,7 +145,7 @@ def _sweep_evaluator(
             **other,
             **sweep_kwargs,
         )
-        return np.where(res["status"] == 0, observable(res), np.nan)
+        return np.where(res["status"] == 0, res["summary"][observable], np.nan)
 
     return evaluate
 
@@ -174,7 +185,7 @@ def homogeneous_rates(
         base,
         names,
         seed_offset,
-        lambda res: res["summary"]["deps"],
+        "deps",
         sweep_kwargs,
     )
 
@@ -217,6 +228,6 @@ def layered_advances(
         base,
         names,
         seed_offset,
-        lambda res: res["summary"]["top_du"],
+        "top_du",
         sweep_kwargs,
     )
