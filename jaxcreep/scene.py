@@ -52,6 +52,16 @@ class Prepared(NamedTuple):
     seed_data: dict
 
 
+#: The fields the shared code (protocols, driver, solvers) reads by name in each of a
+#: scene's NamedTuple classes; checked when a scene is defined.
+REQUIRED_FIELDS = dict(
+    Params=("force_tol", "dt_max", "v0"),
+    Packing=("lengths",),
+    State=("s",),
+    Record=("status", "failed_increment"),
+)
+
+
 class Scene(abc.ABC):
     """A scene: static structure (a frozen dataclass, in subclasses) and the model's terms.
 
@@ -59,13 +69,18 @@ class Scene(abc.ABC):
       name: its name in files and on the command line.
       Params, Packing, State, Record: the NamedTuple types of its traced
         parameters, fixed packing, configuration (FIRE's coordinates) and
-        per-cycle record.
-      Setup: frozen dataclass of host-side run settings.
+        per-cycle record, with at least the fields in :data:`REQUIRED_FIELDS` (the
+        shared code reads them by name: ``Params`` ``force_tol``, ``dt_max``, ``v0``;
+        ``Packing.lengths``, whose dtype is the run's; ``State.s``, the fractional
+        positions; ``Record.status`` and ``Record.failed_increment``). The first Params
+        field's dtype is the file's ``dtype``.
+      Setup: frozen dataclass of host-side run settings, constructible with no arguments.
       DEFAULTS: default values of every Params field.
       HELP: a help line (with units) for every Params, Setup and structure field.
       CHOICES: the allowed values of the structure fields that take one of a few.
       grid_names: the Params a sweep varies, in order.
-      sweep_records: the Record fields a sweep keeps per point and cycle.
+      sweep_records: the Record fields a sweep keeps per point and cycle (every field
+        :meth:`summarize` reads: a sweep's summary sees only these).
       dynamics_fields: the overdamped solver's parameters the scene uses.
       solvers: the solvers the scene offers (``"slow-shift"`` needs
         :meth:`relax_slow_shift`, a Lees-Edwards shift).
@@ -149,6 +164,13 @@ class Scene(abc.ABC):
                 f"scene {cls.__name__}: DEFAULTS names ({', '.join(cls.DEFAULTS)}) but its Params "
                 f"has ({', '.join(fields)}): one default per field, in the fields' order"
             )
+        for kind, names in REQUIRED_FIELDS.items():
+            lacking = [k for k in names if k not in getattr(cls, kind)._fields]
+            if lacking:
+                raise TypeError(
+                    f"scene {cls.__name__}: its {kind} has no field {', '.join(lacking)} "
+                    "(jaxcreep.scene.REQUIRED_FIELDS: the shared code reads it by name)"
+                )
         setup = tuple(f.name for f in dataclasses.fields(cls.Setup))
         undocumented = [k for k in (*fields, *setup) if k not in cls.HELP]
         if undocumented:

@@ -62,3 +62,23 @@ def test_a_scene_whose_defaults_or_help_miss_a_field_fails_where_it_is_defined()
     help_lines = {k: v for k, v in Homogeneous.HELP.items() if k != "packing_fraction"}
     with pytest.raises(TypeError, match="HELP has no line for packing_fraction"):
         type("Undocumented", (Scene,), dict(attrs, HELP=help_lines))
+
+
+def test_a_scene_lacking_a_field_the_shared_code_reads_fails_where_it_is_defined():
+    """Each NamedTuple class of a scene carries the fields of ``REQUIRED_FIELDS``: a State
+    without ``s`` is refused at the scene's definition, naming it."""
+    from typing import NamedTuple
+
+    import pytest
+
+    from jaxcreep.scene import REQUIRED_FIELDS, Scene
+    from jaxcreep.scenes.homogeneous import Homogeneous
+
+    class Bare(NamedTuple):
+        x: float
+
+    assert REQUIRED_FIELDS["State"] == ("s",)
+    names = [k for k, v in Scene.__annotations__.items() if "ClassVar" in str(v)]
+    attrs = {k: getattr(Homogeneous, k) for k in names}
+    with pytest.raises(TypeError, match="its State has no field s "):
+        type("NoPositions", (Scene,), dict(attrs, State=Bare))
