@@ -356,6 +356,13 @@ def relax_stages(
         return _stage_scan(
             system_at, finish, x0, aux0, stages, fire, max_steps, status0, mark, fixed_steps
         )
+    return _stage_loop(system_at, finish, first, x0, aux0, stages, fire, max_steps, status0, mark)
+
+
+def _stage_loop(system_at, finish, first, x0, aux0, stages, fire, max_steps, status0, mark):
+    """:func:`relax_stages` as one ``while_loop`` of :func:`fire_step` (``first``: the System
+    of the first stage), a converged stage handing over to the next."""
+    n_stages = stages.shape[0]
     c = fire_init(first, x0, aux0, fire, status0)
     dt0, alpha0, zero = c.dt, c.alpha, c.n_pos
     # The first iteration, like every stage's first, evaluates without moving (the

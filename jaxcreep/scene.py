@@ -273,7 +273,7 @@ class Scene(abc.ABC):
         state, nb = self.finish(packing, out.x, out.aux)
         return out._replace(x=state, aux=nb, marked=state)
 
-    def relax_in_engine(self, x, aux, max_steps, status0, p, q, counts, radii, disk, info_size):
+    def relax_in_engine(self, x, aux, max_steps, status0, p, q, counts, radii, disk, info_type):
         """One relaxation from ``x`` in the compiled engine of this scene (``native/fire.h``
         with the terms of ``scenes/<name>.cc``), for :attr:`System.engine`.
 
@@ -284,10 +284,11 @@ class Scene(abc.ABC):
           p: the engine's parameters (a NamedTuple in the order of the C++ ``Params``).
           q, counts: the extra coordinates (E,) and per-disk counts (N,) or (0,).
           radii: contact radii (N,); disk: the per-disk data (D, N).
-          info_size: length of the info vector.
+          info_type: the scene's Info NamedTuple, the fields of the C++ ``kInfoNames`` in
+            order (checked at import), one of them ``finite`` (written as 1 or 0).
 
         Returns:
-          (s, q, counts, Neighbors, info (info_size,), steps, status).
+          (s, q, counts, Neighbors, info (an ``info_type``, ``finite`` a bool), steps, status).
         """
         status0 = jnp.asarray(status0, jnp.int32) | disks.neighbor_status(aux.nbrs)
         s, q, counts, idx, ref, box_ref, info, steps, status, _ = native.fire(
@@ -302,7 +303,7 @@ class Scene(abc.ABC):
             disk,
             p,
             status0,
-            info_size=info_size,
+            info_size=len(info_type._fields),
             max_steps=max_steps,
             r_int=float(self.interaction_range),
             cutoff=float(self.cutoff),
@@ -314,7 +315,8 @@ class Scene(abc.ABC):
         )
         overflow = (status & Status.NEIGHBOR_OVERFLOW.value) != 0
         nb = disks.Neighbors(disks.with_pairs(aux.nbrs, idx, ref, overflow), box_ref, aux.reach)
-        return s, q, counts, nb, info, steps, status
+        info = info_type(*info)
+        return s, q, counts, nb, info._replace(finite=info.finite > 0), steps, status
 
     @abc.abstractmethod
     def load(self, state, nb, packing, params, compiled: bool) -> relax.Relaxed:

@@ -155,6 +155,16 @@ class _Carry(NamedTuple):
     measured: Any  # whether a move has measured the slope yet
 
 
+def _time_spent(d, slope, residual, time_left, rate):
+    """The time a move ``d`` of the shift takes on the elastic branch of ``slope`` from the
+    stress ``residual`` (the branch's r -> r exp(-rate slope t)): all the time left where the
+    move went as far as the branch allows, or past it; none where the time is unbounded."""
+    part = d * slope / residual
+    on_branch = (part > 0) & (part < 1)
+    spent = jnp.where(on_branch, -jnp.log1p(-jnp.where(on_branch, part, 0.0)), jnp.inf)
+    return jnp.where(jnp.isinf(time_left), 0.0, jnp.minimum(spent / (rate * slope), time_left))
+
+
 def settle(
     relax_fixed,
     x0,
@@ -223,12 +233,7 @@ def settle(
         measured = (c.residual - residual) / d
         elastic = (measured > guess / SLOPE_RANGE) & (measured < guess * SLOPE_RANGE)
         slope = jnp.where(elastic, measured, c.slope)
-        # The time the move takes on the branch of that slope (all that was left where the
-        # move went as far as the branch allows, or past it).
-        part = d * slope / c.residual
-        on_branch = (part > 0) & (part < 1)
-        spent = jnp.where(on_branch, -jnp.log1p(-jnp.where(on_branch, part, 0.0)), jnp.inf)
-        spent = jnp.where(jnp.isinf(c.time), 0.0, jnp.minimum(spent / (rate * slope), c.time))
+        spent = _time_spent(d, slope, c.residual, c.time, rate)
         flowing = jnp.abs(out.x.shift - x0.shift) > flow
         status = out.status | jnp.where(flowing, Status.FLOWING.value, 0).astype(jnp.int32)
         out = out._replace(steps=c.out.steps + out.steps, status=status)

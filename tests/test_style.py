@@ -30,3 +30,17 @@ def test_mypy():
         text=True,
     )
     assert res.returncode == 0, res.stdout + res.stderr
+
+
+def test_no_function_needs_a_scroll():
+    """No function in jaxcreep/ is longer than 80 lines (docstring included)."""
+    import ast
+
+    long = []
+    for path in sorted((ROOT / "jaxcreep").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                lines = node.end_lineno - node.lineno + 1
+                if lines > 80:
+                    long.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name} ({lines})")
+    assert not long, long

@@ -318,6 +318,22 @@ class Homogeneous(Scene):
             u = disks.energy_on(x.s, aux.nbrs, box, radii, params.v0)
             return u - work * params.sigma * x.shift
 
+        return relax.System(
+            forces,
+            displace,
+            refresh,
+            converged,
+            failure,
+            velocity_like,
+            None if fixed_shift else energy,
+            self._engine(packing, params, stretch, free, converged) if compiled else None,
+        )
+
+    def _engine(self, packing, params, stretch, free, converged):
+        """The System's ``engine``: one relaxation in the compiled engine with this scene's
+        terms (``homogeneous.cc``), the shift free (``free`` = 1) or held (0)."""
+        lengths, radii = packing.lengths, packing.radii
+
         def engine(x, aux, fire, max_steps, status0):
             p = _Engine(
                 sigma=params.sigma,
@@ -343,22 +359,12 @@ class Homogeneous(Scene):
                 jnp.zeros(0, jnp.int32),
                 radii,
                 jnp.zeros((0, self.n), x.s.dtype),
-                len(Info._fields),
+                Info,
             )
-            info = Info(*info)._replace(finite=info[Info._fields.index("finite")] > 0)
             x = ShearState(s, shift[0], x.wraps)
             return relax.finished(x, nb, info, steps, status, converged(info))
 
-        return relax.System(
-            forces,
-            displace,
-            refresh,
-            converged,
-            failure,
-            velocity_like,
-            None if fixed_shift else energy,
-            engine if compiled else None,
-        )
+        return engine
 
     def relax_slow_shift(
         self,

@@ -452,6 +452,23 @@ class Layered(Scene):
             pair = disks.energy_on(x.s, aux.nbrs, box, radii_now, params.v0)
             return pair + external(x.s, x.images)
 
+        return relax.System(
+            forces,
+            displace,
+            refresh,
+            converged,
+            failure,
+            velocity_like,
+            energy,
+            self._engine(packing, params, mass, radii_now, converged) if compiled else None,
+        )
+
+    def _engine(self, packing, params, mass, radii_now, converged):
+        """The System's ``engine``: one relaxation in the compiled engine with this scene's
+        terms (``layered.cc``): pairs at the contact radii ``radii_now``, wall, gravity on
+        ``mass``, the frozen buffer held."""
+        mobile = ~packing.frozen
+
         def engine(x, aux, fire, max_steps, status0):
             p = _Engine(
                 v0=params.v0,
@@ -476,21 +493,11 @@ class Layered(Scene):
                 x.images,
                 radii_now,
                 disk,
-                len(Info._fields),
+                Info,
             )
-            info = Info(*info)._replace(finite=info[Info._fields.index("finite")] > 0)
             return relax.finished(SlopeState(s, images), nb, info, steps, status, converged(info))
 
-        return relax.System(
-            forces,
-            displace,
-            refresh,
-            converged,
-            failure,
-            velocity_like,
-            energy,
-            engine if compiled else None,
-        )
+        return engine
 
     def tilt_ratios(self, params):
         """The g_x / g_y of each stage of :meth:`load`: ``tilt_step`` apart up to g_x / g_y.
