@@ -13,9 +13,22 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib
 import os
 import sys
 import time
+from collections.abc import Callable
+from typing import NamedTuple
+
+
+class Command(NamedTuple):
+    """A scene's measurement command: its help line, ``add_options(parser)`` (the options
+    beyond the scene's own) and ``run(args)``."""
+
+    help: str
+    add_options: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace], None]
+
 
 # Structure fields that are not command-line options (no plain value).
 _HIDDEN = ("neighbor_format",)
@@ -76,7 +89,7 @@ def _scene_options(p, cls, defaults: dict, lists=()):
             )
 
 
-_DYNAMICS_HELP = dict(
+DYNAMICS_HELP = dict(
     eta="shift feedback rate",
     dt="Euler time step",
     period="duration of the two ramps of a cycle",
@@ -87,7 +100,7 @@ _DYNAMICS_HELP = dict(
 _SLOW_SHIFT_HELP = dict(shift_step="largest strain step of one move of the shift")
 
 
-def _solver_options(
+def solver_options(
     p, solver_help: str, fields: dict, solvers=("fire", "overdamped"), default="fire"
 ):
     """``--solver`` (one of ``solvers``), the overdamped fields named in ``fields`` (name ->
@@ -115,12 +128,12 @@ def _run_options(p, cls, defaults: dict):
         else:
             p.add_argument(_flag(name), type=kind, default=defaults[name], help=text)
     p.add_argument("--out", required=True, help="HDF5 file (resumed if it exists)")
-    _solver_options(
+    solver_options(
         p,
         "fire: quasistatic increments relaxed by FIRE; overdamped: the paper's dynamics; "
         "slow-shift: quasistatic increments, the paper's dynamics in the limit of a slow "
         "shift (docs/how-it-works.md)",
-        {name: _DYNAMICS_HELP[name] for name in cls.dynamics_fields},
+        {name: DYNAMICS_HELP[name] for name in cls.dynamics_fields},
         cls.solvers,
         cls.default_solver,
     )
@@ -133,12 +146,14 @@ def _run_options(p, cls, defaults: dict):
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def _scene_of(cls, a):
+def scene_of(cls, a):
+    """The scene ``cls`` built from a command line's structure options."""
     values = {f.name: getattr(a, f.name) for f in dataclasses.fields(cls) if f.name not in _HIDDEN}
     return cls(**values)
 
 
-def _setup_of(cls, a):
+def setup_of(cls, a):
+    """The scene's Setup from a command line's options."""
     return cls.Setup(**{f.name: getattr(a, f.name) for f in dataclasses.fields(cls.Setup)})
 
 
@@ -169,10 +184,10 @@ def _cmd_run(cls, a):
     _x64()
     from . import runner
 
-    scene = _scene_of(cls, a)
+    scene = scene_of(cls, a)
     params = {k: getattr(a, k) for k in cls.DEFAULTS}
     t0 = time.perf_counter()
-    res = runner.run(scene, a.out, a.seed, _setup_of(cls, a), _settings_of(cls, a, "run"), **params)
+    res = runner.run(scene, a.out, a.seed, setup_of(cls, a), _settings_of(cls, a, "run"), **params)
     print(f"wrote {res['path']} in {time.perf_counter() - t0:.1f} s")
     for line in scene.report(res):
         print(line)
@@ -224,13 +239,13 @@ def _cmd_sweep(cls, a):
     from . import sweep
     from .status import describe
 
-    scene = _scene_of(cls, a)
+    scene = scene_of(cls, a)
     values = {k: getattr(a, k) for k in cls.DEFAULTS}
     for k in cls.grid_names:
         values[k] = sweep.parse_values(values[k], k)
     t0 = time.perf_counter()
     res = sweep.run(
-        scene, a.out, a.seeds, _setup_of(cls, a), _settings_of(cls, a, "sweep"), **values
+        scene, a.out, a.seeds, setup_of(cls, a), _settings_of(cls, a, "sweep"), **values
     )
     print(f"wrote {res['path']} in {time.perf_counter() - t0:.1f} s")
     g = res["grid"]
@@ -244,84 +259,6 @@ def _cmd_sweep(cls, a):
         print(" ".join(cells) + f"  {text}")
     for name, v in res["seeds"].items():
         print(f"{name} per seed: {', '.join(f'{x:.5g}' for x in v)}")
-
-
-def _cmd_critical(a):
-    _x64()
-    from .scenes import homogeneous as hom
-    from .status import describe
-
-    scene = _scene_of(hom.Homogeneous, a)
-    params = scene.make_params(**{k: getattr(a, k) for k in hom.Homogeneous.DEFAULTS})
-    t0 = time.perf_counter()
-    prep = scene.prepare(a.seed, params, hom.Setup(a.packing_fraction))
-    print(
-        f"prepared N={a.n}, l={float(prep.packing.lengths[0]):.2f} in "
-        f"{time.perf_counter() - t0:.1f} s"
-    )
-
-    def report(sigma, status, strain, steps):
-        state_txt = "arrested" if status == 0 else describe(status).split(" (")[0]
-        print(f"  sigma={sigma:.5f}: {state_txt}, strain={strain:.4f}, steps={steps}", flush=True)
-
-    slow = None
-    if a.solver == "slow-shift":
-        from .settings import dynamics_for
-
-        slow = dynamics_for("slow-shift", scene, shift_step=a.shift_step)
-    res = hom.critical_stress(
-        scene,
-        prep.packing,
-        prep.state,
-        prep.nb,
-        a.sigma_start,
-        a.sigma_step,
-        params,
-        progress=report,
-        slow=slow,
-    )
-    print(f"time {time.perf_counter() - t0:.1f} s")
-    print(f"p = {res.pressure:.6g}")
-    print(f"sigma_c = {res.sigma_c:.6g}")
-
-
-def _cmd_rest_angle(a):
-    _x64()
-    from .scenes import layered as lay
-    from .status import describe
-
-    scene = _scene_of(lay.Layered, a)
-    params = scene.make_params(**{k: getattr(a, k) for k in lay.Layered.DEFAULTS})
-    t0 = time.perf_counter()
-    prep = scene.prepare(a.seed, params, _setup_of(lay.Layered, a))
-    print(f"deposited N={a.n} on lx={a.lx} in {time.perf_counter() - t0:.1f} s")
-
-    def report(ratio, status, steps):
-        text = "stable" if status == 0 else describe(status).split(" (")[0]
-        print(f"  gx/gy={ratio:.4f}: {text}, steps={steps}", flush=True)
-
-    dynamics = None
-    if a.solver == "overdamped":
-        from . import overdamped
-
-        dynamics = overdamped.make_dynamics(dt=a.dt, hold=a.hold)
-    res = lay.rest_angle(
-        scene,
-        prep.packing,
-        prep.state,
-        prep.nb,
-        a.gy,
-        a.step,
-        a.max_ratio,
-        params,
-        report,
-        dynamics,
-    )
-    print(f"time {time.perf_counter() - t0:.1f} s")
-    if res.flowed:
-        print(f"gx_over_gy = {res.gx_over_gy:.6g}")
-    else:
-        print(f"gx_over_gy >= {res.gx_over_gy:.6g} (the slope never flowed up to that ratio)")
 
 
 def _cmd_sensitivity(a):
@@ -432,54 +369,19 @@ def _add_sweep(sub, sweep_scene: str) -> None:
     w.set_defaults(func=lambda a, cls=cls: _cmd_sweep(cls, a))
 
 
-def _add_critical_stress(sub) -> None:
-    """``critical-stress``: sigma_c of the homogeneous scene from above."""
+def _add_measurements(sub) -> None:
+    """Each scene's measurement commands (``Scene.commands``: a module whose ``COMMANDS``
+    maps a command to its :class:`Command`), with the scene's options."""
     from .scenes import SCENES
 
-    c = sub.add_parser(
-        "critical-stress", help="sigma_c from above (descending stress)", formatter_class=_FMT
-    )
-    _scene_options(c, SCENES["homogeneous"], _shared_defaults(SCENES["homogeneous"]))
-    c.add_argument("--seed", type=int, default=0, help="seed of the packing")
-    c.add_argument("--sigma-start", type=float, default=0.02, help="first (flowing) stress")
-    c.add_argument("--sigma-step", type=float, default=0.0005, help="stress decrement")
-    c.add_argument(
-        "--solver",
-        choices=("fire", "slow-shift"),
-        default="fire",
-        help="fire: each stress relaxed by FIRE on disks and shift; slow-shift: by the "
-        "slow-shift solver's hold (the paper's dynamics with the disks adiabatic)",
-    )
-    c.add_argument(
-        "--shift-step",
-        type=float,
-        default=None,
-        help="slow-shift: largest strain step of one move of the shift (default: the solver's)",
-    )
-    c.set_defaults(func=_cmd_critical)
-
-
-def _add_rest_angle(sub) -> None:
-    """``rest-angle``: the largest stable g_x/g_y of a layered slope."""
-    from .scenes import SCENES
-
-    r = sub.add_parser(
-        "rest-angle", help="largest stable gx/gy of a deposited slope", formatter_class=_FMT
-    )
-    _scene_options(r, SCENES["layered"], _shared_defaults(SCENES["layered"]))
-    r.add_argument("--seed", type=int, default=0, help="seed of the deposit")
-    r.add_argument("--step", type=float, default=0.005, help="increment of gx/gy")
-    r.add_argument("--max-ratio", type=float, default=0.5, help="largest gx/gy tried")
-    _solver_options(
-        r,
-        "fire: FIRE relaxes each ratio; overdamped: each ratio held under the paper's "
-        "dynamics until nothing moves",
-        dict(
-            dt=_DYNAMICS_HELP["dt"],
-            hold="longest hold at one ratio (time units); reaching it is unstable",
-        ),
-    )
-    r.set_defaults(func=_cmd_rest_angle)
+    for cls in SCENES.values():
+        if cls.commands is None:
+            continue
+        for name, command in importlib.import_module(cls.commands).COMMANDS.items():
+            c = sub.add_parser(name, help=command.help, formatter_class=_FMT)
+            _scene_options(c, cls, _shared_defaults(cls))
+            command.add_options(c)
+            c.set_defaults(func=command.run)
 
 
 def _add_sensitivity(sub) -> None:
@@ -566,8 +468,7 @@ def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     _add_scene_commands(sub)
     _add_sweep(sub, sweep_scene)
-    _add_critical_stress(sub)
-    _add_rest_angle(sub)
+    _add_measurements(sub)
     _add_sensitivity(sub)
     _add_plot(sub)
     _add_export(sub)

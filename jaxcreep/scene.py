@@ -90,6 +90,8 @@ class Scene(abc.ABC):
         ``{estimator: observable}``; for ``"smoothed"`` the observable is the name of the
         per-point summary entry it differentiates. An estimator not listed refuses the
         scene at its call.
+      commands: the module (dotted name) of the scene's measurement commands, whose
+        ``COMMANDS`` maps a command name to a :class:`jaxcreep.cli.Command`; None: none.
       keeps_top: whether the record needs the state at maximum expansion.
       CLI_DEFAULTS: the command line's defaults that differ from DEFAULTS,
         ``{"run": {...}, "sweep": {...}}`` (also ``cycles``, ``chunk``, ``transient``;
@@ -133,6 +135,7 @@ class Scene(abc.ABC):
     dynamics_fields: ClassVar[tuple]
     solvers: ClassVar[tuple] = ("fire", "overdamped")
     gradients: ClassVar[dict] = {}
+    commands: ClassVar[str | None] = None
     default_solver: ClassVar[str] = "fire"
     keeps_top: ClassVar[bool] = False
     CLI_DEFAULTS: ClassVar[dict]

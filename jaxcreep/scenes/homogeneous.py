@@ -207,6 +207,7 @@ class Homogeneous(Scene):
     dynamics_fields: ClassVar[tuple] = ("eta", "dt", "period", "hold")
     solvers: ClassVar[tuple] = ("fire", "overdamped", "slow-shift")
     default_solver: ClassVar[str] = "slow-shift"
+    commands: ClassVar[str | None] = "jaxcreep.scenes.homogeneous_commands"
     gradients: ClassVar[dict] = dict(
         implicit="equilibrium strain",
         pathwise="delta eps of one trajectory",

@@ -302,6 +302,7 @@ class Layered(Scene):
     sweep_records: ClassVar[tuple] = ("x", "y", "surface", "virial", "steps", "status")
     dynamics_fields: ClassVar[tuple] = ("dt", "period", "hold")
     gradients: ClassVar[dict] = dict(smoothed="top_du")
+    commands: ClassVar[str | None] = "jaxcreep.scenes.layered_commands"
     # g_y = 0.003, where this model's rest angle is the paper's 0.09 (see HELP["gy"]), at
     # the paper's ratios g_x/g_y = 0.04 ... 0.08 (the run: 0.06), well below it.
     CLI_DEFAULTS: ClassVar[dict] = dict(

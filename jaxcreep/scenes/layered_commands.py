@@ -1,0 +1,72 @@
+"""The layered scene's measurement commands (``Layered.commands``): ``jaxcreep rest-angle``,
+the largest stable g_x/g_y of a deposited slope (:func:`jaxcreep.scenes.layered.rest_angle`).
+
+The command line adds the scene's options (structure, Params, Setup) to each command's
+parser; :data:`COMMANDS` gives the rest.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from .. import cli
+
+
+def _options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--seed", type=int, default=0, help="seed of the deposit")
+    p.add_argument("--step", type=float, default=0.005, help="increment of gx/gy")
+    p.add_argument("--max-ratio", type=float, default=0.5, help="largest gx/gy tried")
+    cli.solver_options(
+        p,
+        "fire: FIRE relaxes each ratio; overdamped: each ratio held under the paper's "
+        "dynamics until nothing moves",
+        dict(
+            dt=cli.DYNAMICS_HELP["dt"],
+            hold="longest hold at one ratio (time units); reaching it is unstable",
+        ),
+    )
+
+
+def _rest_angle(a: argparse.Namespace) -> None:
+    """Deposit the seed's slope, tilt it step by step, print each ratio and the rest angle."""
+    from .. import overdamped
+    from ..status import describe
+    from .layered import Layered, rest_angle
+
+    scene = cli.scene_of(Layered, a)
+    params = scene.make_params(**{k: getattr(a, k) for k in Layered.DEFAULTS})
+    t0 = time.perf_counter()
+    prep = scene.prepare(a.seed, params, cli.setup_of(Layered, a))
+    print(f"deposited N={a.n} on lx={a.lx} in {time.perf_counter() - t0:.1f} s")
+
+    def report(ratio, status, steps):
+        text = "stable" if status == 0 else describe(status).split(" (")[0]
+        print(f"  gx/gy={ratio:.4f}: {text}, steps={steps}", flush=True)
+
+    dynamics = None
+    if a.solver == "overdamped":
+        dynamics = overdamped.make_dynamics(dt=a.dt, hold=a.hold)
+    res = rest_angle(
+        scene,
+        prep.packing,
+        prep.state,
+        prep.nb,
+        a.gy,
+        a.step,
+        a.max_ratio,
+        params,
+        report,
+        dynamics,
+    )
+    print(f"time {time.perf_counter() - t0:.1f} s")
+    if res.flowed:
+        print(f"gx_over_gy = {res.gx_over_gy:.6g}")
+    else:
+        print(f"gx_over_gy >= {res.gx_over_gy:.6g} (the slope never flowed up to that ratio)")
+
+
+#: ``{command: Command}``.
+COMMANDS = {
+    "rest-angle": cli.Command("largest stable gx/gy of a deposited slope", _options, _rest_angle),
+}
