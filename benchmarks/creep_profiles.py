@@ -30,7 +30,7 @@ import h5py
 import numpy as np
 
 from jaxcreep import schedules
-from jaxcreep.scenes import layered as lay
+from jaxcreep.scenes import layered_measurements as lay_m
 
 ROOT = Path(__file__).parents[1]
 
@@ -57,11 +57,13 @@ def profiles(paths):
         gy, transient, width = float(attrs["gy"]), int(attrs["transient"]), attrs["bin_width"]
         if done <= transient:
             raise SystemExit(f"{path}: {done} cycles done, none after the transient {transient}")
-        y, du, err = lay.creep_profile(d["x"], d["y"], d["packing/frozen"], transient, width)
-        top, top_err = lay.top_advance(d["x"], d["y"], d["packing/frozen"], transient)
+        y, du, err = lay_m.creep_profile(d["x"], d["y"], d["packing/frozen"], transient, width)
+        top, top_err = lay_m.top_advance(d["x"], d["y"], d["packing/frozen"], transient)
         per_cycle = np.stack(
             [
-                lay.top_advance(d["x"][:, c : c + 2], d["y"][:, c : c + 2], d["packing/frozen"])[0]
+                lay_m.top_advance(d["x"][:, c : c + 2], d["y"][:, c : c + 2], d["packing/frozen"])[
+                    0
+                ]
                 for c in range(done)
             ],
             axis=1,

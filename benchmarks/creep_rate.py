@@ -35,6 +35,7 @@ import contextlib
 import csv
 import datetime
 import io
+import platform
 import sys
 from pathlib import Path
 
@@ -349,6 +350,11 @@ def main():
     with contextlib.redirect_stdout(printed):
         print(f"# python benchmarks/creep_rate.py {' '.join(sys.argv[1:])}")
         print(f"# {datetime.date.today()}, commit {commit()}, {done} cycles done in the file")
+        print(
+            f"# machine {platform.machine()} {platform.system()} (this analysis); the sweep: "
+            f"solver {attrs.get('solver', 'fire')}, jaxcreep {attrs.get('jaxcreep_version')}, "
+            f"{attrs.get('kernel')} kernels"
+        )
         g, deltas, sigmas = report(attrs, rows, a.tail, a.zero)
     print(printed.getvalue(), end="")
     Path(a.txt).write_text(printed.getvalue())

@@ -17,6 +17,7 @@ import numpy as np  # noqa: E402
 
 from jaxcreep import slow_shift  # noqa: E402
 from jaxcreep.scenes import homogeneous as hom  # noqa: E402
+from jaxcreep.scenes import homogeneous_measurements as hom_m  # noqa: E402
 
 
 def main():
@@ -33,7 +34,9 @@ def main():
         t0 = time.perf_counter()
         scene = hom.Homogeneous(n=a.n)
         packing, state, nb, _ = scene.prepare(seed)
-        res = hom.critical_stress(scene, packing, state, nb, a.sigma_start, a.sigma_step, slow=slow)
+        res = hom_m.critical_stress(
+            scene, packing, state, nb, a.sigma_start, a.sigma_step, slow=slow
+        )
         values.append(res.sigma_c)
         print(
             f"N={a.n} {a.solver} l={float(packing.lengths[0]):.1f} seed={seed}: "

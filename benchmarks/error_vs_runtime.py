@@ -61,6 +61,7 @@ from _results import append_row  # noqa: E402
 
 from jaxcreep import boxes, overdamped, protocol  # noqa: E402
 from jaxcreep.scenes import homogeneous as hom  # noqa: E402
+from jaxcreep.scenes import homogeneous_measurements as hom_m  # noqa: E402
 from jaxcreep.scenes import layered as lay  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
@@ -261,7 +262,7 @@ def _critical_work(step=0.0005, tol=1e-8):
         for seed in SEEDS:
             packing, state, nb = _prepared(seed)
             t0 = time.perf_counter()
-            res = hom.critical_stress(scene, packing, state, nb, 0.02, step, params)
+            res = hom_m.critical_stress(scene, packing, state, nb, 0.02, step, params)
             seconds += time.perf_counter() - t0
             values.append(res.sigma_c)
         return values, values, seconds, 0.0

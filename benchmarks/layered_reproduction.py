@@ -23,6 +23,7 @@ import numpy as np  # noqa: E402
 
 from jaxcreep import io, plots, runner  # noqa: E402
 from jaxcreep.scenes import layered as lay  # noqa: E402
+from jaxcreep.scenes import layered_measurements as lay_m  # noqa: E402
 from jaxcreep.status import SimulationError  # noqa: E402
 
 
@@ -39,7 +40,7 @@ def main():
         t0 = time.perf_counter()
         scene = lay.Layered(n=2000)
         packing, state, nb, _ = scene.prepare(0, setup=lay.Setup(lx=125.0, yb=10.0))
-        ra = lay.rest_angle(scene, packing, state, nb, 0.01, 0.005)
+        ra = lay_m.rest_angle(scene, packing, state, nb, 0.01, 0.005)
         print(
             f"rest angle N=2000 lx=125: gx_over_gy = {ra.gx_over_gy:.4f} "
             f"(theta = {np.degrees(np.arctan(ra.gx_over_gy)):.2f} deg; paper ~0.09, 5 deg) "

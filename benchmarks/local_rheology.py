@@ -37,7 +37,9 @@ from _results import append_row  # noqa: E402
 
 from jaxcreep import protocol  # noqa: E402
 from jaxcreep.scenes import homogeneous as hom  # noqa: E402
+from jaxcreep.scenes import homogeneous_measurements as hom_m  # noqa: E402
 from jaxcreep.scenes import layered as lay  # noqa: E402
+from jaxcreep.scenes import layered_measurements as lay_m  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
 BULK = RESULTS / "local_rheology_bulk.csv"
@@ -69,9 +71,9 @@ def bulk(a):
                     continue
                 t0 = time.perf_counter()
                 if measure == "dynamic":
-                    res = hom.critical_stress(scene, prep.packing, prep.state, prep.nb, 0.08)
+                    res = hom_m.critical_stress(scene, prep.packing, prep.state, prep.nb, 0.08)
                 else:
-                    res = hom.static_yield(scene, prep.packing, prep.state, prep.nb)
+                    res = hom_m.static_yield(scene, prep.packing, prep.state, prep.nb)
                 append_row(
                     BULK,
                     BULK_FIELDS,
@@ -100,13 +102,13 @@ def slope(a):
             t0 = time.perf_counter()
             params = scene.make_params(gy=gy, force_tol=a.force_tol * gy / 0.01)
             prep = scene.prepare(seed, params, setup)
-            res = lay.rest_angle(scene, prep.packing, prep.state, prep.nb, gy, 0.005, 0.5, params)
+            res = lay_m.rest_angle(scene, prep.packing, prep.state, prep.nb, gy, 0.005, 0.5, params)
             mobile = ~np.asarray(prep.packing.frozen)
             r0 = np.asarray(lay.unwrapped(res.state, prep.packing))
             height, pressure = float("nan"), float("nan")
             if res.failed is not None:
                 r1 = np.asarray(lay.unwrapped(res.failed, prep.packing))
-                height = lay.failure_height(r0[mobile, 1], (r1 - r0)[mobile, 0], 5.0)
+                height = lay_m.failure_height(r0[mobile, 1], (r1 - r0)[mobile, 0], 5.0)
                 out = protocol.relax_at(scene, res.state, res.nb, prep.packing, params)
                 w = np.asarray(
                     lay.disks.pair_virials(
@@ -118,7 +120,7 @@ def slope(a):
                     )
                 )
                 centers = np.arange(2.5, r0[:, 1].max() + 5.0, 5.0)
-                profile = lay.pressure_profile(
+                profile = lay_m.pressure_profile(
                     r0[None, None, :, 1].repeat(2, 1),
                     w[None, None].repeat(2, 1),
                     np.array([a.lx]),

@@ -249,7 +249,7 @@ def test_static_yield_holds_below_and_flows_above(small):
     is the state's. (Static against dynamic yield is a measurement at N = 2000 over seeds,
     benchmarks/local_rheology.py, not a test: at N = 100 and one seed the order of the two
     is decided by round-off; the XLA path gives 0.008 static against 0.014 dynamic here.)"""
-    from jaxcreep.scenes.homogeneous import static_yield
+    from jaxcreep.scenes.homogeneous_measurements import static_yield
 
     scene, packing, state, nb = small
     res = static_yield(scene, packing, state, nb, sigma_step=0.002)

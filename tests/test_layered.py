@@ -11,6 +11,7 @@ from conftest import requires_native
 
 from jaxcreep import io, protocol, runner, schedules
 from jaxcreep.scenes import layered as lay
+from jaxcreep.scenes import layered_measurements as lay_m
 
 
 def _tilted(slope, **values):
@@ -329,23 +330,23 @@ def test_failure_height_of_a_constructed_slide():
     rng = np.random.default_rng(0)
     y = rng.uniform(10.0, 70.0, 4000)
     slide = np.where(y > 30.0, 1.0, 0.0) + rng.normal(0.0, 0.02, y.size)
-    assert abs(lay.failure_height(y, slide, bin_width=2.0) - 30.0) < 2.0
+    assert abs(lay_m.failure_height(y, slide, bin_width=2.0) - 30.0) < 2.0
     band = np.clip((y - 30.0) / 10.0, 0.0, 1.0)
-    assert abs(lay.failure_height(y, band, bin_width=1.0) - 35.0) < 1.0
+    assert abs(lay_m.failure_height(y, band, bin_width=1.0) - 35.0) < 1.0
     with pytest.raises(ValueError, match="dx must hold a displacement"):
-        lay.failure_height(y, np.zeros_like(y))
+        lay_m.failure_height(y, np.zeros_like(y))
 
 
 def test_rest_angle_keeps_the_failed_state(slope):
     """rest_angle returns the last stable state and where the flowing relaxation ended; the
     slope gave way above the buffer."""
     scene, packing, state, nb = slope
-    res = lay.rest_angle(scene, packing, state, nb, gy=0.01, step=0.1)
+    res = lay_m.rest_angle(scene, packing, state, nb, gy=0.01, step=0.1)
     assert res.flowed and res.failed is not None
     mobile = ~np.asarray(packing.frozen)
     r0 = np.asarray(lay.unwrapped(res.state, packing))
     r1 = np.asarray(lay.unwrapped(res.failed, packing))
-    height = lay.failure_height(r0[mobile, 1], (r1 - r0)[mobile, 0], bin_width=5.0)
+    height = lay_m.failure_height(r0[mobile, 1], (r1 - r0)[mobile, 0], bin_width=5.0)
     assert 10.0 <= height <= r0[:, 1].max()
 
 
@@ -358,7 +359,7 @@ def test_overdamped_rest_angle_settles_each_ratio_to_equilibrium(slope):
 
     scene, packing, state, nb = slope
     dyn = overdamped.make_dynamics(dt=0.1, hold=1e5)
-    res = lay.rest_angle(scene, packing, state, nb, gy=0.01, step=0.05, dynamics=dyn)
+    res = lay_m.rest_angle(scene, packing, state, nb, gy=0.01, step=0.05, dynamics=dyn)
     assert res.flowed and res.gx_over_gy > 0
     params = scene.make_params()
     r = np.asarray(lay.unwrapped(res.state, packing))
@@ -372,7 +373,7 @@ def test_overdamped_rest_angle_settles_each_ratio_to_equilibrium(slope):
     assert dx.mean() > float(params.flow_distance)
     seen = []
     short = dyn._replace(hold=jnp.asarray(5.0))  # 50 Euler steps: not enough to settle
-    lay.rest_angle(
+    lay_m.rest_angle(
         scene, packing, state, nb, gy=0.01, step=0.05, dynamics=short,
         progress=lambda ratio, status, steps: seen.append((ratio, status)),
     )  # fmt: skip

@@ -1,6 +1,6 @@
 """The homogeneous scene's measurement commands (``Homogeneous.commands``): ``jaxcreep
 critical-stress``, sigma_c from above by the descending-stress protocol
-(:func:`jaxcreep.scenes.homogeneous.critical_stress`).
+(:func:`jaxcreep.scenes.homogeneous_measurements.critical_stress`).
 
 The command line adds the scene's options (structure, Params, Setup) to each command's
 parser; :data:`COMMANDS` gives the rest.
@@ -37,7 +37,8 @@ def _critical_stress(a: argparse.Namespace) -> None:
     """Prepare the seed's packing, descend in stress, print each level and sigma_c."""
     from ..settings import dynamics_for
     from ..status import describe
-    from .homogeneous import Homogeneous, critical_stress
+    from .homogeneous import Homogeneous
+    from .homogeneous_measurements import critical_stress
 
     scene = cli.scene_of(Homogeneous, a)
     params = scene.make_params(**{k: getattr(a, k) for k in Homogeneous.DEFAULTS})

@@ -1,5 +1,6 @@
 """The layered scene's measurement commands (``Layered.commands``): ``jaxcreep rest-angle``,
-the largest stable g_x/g_y of a deposited slope (:func:`jaxcreep.scenes.layered.rest_angle`).
+the largest stable g_x/g_y of a deposited slope
+(:func:`jaxcreep.scenes.layered_measurements.rest_angle`).
 
 The command line adds the scene's options (structure, Params, Setup) to each command's
 parser; :data:`COMMANDS` gives the rest.
@@ -32,7 +33,8 @@ def _rest_angle(a: argparse.Namespace) -> None:
     """Deposit the seed's slope, tilt it step by step, print each ratio and the rest angle."""
     from .. import overdamped
     from ..status import describe
-    from .layered import Layered, rest_angle
+    from .layered import Layered
+    from .layered_measurements import rest_angle
 
     scene = cli.scene_of(Layered, a)
     params = scene.make_params(**{k: getattr(a, k) for k in Layered.DEFAULTS})
