@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import importlib
 import os
 import sys
@@ -23,11 +24,12 @@ from typing import NamedTuple
 
 class Command(NamedTuple):
     """A scene's measurement command: its help line, ``add_options(parser)`` (the options
-    beyond the scene's own) and ``run(args)``."""
+    beyond the scene's own) and ``run(args)`` (run in float64, the reference precision)."""
 
     help: str
     add_options: Callable[[argparse.ArgumentParser], None]
     run: Callable[[argparse.Namespace], None]
+    scene_options: bool = True  # the scene's structure, Params and Setup options too
 
 
 # Structure fields that are not command-line options (no plain value).
@@ -261,40 +263,6 @@ def _cmd_sweep(cls, a):
         print(f"{name} per seed: {', '.join(f'{x:.5g}' for x in v)}")
 
 
-def _cmd_sensitivity(a):
-    _x64()
-    from . import protocol, sensitivity
-    from .scenes import homogeneous as hom
-
-    scene = hom.Homogeneous(n=a.n, increments=a.increments, max_steps=a.max_steps)
-    tol = dict(force_tol=a.force_tol, stress_tol=a.force_tol)
-    t0 = time.perf_counter()
-    if a.estimator == "smoothed":
-        evaluate = sensitivity.homogeneous_rates(
-            a.out, scene, a.cycles, a.transient, {}, progress=not a.quiet, **tol
-        )
-        g = sensitivity.smoothed(
-            evaluate, [a.sigma, a.delta], [a.width_sigma, a.width_delta], a.pairs, a.seed
-        )
-        print(f"smoothed mean delta eps = {g.info['mean']:.5g} +- {g.info['mean_se']:.2g}")
-    else:
-        params = scene.make_params(sigma=a.sigma, delta=a.delta, **tol)
-        prep = scene.prepare(a.seed, params)
-        state, nb, *_, status = protocol.relax_state(
-            scene, prep.state, prep.packing, params, prep.nb
-        )
-        if status:
-            from .status import SimulationError
-
-            raise SimulationError(status, f"relaxation at sigma = {a.sigma}")
-        if a.estimator == "implicit":
-            g = sensitivity.implicit(scene, state, nb, prep.packing, params, phase=0.0)
-        else:
-            g = sensitivity.pathwise(scene, state, nb, prep.packing, params, a.cycles, a.steps)
-    print(f"time {time.perf_counter() - t0:.1f} s")
-    print(g)
-
-
 def _cmd_plot(a):
     from . import io
     from .scenes import from_attrs
@@ -369,6 +337,11 @@ def _add_sweep(sub, sweep_scene: str) -> None:
     w.set_defaults(func=lambda a, cls=cls: _cmd_sweep(cls, a))
 
 
+def _run_measurement(run, a) -> None:
+    _x64()
+    run(a)
+
+
 def _add_measurements(sub) -> None:
     """Each scene's measurement commands (``Scene.commands``: a module whose ``COMMANDS``
     maps a command to its :class:`Command`), with the scene's options."""
@@ -379,45 +352,10 @@ def _add_measurements(sub) -> None:
             continue
         for name, command in importlib.import_module(cls.commands).COMMANDS.items():
             c = sub.add_parser(name, help=command.help, formatter_class=_FMT)
-            _scene_options(c, cls, _shared_defaults(cls))
+            if command.scene_options:
+                _scene_options(c, cls, _shared_defaults(cls))
             command.add_options(c)
-            c.set_defaults(func=command.run)
-
-
-def _add_sensitivity(sub) -> None:
-    """``sensitivity``: d(delta eps)/d(sigma, Delta) by one of three estimators."""
-    from .scenes import SCENES
-
-    g = sub.add_parser(
-        "sensitivity",
-        help="d(delta eps)/d(sigma, Delta) by one of three estimators",
-        formatter_class=_FMT,
-    )
-    g.add_argument(
-        "--estimator",
-        choices=("smoothed", "implicit", "pathwise"),
-        default="smoothed",
-        help="smoothed: the ensemble mean's (the creep rate's); implicit: the elastic "
-        "response; pathwise: one trajectory's (docs/sensitivity.md)",
-    )
-    n = _shared_defaults(SCENES["homogeneous"])["n"]
-    g.add_argument("--n", type=int, default=n, help="number of disks")
-    g.add_argument("--sigma", type=float, default=0.0013, help="applied shear stress")
-    g.add_argument("--delta", type=float, default=0.1, help="breathing amplitude Delta")
-    g.add_argument("--seed", type=int, default=0, help="packing (smoothed: direction seed)")
-    g.add_argument("--cycles", type=int, default=4, help="cycles per run (pathwise: through)")
-    g.add_argument("--transient", type=int, default=1, help="smoothed: cycles left out")
-    g.add_argument("--increments", type=int, default=20, help="increments per half cycle")
-    g.add_argument("--steps", type=int, default=2000, help="pathwise: FIRE steps per increment")
-    g.add_argument("--pairs", type=int, default=16, help="smoothed: antithetic pairs")
-    g.add_argument("--width-sigma", type=float, default=0.0005, help="smoothed: width in sigma")
-    g.add_argument("--width-delta", type=float, default=0.015, help="smoothed: width in Delta")
-    g.add_argument("--out", default="sensitivity", help="smoothed: folder of its sweep files")
-    g.add_argument("--cpu-devices", type=int, default=0, help="smoothed: CPU devices (0: cores)")
-    g.add_argument("--force-tol", type=float, default=1e-8, help="force and stress tolerance")
-    g.add_argument("--max-steps", type=int, default=100_000, help="FIRE steps per relaxation")
-    g.add_argument("--quiet", action="store_true", help="no progress bar")
-    g.set_defaults(func=_cmd_sensitivity)
+            c.set_defaults(func=functools.partial(_run_measurement, command.run))
 
 
 def _add_plot(sub) -> None:
@@ -469,7 +407,6 @@ def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
     _add_scene_commands(sub)
     _add_sweep(sub, sweep_scene)
     _add_measurements(sub)
-    _add_sensitivity(sub)
     _add_plot(sub)
     _add_export(sub)
     return p

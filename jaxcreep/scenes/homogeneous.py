@@ -210,9 +210,9 @@ class Homogeneous(Scene):
     default_solver: ClassVar[str] = "slow-shift"
     commands: ClassVar[str | None] = "jaxcreep.scenes.homogeneous_commands"
     gradients: ClassVar[dict] = dict(
+        smoothed="deps",
         implicit="equilibrium strain",
         pathwise="delta eps of one trajectory",
-        smoothed="deps",
     )
     CLI_DEFAULTS: ClassVar[dict] = dict(
         run=dict(n=500, sigma=0.007, delta=0.06, cycles=12, chunk=4, transient=2),

@@ -72,9 +72,77 @@ def _critical_stress(a: argparse.Namespace) -> None:
     print(f"sigma_c = {res.sigma_c:.6g}")
 
 
+def _sensitivity_options(p: argparse.ArgumentParser) -> None:
+    from .homogeneous import Homogeneous
+
+    p.add_argument(
+        "--estimator",
+        choices=tuple(Homogeneous.gradients),
+        default="smoothed",
+        help="smoothed: the ensemble mean's (the creep rate's); implicit: the elastic "
+        "response; pathwise: one trajectory's (docs/sensitivity.md)",
+    )
+    n = Homogeneous.CLI_DEFAULTS["run"]["n"]
+    p.add_argument("--n", type=int, default=n, help="number of disks")
+    p.add_argument("--sigma", type=float, default=0.0013, help="applied shear stress")
+    p.add_argument("--delta", type=float, default=0.1, help="breathing amplitude Delta")
+    p.add_argument("--seed", type=int, default=0, help="packing (smoothed: direction seed)")
+    p.add_argument("--cycles", type=int, default=4, help="cycles per run (pathwise: through)")
+    p.add_argument("--transient", type=int, default=1, help="smoothed: cycles left out")
+    p.add_argument("--increments", type=int, default=20, help="increments per half cycle")
+    p.add_argument("--steps", type=int, default=2000, help="pathwise: FIRE steps per increment")
+    p.add_argument("--pairs", type=int, default=16, help="smoothed: antithetic pairs")
+    p.add_argument("--width-sigma", type=float, default=0.0005, help="smoothed: width in sigma")
+    p.add_argument("--width-delta", type=float, default=0.015, help="smoothed: width in Delta")
+    p.add_argument("--out", default="sensitivity", help="smoothed: folder of its sweep files")
+    p.add_argument("--cpu-devices", type=int, default=0, help="smoothed: CPU devices (0: cores)")
+    p.add_argument("--force-tol", type=float, default=1e-8, help="force and stress tolerance")
+    p.add_argument("--max-steps", type=int, default=100_000, help="FIRE steps per relaxation")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _sensitivity(a: argparse.Namespace) -> None:
+    """The gradient of delta eps by the estimator asked for, printed with its run time."""
+    from .. import protocol, sensitivity
+    from ..status import SimulationError
+    from .homogeneous import Homogeneous
+
+    scene = Homogeneous(n=a.n, increments=a.increments, max_steps=a.max_steps)
+    tol = dict(force_tol=a.force_tol, stress_tol=a.force_tol)
+    t0 = time.perf_counter()
+    if a.estimator == "smoothed":
+        evaluate = sensitivity.homogeneous_rates(
+            a.out, scene, a.cycles, a.transient, {}, progress=not a.quiet, **tol
+        )
+        g = sensitivity.smoothed(
+            evaluate, [a.sigma, a.delta], [a.width_sigma, a.width_delta], a.pairs, a.seed
+        )
+        print(f"smoothed mean delta eps = {g.info['mean']:.5g} +- {g.info['mean_se']:.2g}")
+    else:
+        params = scene.make_params(sigma=a.sigma, delta=a.delta, **tol)
+        prep = scene.prepare(a.seed, params)
+        state, nb, *_, status = protocol.relax_state(
+            scene, prep.state, prep.packing, params, prep.nb
+        )
+        if status:
+            raise SimulationError(status, f"relaxation at sigma = {a.sigma}")
+        if a.estimator == "implicit":
+            g = sensitivity.implicit(scene, state, nb, prep.packing, params, phase=0.0)
+        else:
+            g = sensitivity.pathwise(scene, state, nb, prep.packing, params, a.cycles, a.steps)
+    print(f"time {time.perf_counter() - t0:.1f} s")
+    print(g)
+
+
 #: ``{command: Command}``.
 COMMANDS = {
     "critical-stress": cli.Command(
         "sigma_c from above (descending stress)", _options, _critical_stress
+    ),
+    "sensitivity": cli.Command(
+        "d(delta eps)/d(sigma, Delta) by one of three estimators",
+        _sensitivity_options,
+        _sensitivity,
+        scene_options=False,
     ),
 }
