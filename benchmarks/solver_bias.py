@@ -9,7 +9,7 @@ Each ``--solver NAME[:key=value,...]`` is one sweep of the same points (every se
 (sigma, Delta)) into ``RUNS/<tag>.h5`` with :func:`jaxcreep.run_sweep` (resumed if the file
 is there, so an interrupted comparison goes on where it stopped); the keys are those of
 the solver (``eta``, ``dt``, ``period``, ``hold``, ``hold_shift_step``; ``shift_step``, ``eta``,
-``period``, ``gradient_dt``). Then, for
+``period``). Then, for
 each solver:
 
 - the first cycle's delta eps per seed (from the common start: every solver loads by
@@ -46,7 +46,7 @@ from _results import commit  # noqa: E402
 
 import jaxcreep  # noqa: E402
 
-_FLOAT_KEYS = ("eta", "dt", "period", "hold", "shift_step", "gradient_dt", "hold_shift_step")
+_FLOAT_KEYS = ("eta", "dt", "period", "hold", "shift_step", "hold_shift_step")
 
 
 def parse_solver(text: str) -> tuple[str, dict]:
