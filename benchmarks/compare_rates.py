@@ -4,15 +4,16 @@ Usage:
   python benchmarks/compare_rates.py A.csv B.csv [--names A,B] [--out results.txt]
       [--png figure.png]
 
-A.csv and B.csv are ``benchmarks/creep_rate.py`` outputs of two sweeps of the same points
-(the same seeds, stresses and amplitudes; for example the paper-size table by FIRE and by the
-slow-shift solver). For every (Delta, sigma) held by both solvers in at least two common
-seeds the table gives each solver's seed mean, the ratio of the means A/B, and the paired
-difference A - B (mean over the common seeds, with its standard error), in units of the
-creep rate per cycle. A point that flowed under one solver only is listed as such. The
-paired difference removes the seed-to-seed spread that both solvers share (the packings
-are the same). ``--png`` draws both solvers' seed means (with their standard errors over the
-seeds that held) against sigma, one panel per Delta, and their ratio.
+A.csv and B.csv (each also ``x.csv+y.csv``, read together) are ``benchmarks/creep_rate.py``
+outputs of two sweeps of the same points (the same seeds, stresses and amplitudes; for
+example the paper-size table by FIRE and by the slow-shift solver). For every (Delta, sigma)
+held by both solvers in at least two common seeds the table gives each solver's seed mean,
+the ratio of the means A/B, and the paired difference A - B (mean over the common seeds, with
+its standard error), in units of the creep rate per cycle. A point that flowed under one
+solver only is listed as such. The paired difference removes the seed-to-seed spread that
+both solvers share (the packings are the same). ``--png`` draws both solvers' seed means
+(with their standard errors over the seeds that held) against sigma, one curve per Delta
+(against Delta for points of a single sigma), and their ratio.
 """
 
 import argparse
@@ -26,11 +27,12 @@ import numpy as np
 from _results import commit
 
 
-def read(path):
-    """{(delta, sigma): {seed: (status, deps)}} from a creep_rate.py CSV."""
+def read(paths):
+    """{(delta, sigma): {seed: (status, deps)}} from creep_rate.py CSVs (``a.csv+b.csv``)."""
     out = {}
-    with open(path, newline="") as f:
-        for row in csv.DictReader(f):
+    for path in paths.split("+"):
+        rows = list(csv.DictReader(open(path, newline="")))
+        for row in rows:
             key = (round(float(row["delta"]), 9), round(float(row["sigma"]), 9))
             deps = float(row["deps"]) if row["deps"] else float("nan")  # empty: it flowed
             out.setdefault(key, {})[int(row["seed"])] = (int(row["status"]), deps)
@@ -68,16 +70,23 @@ def compare(a, b, names):
 
 
 def figure(a, b, names, out):
-    """Both solvers' seed means against sigma per Delta (log scale), and the ratio A/B."""
+    """Both solvers' seed means against sigma per Delta (log scale), and the ratio A/B; for
+    points of one sigma (a column of the table), against Delta."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    deltas = sorted({k[0] for k in set(a) & set(b)})
+    common = set(a) & set(b)
+    column = len({k[1] for k in common}) == 1 and len(common) > 1
+    if column:  # swap the axes' roles: one curve, x = Delta
+        a = {(k[1], k[0]): v for k, v in a.items()}
+        b = {(k[1], k[0]): v for k, v in b.items()}
+        common = set(a) & set(b)
+    curve, x_name = ("sigma", "Delta") if column else ("Delta", "sigma")
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    for delta in deltas:
-        keys = sorted(k for k in set(a) & set(b) if k[0] == delta)
+    for delta in sorted({k[0] for k in common}):
+        keys = sorted(k for k in common if k[0] == delta)
         ratio = []
         for p, name, style in ((a, names[0], "s--"), (b, names[1], "o-")):
             sig, mean, err = [], [], []
@@ -87,17 +96,20 @@ def figure(a, b, names, out):
                     sig.append(k[1])
                     mean.append(np.mean(v))
                     err.append(np.std(v, ddof=1) / np.sqrt(len(v)) if len(v) > 1 else 0.0)
-            axes[0].errorbar(sig, mean, err, fmt=style, capsize=2, label=f"{name}, Delta={delta:g}")
+            label = f"{name}, {curve}={delta:g}"
+            axes[0].errorbar(sig, mean, err, fmt=style, capsize=2, label=label)
         for k in keys:
             va = [d for st, d in a[k].values() if st == 0]
             vb = [d for st, d in b[k].values() if st == 0]
-            if va and vb:
+            if va and vb and min(np.mean(va), np.mean(vb)) > 1e-12:  # not round-off zeros
                 ratio.append((k[1], np.mean(va) / np.mean(vb)))
         if ratio:
-            axes[1].plot(*zip(*ratio, strict=True), "o-", label=f"Delta={delta:g}")
-    axes[0].set(xlabel="sigma", ylabel="delta eps per cycle", yscale="log")
+            axes[1].plot(*zip(*ratio, strict=True), "o-", label=f"{curve}={delta:g}")
+    axes[0].set(xlabel=x_name, ylabel="delta eps per cycle", yscale="symlog" if column else "log")
+    if column:
+        axes[0].set_yscale("symlog", linthresh=1e-3)
     axes[0].set_title("seed means (s.e. over the seeds that held)", fontsize=9)
-    axes[1].set(xlabel="sigma", ylabel=f"{names[0]} / {names[1]}")
+    axes[1].set(xlabel=x_name, ylabel=f"{names[0]} / {names[1]}")
     axes[1].set_title("ratio of the seed means", fontsize=9)
     for ax in axes:
         ax.grid(alpha=0.3)
