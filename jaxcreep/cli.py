@@ -32,8 +32,6 @@ class Command(NamedTuple):
     scene_options: bool = True  # the scene's structure, Params and Setup options too
 
 
-# Structure fields that are not command-line options (no plain value).
-_HIDDEN = ("neighbor_format",)
 # Options every run and sweep has: name -> (type, help).
 _RUN = dict(
     cycles=(int, "breathing cycles"),
@@ -48,7 +46,13 @@ def _shared_defaults(cls) -> dict:
     (``n``; for the layered scene also ``gy``), so that ``sweep``, ``critical-stress``,
     ``rest-angle`` and ``sensitivity`` run the system the scene's own command runs."""
     skip = {*cls.grid_names, *_RUN}
-    return {k: v for k, v in cls.CLI_DEFAULTS["run"].items() if k not in skip}
+    return {k: v for k, v in _views(cls).CLI_DEFAULTS["run"].items() if k not in skip}
+
+
+def _views(cls):
+    from .scene import views_of
+
+    return views_of(cls)
 
 
 def _x64():
@@ -63,32 +67,30 @@ def _flag(name: str) -> str:
 
 
 def _scene_options(p, cls, defaults: dict, lists=()):
-    """Options for the scene's structure, Params and Setup fields (``lists``: as value lists)."""
-    for f in dataclasses.fields(cls):
-        if f.name in _HIDDEN:
-            continue
-        kind = int if f.default is dataclasses.MISSING else type(f.default)
-        default = defaults.get(f.name, f.default)
-        extra = {"choices": cls.CHOICES[f.name]} if f.name in cls.CHOICES else {}
-        p.add_argument(_flag(f.name), type=kind, default=default, help=cls.HELP[f.name], **extra)
+    """Options for the scene's plain structure, Params and Setup fields (``lists``: as value
+    lists), with the help lines of its views."""
+    from .scene import plain_fields
+
+    help_ = _views(cls).HELP
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for name, kind in plain_fields(cls).items():
+        default = defaults.get(name, fields[name].default)
+        extra = {"choices": cls.CHOICES[name]} if name in cls.CHOICES else {}
+        p.add_argument(_flag(name), type=kind, default=default, help=help_[name], **extra)
     for name, value in cls.DEFAULTS.items():
         default = defaults.get(name, value)
         if name in lists:
             p.add_argument(
-                _flag(name),
-                default=str(default),
-                help=cls.HELP[name] + ": a,b,c or start:stop:count",
+                _flag(name), default=str(default), help=help_[name] + ": a,b,c or start:stop:count"
             )
         else:
-            p.add_argument(_flag(name), type=float, default=default, help=cls.HELP[name])
+            p.add_argument(_flag(name), type=float, default=default, help=help_[name])
     for f in dataclasses.fields(cls.Setup):
         default = defaults.get(f.name, f.default)
         if f.type in ("bool", bool):
-            p.add_argument(_flag(f.name), action="store_true", help=cls.HELP[f.name])
+            p.add_argument(_flag(f.name), action="store_true", help=help_[f.name])
         else:
-            p.add_argument(
-                _flag(f.name), type=type(f.default), default=default, help=cls.HELP[f.name]
-            )
+            p.add_argument(_flag(f.name), type=type(f.default), default=default, help=help_[f.name])
 
 
 DYNAMICS_HELP = dict(
@@ -150,8 +152,9 @@ def _run_options(p, cls, defaults: dict):
 
 def scene_of(cls, a):
     """The scene ``cls`` built from a command line's structure options."""
-    values = {f.name: getattr(a, f.name) for f in dataclasses.fields(cls) if f.name not in _HIDDEN}
-    return cls(**values)
+    from .scene import plain_fields
+
+    return cls(**{name: getattr(a, name) for name in plain_fields(cls)})
 
 
 def setup_of(cls, a):
@@ -170,7 +173,7 @@ def _settings_of(cls, a, kind: str):
         options.update({k: getattr(a, k) for k in _SLOW_SHIFT_HELP})
     transient = a.transient
     if transient is None:
-        transient = max(0, min(cls.CLI_DEFAULTS[kind]["transient"], a.cycles - 1))
+        transient = max(0, min(_views(cls).CLI_DEFAULTS[kind]["transient"], a.cycles - 1))
     return RunSettings(
         cycles=a.cycles,
         chunk=a.chunk,
@@ -191,7 +194,7 @@ def _cmd_run(cls, a):
     t0 = time.perf_counter()
     res = runner.run(scene, a.out, a.seed, setup_of(cls, a), _settings_of(cls, a, "run"), **params)
     print(f"wrote {res['path']} in {time.perf_counter() - t0:.1f} s")
-    for line in scene.report(res):
+    for line in _views(cls).report(res):
         print(line)
 
 
@@ -277,7 +280,7 @@ def _cmd_plot(a):
         from ._checks import positive
 
         positive("scale", a.scale)
-    fig = from_attrs(runs[0][0]).figure(runs, cycle=a.cycle, scale=a.scale)
+    fig = _views(type(from_attrs(runs[0][0]))).figure(runs, cycle=a.cycle, scale=a.scale)
     fig.savefig(a.out, dpi=120)
     print(f"wrote {a.out}")
 
@@ -298,9 +301,10 @@ def _add_scene_commands(sub) -> None:
 
     for name, cls in SCENES.items():
         s = sub.add_parser(name, help=(cls.__doc__ or name).splitlines()[0], formatter_class=_FMT)
-        _scene_options(s, cls, cls.CLI_DEFAULTS["run"])
+        defaults = _views(cls).CLI_DEFAULTS["run"]
+        _scene_options(s, cls, defaults)
         s.add_argument("--seed", type=int, default=0, help="seed of the packing")
-        _run_options(s, cls, cls.CLI_DEFAULTS["run"])
+        _run_options(s, cls, defaults)
         s.set_defaults(func=lambda a, cls=cls: _cmd_run(cls, a))
 
 
@@ -315,11 +319,10 @@ def _add_sweep(sub, sweep_scene: str) -> None:
         formatter_class=_FMT,
     )
     w.add_argument("--scene", choices=sorted(SCENES), default="homogeneous", help="the scene")
-    _scene_options(
-        w, cls, dict(_shared_defaults(cls), **cls.CLI_DEFAULTS["sweep"]), lists=cls.grid_names
-    )
+    defaults = _views(cls).CLI_DEFAULTS["sweep"]
+    _scene_options(w, cls, dict(_shared_defaults(cls), **defaults), lists=cls.grid_names)
     w.add_argument("--seeds", type=int, default=1, help="seeds 0 .. K-1 per point")
-    _run_options(w, cls, cls.CLI_DEFAULTS["sweep"])
+    _run_options(w, cls, defaults)
     w.add_argument(
         "--distributed",
         action="store_true",

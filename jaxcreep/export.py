@@ -107,6 +107,7 @@ def export(
       ValueError: an unknown format, a sweep file, or a cycle out of range.
     """
     from . import _checks, io
+    from .scene import views_of
     from .scenes import from_attrs
 
     fmt = format_of(out) if fmt is None else _checks.choice("format", fmt, FORMATS)
@@ -115,7 +116,7 @@ def export(
         raise ValueError("a sweep file holds no per-cycle configurations; export a single run")
     if cycle is not None:
         cycle = _checks.integer("cycle", cycle, lo=0, hi=int(attrs["completed_cycles"]))
-    positions, radii, box = from_attrs(attrs).frame(attrs, data, cycle)
+    positions, radii, box = views_of(type(from_attrs(attrs))).frame(attrs, data, cycle)
     title = f"{attrs['scene']} run {Path(source).name}, " + (
         "last checkpoint" if cycle is None else f"end of cycle {cycle}"
     )

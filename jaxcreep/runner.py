@@ -261,10 +261,22 @@ class _Run:
     seed_data: dict = dataclasses.field(default_factory=dict)
     done: int = 0
     saved: list = dataclasses.field(default_factory=list)
+    summarized: tuple = ()  # ((done, transient), (per_point, shared)) of the last summary
 
     @property
     def points(self) -> int:
         return len(self.grid.seed)
+
+    def summary(self) -> tuple:
+        """The scene's summary of the records so far, (per_point, shared), computed once
+        per completed cycle count and transient."""
+        key = (self.done, self.settings.transient)
+        if not self.summarized or self.summarized[0] != key:
+            value = self.scene.summarize(
+                self.rows, self.done, key[1], self.packing, self.params_b, self.setup
+            )
+            self.summarized = (key, value)
+        return self.summarized[1]
 
 
 def _open(scene, out, grid, params, setup, settings, dynamics, single, attrs) -> _Run:
@@ -509,9 +521,7 @@ def _chunk(run: _Run) -> int:
 def _checkpoint(run: _Run) -> dict:
     """The datasets of the run's checkpoint (:mod:`jaxcreep.runner`'s file layout)."""
     scene, points, packing = run.scene, run.points, run.packing
-    per_point, shared = scene.summarize(
-        run.rows, run.done, run.settings.transient, packing, run.params_b, run.setup
-    )
+    per_point, shared = run.summary()
     data = {f"cycles/{k}": v for k, v in run.rows.items()}
     data.update({f"points/{k}": v for k, v in run.book.items()})
     data.update({f"state/{k}": getattr(run.state, k)[:points] for k in scene.State._fields})
@@ -559,9 +569,7 @@ def _save(run: _Run, failure: str = "") -> None:
 
 def _result(run: _Run) -> dict:
     """What :func:`execute` returns (single runs without the point axis)."""
-    per_point, shared = run.scene.summarize(
-        run.rows, run.done, run.settings.transient, run.packing, run.params_b, run.setup
-    )
+    per_point, shared = run.summary()
     result = dict(
         cycles=run.rows,
         status=run.book["status"],

@@ -9,10 +9,13 @@ and validation (:meth:`Scene.make_params`), preparation of a packing
 (:meth:`Scene.prepare`), its :class:`jaxcreep.relax.System` at a breathing
 phase (:meth:`Scene.system`), the loading before the cycles
 (:meth:`Scene.load`), the per-cycle record (:meth:`Scene.record`), and what
-its files hold (:meth:`Scene.summarize`, :meth:`Scene.positions`). The run
-driver with checkpoints (:mod:`jaxcreep.runner`), sweeps, the overdamped
-solver, the command line, the plots' dispatch and the gradient estimators use
-only this interface. Each scene compiles only its own terms: no wall or
+its files hold (:meth:`Scene.summarize`, :meth:`Scene.positions`). What the
+command line and the figures show of it (help lines, defaults, the printed
+report, a configuration's frame, the figure) lives beside it, in the module
+that :attr:`Scene.views` names (:func:`views_of`). The run driver with
+checkpoints (:mod:`jaxcreep.runner`), sweeps, the overdamped solver, the
+command line, the plots' dispatch and the gradient estimators use only this
+interface. Each scene compiles only its own terms: no wall or
 gravity in the homogeneous program, no Lees-Edwards shift in the layered one.
 
 Three kinds of settings, kept apart:
@@ -28,6 +31,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import importlib
 from typing import Any, ClassVar, NamedTuple
 
 import jax.numpy as jnp
@@ -61,6 +65,32 @@ REQUIRED_FIELDS = dict(
     Record=("status", "failed_increment"),
 )
 
+#: The help lines of the fields every scene has, for a scene's HELP.
+HELP_SHARED: dict = dict(
+    force_tol="equilibrium when max |F_i| < force_tol (V0 / r_min)",
+    dt_max="largest FIRE step (time at V0 = 1; scaled by V0^-1/2)",
+    v0="energy scale V0 of the pair potential",
+    n="number of disks",
+    increments="quasistatic increments per half cycle",
+    max_steps="FIRE steps allowed per relaxation",
+    radius_ratio="r_max / r_min",
+    skin="neighbor-list skin (r_min)",
+    capacity_multiplier="neighbor-list headroom at allocation",
+)
+
+#: What a scene's views module (:attr:`Scene.views`) provides: name -> what it is.
+VIEWS = dict(
+    HELP="a help line (with units) for every Params, Setup and plain structure field",
+    CLI_DEFAULTS="the command line's defaults that differ from DEFAULTS, {'run': {...}, "
+    "'sweep': {...}} (also cycles, chunk, transient; a sweep's grid parameters as value "
+    "lists, 'a,b' or 'start:stop:count'); the entries of 'run' that are neither grid "
+    "parameters nor run options (n, ...) are every command's defaults, given once there",
+    report="report(summary) -> list[str]: the lines the command line prints for a run",
+    frame="frame(attrs, data, cycle=None) -> (positions (N, 2), radii (N,), box (2, 2)): "
+    "one configuration of a single-run file, cycle None the last checkpoint (export)",
+    figure="figure(runs, cycle=None, scale=None) -> Figure of the files [(attrs, data)] (plot)",
+)
+
 
 class Scene(abc.ABC):
     """A scene: static structure (a frozen dataclass, in subclasses) and the model's terms.
@@ -76,7 +106,6 @@ class Scene(abc.ABC):
         field's dtype is the file's ``dtype``.
       Setup: frozen dataclass of host-side run settings, constructible with no arguments.
       DEFAULTS: default values of every Params field.
-      HELP: a help line (with units) for every Params, Setup and structure field.
       CHOICES: the allowed values of the structure fields that take one of a few.
       grid_names: the Params a sweep varies, in order.
       sweep_records: the Record fields a sweep keeps per point and cycle (every field
@@ -93,31 +122,15 @@ class Scene(abc.ABC):
       commands: the module (dotted name) of the scene's measurement commands, whose
         ``COMMANDS`` maps a command name to a :class:`jaxcreep.cli.Command`; None: none.
       keeps_top: whether the record needs the state at maximum expansion.
-      CLI_DEFAULTS: the command line's defaults that differ from DEFAULTS,
-        ``{"run": {...}, "sweep": {...}}`` (also ``cycles``, ``chunk``, ``transient``;
-        a sweep's grid parameters as value lists, ``"a,b"`` or ``"start:stop:count"``).
-        The entries of ``"run"`` that are neither grid parameters nor run options
-        (``n``, ...) are every command's defaults (its sweep, its measurements), given
-        once there.
+      views: the module (dotted name) of what the command line and the figures show of
+        the scene (:data:`VIEWS`, checked by :func:`views_of`); None: none (the scene is
+        then used from Python only: no command, ``plot`` or ``export``).
 
     Dataclass fields every scene has: ``n`` (disks), ``increments`` (quasistatic
     increments per half cycle), ``max_steps`` (FIRE steps per relaxation), ``skin`` and
     ``capacity_multiplier`` (its neighbor list); and the properties ``interaction_range``
     (the largest contact distance it reaches) and ``cutoff`` (that plus the skin).
     """
-
-    #: The help lines of the fields every scene has, for a scene's HELP.
-    HELP_SHARED: ClassVar[dict] = dict(
-        force_tol="equilibrium when max |F_i| < force_tol (V0 / r_min)",
-        dt_max="largest FIRE step (time at V0 = 1; scaled by V0^-1/2)",
-        v0="energy scale V0 of the pair potential",
-        n="number of disks",
-        increments="quasistatic increments per half cycle",
-        max_steps="FIRE steps allowed per relaxation",
-        radius_ratio="r_max / r_min",
-        skin="neighbor-list skin (r_min)",
-        capacity_multiplier="neighbor-list headroom at allocation",
-    )
 
     name: ClassVar[str]
     # NamedTuple classes (pytrees with ``_fields``), typed Any: typing has no type for "a
@@ -128,7 +141,6 @@ class Scene(abc.ABC):
     Record: ClassVar[Any]
     Setup: ClassVar[type]
     DEFAULTS: ClassVar[dict]
-    HELP: ClassVar[dict]
     CHOICES: ClassVar[dict] = {}
     grid_names: ClassVar[tuple]
     sweep_records: ClassVar[tuple]
@@ -138,7 +150,7 @@ class Scene(abc.ABC):
     commands: ClassVar[str | None] = None
     default_solver: ClassVar[str] = "fire"
     keeps_top: ClassVar[bool] = False
-    CLI_DEFAULTS: ClassVar[dict]
+    views: ClassVar[str | None] = None
 
     n: int
     increments: int
@@ -147,8 +159,9 @@ class Scene(abc.ABC):
     def __init_subclass__(cls, **kwargs):
         """Check, when a scene is defined, that it sets every class attribute listed above
         (those without a default here), that DEFAULTS has one value per Params field in
-        their order and HELP a line for each Params and Setup field, so that a scene missing
-        one fails at its definition with the name, not later with an AttributeError."""
+        their order and that its types have the fields the shared code reads, so that a
+        scene missing one fails at its definition with the name, not later with an
+        AttributeError."""
         super().__init_subclass__(**kwargs)
         required = [
             name
@@ -174,13 +187,6 @@ class Scene(abc.ABC):
                     f"scene {cls.__name__}: its {kind} has no field {', '.join(lacking)} "
                     "(jaxcreep.scene.REQUIRED_FIELDS: the shared code reads it by name)"
                 )
-        setup = tuple(f.name for f in dataclasses.fields(cls.Setup))
-        undocumented = [k for k in (*fields, *setup) if k not in cls.HELP]
-        if undocumented:
-            raise TypeError(
-                f"scene {cls.__name__}: HELP has no line for {', '.join(undocumented)} "
-                "(every Params and Setup field has one: the command line's help)"
-            )
 
     # ------------------------------------------------------------------ parameters
 
@@ -358,7 +364,7 @@ class Scene(abc.ABC):
         eps = float(jnp.finfo(packing.lengths.dtype).eps)
         return 4.0 * float(params.v0) * float(jnp.max(packing.lengths)) * eps
 
-    # ------------------------------------------------------------------ files and figures
+    # ------------------------------------------------------------------ files
 
     @abc.abstractmethod
     def summarize(self, rows: dict, done: int, transient: int, packing, params, setup):
@@ -376,20 +382,6 @@ class Scene(abc.ABC):
           ``{name: array}`` shared by every point.
         """
 
-    @abc.abstractmethod
-    def report(self, summary: dict) -> list[str]:
-        """Lines that the command line prints for a single run's summary."""
-
-    @abc.abstractmethod
-    def frame(self, attrs, data, cycle=None):
-        """One configuration of a single-run file: (positions (N, 2) in the box, radii (N,),
-        box matrix (2, 2)); ``cycle`` (0 .. completed, checked by the caller,
-        :func:`jaxcreep.export.export`) the end of that cycle, None the last checkpoint."""
-
-    @abc.abstractmethod
-    def figure(self, runs, cycle=None, scale=None):
-        """A matplotlib Figure of one or more of this scene's files ``[(attrs, data)]``."""
-
     # ------------------------------------------------------------------ helpers
 
     def attrs(self) -> dict:
@@ -398,3 +390,65 @@ class Scene(abc.ABC):
         for k, v in dataclasses.asdict(self).items():  # type: ignore[call-overload]
             out[k] = v if isinstance(v, (bool, int, float, str)) else str(v)
         return out
+
+
+def plain_fields(cls) -> dict:
+    """The structure fields of scene class ``cls`` that take a plain value (int, float, str,
+    bool: the command line's options and what a file's attributes rebuild), name -> type."""
+    out: dict[str, type] = {}
+    for f in dataclasses.fields(cls):
+        kind = int if f.default is dataclasses.MISSING else type(f.default)
+        if kind in (int, float, str, bool):
+            out[f.name] = kind
+    return out
+
+
+def check_views(cls, module) -> None:
+    """Check that ``module`` provides every entry of :data:`VIEWS` for scene class ``cls``:
+    HELP a line for each Params, Setup and plain structure field, CLI_DEFAULTS its ``run``
+    and ``sweep`` dicts, ``report``, ``frame`` and ``figure`` callables.
+
+    Raises:
+      TypeError: naming what is missing.
+    """
+    where = f"scene {cls.__name__}'s views ({getattr(module, '__name__', module)})"
+    missing = [k for k in VIEWS if not hasattr(module, k)]
+    if missing:
+        raise TypeError(f"{where} lack(s) {', '.join(missing)} (jaxcreep.scene.VIEWS)")
+    names = (*cls.Params._fields, *(f.name for f in dataclasses.fields(cls.Setup)))
+    names += tuple(plain_fields(cls))
+    undocumented = [k for k in names if k not in module.HELP]
+    if undocumented:
+        raise TypeError(
+            f"{where}: HELP has no line for {', '.join(undocumented)} (every Params, Setup "
+            "and plain structure field has one: the command line's help)"
+        )
+    lacking = [k for k in ("run", "sweep") if not isinstance(module.CLI_DEFAULTS.get(k), dict)]
+    if lacking:
+        raise TypeError(f"{where}: CLI_DEFAULTS has no dict {', '.join(lacking)}")
+    uncallable = [k for k in ("report", "frame", "figure") if not callable(getattr(module, k))]
+    if uncallable:
+        raise TypeError(f"{where}: {', '.join(uncallable)} not callable")
+
+
+_VIEWS_LOADED: dict = {}
+
+
+def views_of(cls):
+    """The views module of scene class ``cls`` (:attr:`Scene.views`), imported and checked
+    (:func:`check_views`) the first time.
+
+    Raises:
+      ValueError: if the scene declares none.
+      TypeError: if its module lacks an entry of :data:`VIEWS`.
+    """
+    if cls.views is None:
+        raise ValueError(
+            f"scene {cls.name!r} declares no views (Scene.views): it has no command line, "
+            "plot or export; use it from Python"
+        )
+    if cls not in _VIEWS_LOADED:
+        module = importlib.import_module(cls.views)
+        check_views(cls, module)
+        _VIEWS_LOADED[cls] = module
+    return _VIEWS_LOADED[cls]

@@ -81,18 +81,11 @@ class Box(Scene):
     Record: ClassVar[type] = Record
     Setup: ClassVar[type] = Setup
     DEFAULTS: ClassVar[dict] = dict(delta=0.0, force_tol=1e-10, dt_max=0.4, v0=1.0)
-    HELP: ClassVar[dict] = dict(
-        Scene.HELP_SHARED,
-        delta="breathing amplitude: contact radii R_i (1 + delta lambda)",
-        packing_fraction="nominal packing fraction of the random placement",
-        max_delta="largest delta the neighbor list is sized for",
-    )
     grid_names: ClassVar[tuple] = ("delta",)
     sweep_records: ClassVar[tuple] = ("energy", "msd", "steps", "status")
     dynamics_fields: ClassVar[tuple] = ()
     solvers: ClassVar[tuple] = ("fire",)
     keeps_top: ClassVar[bool] = True
-    CLI_DEFAULTS: ClassVar[dict] = dict(run=dict(n=32, delta=0.05), sweep=dict(delta="0.02,0.05"))
 
     n: int
     increments: int = 4
@@ -236,19 +229,3 @@ class Box(Scene):
             return dict(msd=np.full(msd.shape[0], np.nan)), {}
         ok = np.all(np.asarray(rows["status"])[:, : done + 1] == 0, axis=1)
         return dict(msd=np.where(ok, msd.mean(axis=1), np.nan)), {}
-
-    def report(self, summary) -> list[str]:
-        """The energy at the last cycle's end and the mean squared displacement per cycle."""
-        done = summary["completed_cycles"]
-        return [
-            f"energy after {done} cycles: {summary['cycles']['energy'][done]:.6g}",
-            f"msd per cycle: {summary['summary']['msd']:.6g}",
-        ]
-
-    def frame(self, attrs, data, cycle=None):
-        """No frame (the test scene's choice: it exports nothing); raises ValueError."""
-        raise ValueError("the box scene exports nothing")
-
-    def figure(self, runs, cycle=None, scale=None):
-        """No figure (the test scene's choice); raises ValueError."""
-        raise ValueError("the box scene has no figure")

@@ -46,9 +46,9 @@ def test_a_scene_missing_a_class_attribute_fails_where_it_is_defined():
         type("NoGrid", (Scene,), attrs)
 
 
-def test_a_scene_whose_defaults_or_help_miss_a_field_fails_where_it_is_defined():
-    """DEFAULTS must hold one value per Params field, in their order, and HELP a line for
-    every Params and Setup field: a scene breaking either is refused at its definition."""
+def test_a_scene_whose_defaults_miss_a_field_fails_where_it_is_defined():
+    """DEFAULTS must hold one value per Params field, in their order: a scene breaking it is
+    refused at its definition."""
     import pytest
 
     from jaxcreep.scene import Scene
@@ -59,9 +59,38 @@ def test_a_scene_whose_defaults_or_help_miss_a_field_fails_where_it_is_defined()
     reordered = dict(reversed(list(Homogeneous.DEFAULTS.items())))
     with pytest.raises(TypeError, match="DEFAULTS names .* but its Params has"):
         type("Reordered", (Scene,), dict(attrs, DEFAULTS=reordered))
-    help_lines = {k: v for k, v in Homogeneous.HELP.items() if k != "packing_fraction"}
-    with pytest.raises(TypeError, match="HELP has no line for packing_fraction"):
-        type("Undocumented", (Scene,), dict(attrs, HELP=help_lines))
+
+
+def test_views_are_checked_and_name_what_is_missing():
+    """A scene's views module (help lines, command-line defaults, report, frame, figure) is
+    checked when first loaded: a HELP without a Params, Setup or structure field's line, or
+    a module without ``figure``, is refused with the name; a scene without views refuses the
+    command line's use of it."""
+    import types
+
+    import pytest
+
+    from jaxcreep.scene import check_views, views_of
+    from jaxcreep.scenes import SCENES
+    from jaxcreep.scenes.homogeneous import Homogeneous
+
+    for cls in SCENES.values():
+        views_of(cls)  # both scenes' modules pass
+    real = views_of(Homogeneous)
+    entries = {k: getattr(real, k) for k in ("HELP", "CLI_DEFAULTS", "report", "frame", "figure")}
+    for field in ("sigma", "packing_fraction", "direction"):  # Params, Setup, structure
+        lines = {k: v for k, v in real.HELP.items() if k != field}
+        with pytest.raises(TypeError, match=f"HELP has no line for {field}"):
+            check_views(Homogeneous, types.SimpleNamespace(**dict(entries, HELP=lines)))
+    no_figure = {k: v for k, v in entries.items() if k != "figure"}
+    with pytest.raises(TypeError, match="lack.* figure"):
+        check_views(Homogeneous, types.SimpleNamespace(**no_figure))
+    no_sweep = dict(entries, CLI_DEFAULTS=dict(run=real.CLI_DEFAULTS["run"]))
+    with pytest.raises(TypeError, match="CLI_DEFAULTS has no dict sweep"):
+        check_views(Homogeneous, types.SimpleNamespace(**no_sweep))
+    bare = type("NoViews", (Homogeneous,), dict(views=None, name="noviews"))
+    with pytest.raises(ValueError, match="declares no views"):
+        views_of(bare)
 
 
 def test_a_scene_lacking_a_field_the_shared_code_reads_fails_where_it_is_defined():

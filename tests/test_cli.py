@@ -103,3 +103,31 @@ def test_a_conflicting_device_count_is_refused(monkeypatch, capsys):
     monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=3")
     assert main(["sweep", "--cpu-devices", "2", "--out", "x.h5"]) == 2
     assert "cpu_devices = 2 conflicts with XLA_FLAGS" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "module, command",
+    [
+        ("jaxcreep.scenes.homogeneous_commands", "critical-stress"),
+        ("jaxcreep.scenes.layered_commands", "rest-angle"),
+    ],
+)
+def test_measurement_commands_run_in_float64_in_a_fresh_process(module, command):
+    """A measurement command's run sees float64 in a process that never enabled it (the
+    tests enable x64 themselves, so only a fresh interpreter shows the command's own
+    setting): the command's run is replaced by one that prints the default float dtype and
+    the parsed --n, and ``main`` is called as the console script calls it."""
+    import subprocess
+    import sys
+
+    code = (
+        "import importlib, jax, jaxcreep.cli as cli\n"
+        f"m = importlib.import_module({module!r})\n"
+        f"c = m.COMMANDS[{command!r}]\n"
+        "probe = lambda a: print(jax.numpy.asarray(1.0).dtype, a.n)\n"
+        f"m.COMMANDS[{command!r}] = c._replace(run=probe)\n"
+        f"cli.main([{command!r}, '--n', '64'])\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split() == ["float64", "64"]

@@ -7,6 +7,7 @@ import pytest
 from jaxcreep import io, runner
 from jaxcreep.cli import main
 from jaxcreep.export import export
+from jaxcreep.scene import views_of
 from jaxcreep.scenes import from_attrs
 
 
@@ -89,9 +90,9 @@ def test_lammps_data_holds_the_run_file_configuration(runs, scene, cycle, tmp_pa
 def test_last_checkpoint_is_the_end_of_the_last_cycle(runs, tmp_path):
     for path in runs.values():
         attrs, data = io.read(path)
-        scene = from_attrs(attrs)
-        a = scene.frame(attrs, data)
-        b = scene.frame(attrs, data, int(attrs["completed_cycles"]))
+        views = views_of(type(from_attrs(attrs)))
+        a = views.frame(attrs, data)
+        b = views.frame(attrs, data, int(attrs["completed_cycles"]))
         np.testing.assert_allclose(a[0], b[0], rtol=0, atol=1e-12)
         np.testing.assert_array_equal(a[2], b[2])
 

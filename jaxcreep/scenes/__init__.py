@@ -8,9 +8,7 @@
 
 from __future__ import annotations
 
-import dataclasses
-from typing import Any
-
+from ..scene import plain_fields
 from .homogeneous import Homogeneous
 from .layered import Layered
 
@@ -28,9 +26,5 @@ def from_attrs(attrs: dict):
     if name not in SCENES:
         raise ValueError(f"unknown scene {name!r} in the file; known: {sorted(SCENES)}")
     cls = SCENES[name]
-    values: dict[str, Any] = {}
-    for f in dataclasses.fields(cls):
-        kind = int if f.default is dataclasses.MISSING else type(f.default)
-        if f.name in attrs and kind in (int, float, str, bool):
-            values[f.name] = kind(attrs[f.name])
-    return cls(**values)
+    fields = plain_fields(cls)
+    return cls(**{k: kind(attrs[k]) for k, kind in fields.items() if k in attrs})

@@ -192,16 +192,6 @@ class Homogeneous(Scene):
         flow_strain=0.5,
         v0=1.0,
     )
-    HELP: ClassVar[dict] = dict(
-        Scene.HELP_SHARED,
-        sigma="applied shear stress (V0 / r_min^2)",
-        delta="breathing amplitude Delta (the box goes l_x / (1 + Delta), l_y (1 + Delta))",
-        stress_tol="and |sigma_m - sigma| < stress_tol",
-        flow_strain="strain moved in one relaxation that counts as flowing",
-        packing_fraction="nominal packing fraction of the random placement",
-        critical="also measure sigma_c of every seed (descending stress)",
-        direction="first-half deformation of the box",
-    )
     CHOICES: ClassVar[dict] = dict(direction=boxes.DIRECTIONS)
     grid_names: ClassVar[tuple] = ("sigma", "delta")
     sweep_records: ClassVar[tuple] = ("strain", "stress", "pressure", "energy", "steps", "status")
@@ -209,14 +199,11 @@ class Homogeneous(Scene):
     solvers: ClassVar[tuple] = ("fire", "overdamped", "slow-shift")
     default_solver: ClassVar[str] = "slow-shift"
     commands: ClassVar[str | None] = "jaxcreep.scenes.homogeneous_commands"
+    views: ClassVar[str | None] = "jaxcreep.scenes.homogeneous_views"
     gradients: ClassVar[dict] = dict(
         smoothed="deps",
         implicit="equilibrium strain",
         pathwise="delta eps of one trajectory",
-    )
-    CLI_DEFAULTS: ClassVar[dict] = dict(
-        run=dict(n=500, sigma=0.007, delta=0.06, cycles=12, chunk=4, transient=2),
-        sweep=dict(sigma="0.002:0.008:4", delta="0.03,0.06", cycles=6, chunk=2, transient=2),
     )
 
     n: int
@@ -558,7 +545,7 @@ class Homogeneous(Scene):
         )
         return disks.Neighbors(nbrs, box, reach)
 
-    # ------------------------------------------------------------------ files and figures
+    # ------------------------------------------------------------------ files
 
     def summarize(self, rows, done, transient, packing, params, setup):
         """delta eps per cycle after ``transient`` cycles and its standard error over cycles.
@@ -577,38 +564,3 @@ class Homogeneous(Scene):
         if count >= 2:
             err[ok] = deps[ok].std(axis=1, ddof=1) / np.sqrt(count)
         return dict(deps=mean, deps_err=err), {}
-
-    def report(self, summary) -> list[str]:
-        strain = summary["cycles"]["strain"]
-        done = summary["completed_cycles"]
-        lines = [f"strain: {strain[0]:.5f} -> {strain[done]:.5f} over {done} cycles"]
-        err = summary["summary"]["deps_err"]
-        err_text = f"{err:.2g}" if np.isfinite(err) else "(one cycle: no error estimate)"
-        lines.append(
-            f"deps per cycle (after {summary['transient']} transient cycles) = "
-            f"{summary['summary']['deps']:.5g} +- {err_text}"
-        )
-        return lines
-
-    def frame(self, attrs, data, cycle=None):
-        """The Lees-Edwards box [[l_x, shift], [0, l_y]] (the square box at a cycle's end)."""
-        lx, ly = (float(v) for v in data["packing/lengths"])
-        if cycle is None:
-            positions, shift = data["state/positions"], float(data["state/shift"])
-        else:
-            positions, shift = data["cycles/positions"][cycle], float(data["cycles/shift"][cycle])
-        box = np.array([[lx, shift], [0.0, ly]])
-        wrapped = np.asarray(boxes.fractional(jnp.asarray(positions), jnp.asarray(box)))
-        return wrapped @ box.T, np.asarray(data["packing/radii"]), box
-
-    def figure(self, runs, cycle=None, scale=None):
-        from .. import plots
-
-        (attrs, data), *rest = runs
-        if "points" in attrs and not rest:
-            return plots.sweep_figure(attrs, data)
-        if rest or "points" in attrs:
-            raise ValueError("plot takes one homogeneous file (a run or a sweep)")
-        return plots.homogeneous_figure(
-            attrs, data, cycle=cycle, scale=1.0 if scale is None else scale
-        )

@@ -12,6 +12,7 @@ import argparse
 import time
 
 from .. import cli
+from .homogeneous_views import CLI_DEFAULTS
 
 
 def _options(p: argparse.ArgumentParser) -> None:
@@ -82,7 +83,7 @@ def _sensitivity_options(p: argparse.ArgumentParser) -> None:
         help="smoothed: the ensemble mean's (the creep rate's); implicit: the elastic "
         "response; pathwise: one trajectory's (docs/sensitivity.md)",
     )
-    n = Homogeneous.CLI_DEFAULTS["run"]["n"]
+    n = CLI_DEFAULTS["run"]["n"]
     p.add_argument("--n", type=int, default=n, help="number of disks")
     p.add_argument("--sigma", type=float, default=0.0013, help="applied shear stress")
     p.add_argument("--delta", type=float, default=0.1, help="breathing amplitude Delta")

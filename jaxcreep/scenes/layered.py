@@ -277,41 +277,13 @@ class Layered(Scene):
         wall_stiffness=10.0,
         tilt_step=0.005,
     )
-    HELP: ClassVar[dict] = dict(
-        Scene.HELP_SHARED,
-        gx="downslope gravity g_x (disk i weighs m_i (g_x, -g_y), m_i set by --weight)",
-        gy="vertical gravity g_y (the command line's default is not the paper's 0.01: with "
-        "--weight pi_r2 this model's rest angle at 0.01 is g_x/g_y = 0.017, below every g_x "
-        "of the paper's figures, and at 0.003 it is 0.093, the paper's 0.09 (N = 2000, "
-        "l_x = 125; docs/reproduction.md); --weight r2 runs the paper's 0.01 literally)",
-        delta0="breathing amplitude at the free surface",
-        y0="height below which the breathing amplitude is 0",
-        flow_distance="mean distance moved in one relaxation that counts as flowing",
-        wall_stiffness="wall energy k_w V0 (R_i - y_i)^2, k_w",
-        tilt_step="step of g_x / g_y while the slope is tilted to g_x",
-        lx="width of the periodic strip",
-        yb="height of the frozen buffer",
-        bin_width="height bins of the creep profile",
-        max_delta="largest delta0 the neighbor cutoff is sized for",
-        surface_bins="x bins for measuring the surface height",
-        weight="mass m_i of disk i, which weighs m_i (g_x, -g_y): pi_r2: pi R_i^2, as the "
-        "paper's text writes it; r2: R_i^2, what the paper's layered numbers imply (its rest "
-        "angle 0.09 at g_y = 0.01 is this model's at 0.01/pi with pi_r2)",
-    )
     CHOICES: ClassVar[dict] = dict(weight=WEIGHTS)
     grid_names: ClassVar[tuple] = ("gx", "delta0", "y0")
     sweep_records: ClassVar[tuple] = ("x", "y", "surface", "virial", "steps", "status")
     dynamics_fields: ClassVar[tuple] = ("dt", "period", "hold")
     gradients: ClassVar[dict] = dict(smoothed="top_du")
     commands: ClassVar[str | None] = "jaxcreep.scenes.layered_commands"
-    # g_y = 0.003, where this model's rest angle is the paper's 0.09 (see HELP["gy"]), at
-    # the paper's ratios g_x/g_y = 0.04 ... 0.08 (the run: 0.06), well below it.
-    CLI_DEFAULTS: ClassVar[dict] = dict(
-        run=dict(n=500, gy=0.003, gx=0.00018, delta0=0.1, cycles=10, chunk=2, transient=2),
-        sweep=dict(
-            gx="0.00012,0.00018", delta0="0.1,0.15", y0="45", cycles=6, chunk=2, transient=2
-        ),
-    )
+    views: ClassVar[str | None] = "jaxcreep.scenes.layered_views"
     keeps_top: ClassVar[bool] = True
 
     n: int
@@ -650,7 +622,7 @@ class Layered(Scene):
         )
         return disks.Neighbors(nbrs, box, reach)
 
-    # ------------------------------------------------------------------ files and figures
+    # ------------------------------------------------------------------ files
 
     def summarize(self, rows, done, transient, packing, params, setup):
         """The creep profile of every point (:func:`creep_profile`, common height bins), the
@@ -693,27 +665,3 @@ class Layered(Scene):
             for k, v in per_point.items()
         }
         return dict(per_point, delta=delta), dict(y=y)
-
-    def report(self, summary) -> list[str]:
-        profile = summary["summary"]
-        if "du" not in profile:
-            return ["no creep profile: no cycle after the transient"]
-        lines = ["height   du/cycle   s.e."]
-        for yi, d, e in zip(profile["y"], profile["du"], profile["du_err"], strict=True):
-            lines.append(f"{yi:6.1f} {d:10.5f} {e:8.5f}")
-        return lines
-
-    def frame(self, attrs, data, cycle=None):
-        """The fixed box diag(l_x, l_y), x wrapped into it."""
-        lx, ly = (float(v) for v in data["packing/lengths"])
-        if cycle is None:
-            r = np.asarray(data["state/positions"])
-        else:
-            r = np.stack([data["cycles/x"][cycle], data["cycles/y"][cycle]], axis=1)
-        r = np.stack([np.mod(r[:, 0], lx), r[:, 1]], axis=1)
-        return r, np.asarray(data["packing/radii"]), np.diag([lx, ly])
-
-    def figure(self, runs, cycle=None, scale=None):
-        from .. import plots
-
-        return plots.layered_figure(runs, cycle=cycle, scale=10.0 if scale is None else scale)
