@@ -119,7 +119,8 @@ def run(
         :class:`jaxcreep.slow_shift.SlowShift` (the slow-shift solver), or None
         (quasistatic FIRE).
       status: incoming status per point, shape (P,); a nonzero entry skips it.
-      active: traced number of cycles actually run, shape (P,) (all equal).
+      active: traced number of cycles actually run per point, shape (P,) (0 for a point
+        that repeats: it takes no step).
       cycles: compiled cycles per chunk (static).
       mesh: one-axis device mesh.
 

@@ -147,6 +147,18 @@ def _run_options(p, cls, defaults: dict):
         help="resume a file written with the other kernels (compiled or XLA); the resumed run "
         "then does not repeat an uninterrupted one bit for bit",
     )
+    p.add_argument(
+        "--integrate-repeats",
+        action="store_true",
+        help="integrate every cycle of a point whose state repeats exactly after a chunk "
+        "(by default its later cycles are copied from the repeating chunk: the same numbers)",
+    )
+    p.add_argument(
+        "--repeat-tol",
+        type=float,
+        default=1e-9,
+        help="largest change of a disk's position over a chunk (r_min) that counts as none",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -181,6 +193,8 @@ def _settings_of(cls, a, kind: str):
         solver=a.solver,
         progress=not a.quiet,
         allow_kernel_change=a.allow_kernel_change,
+        stop_repeats=not a.integrate_repeats,
+        repeat_tol=a.repeat_tol,
         **options,
     )
 
@@ -259,6 +273,8 @@ def _cmd_sweep(cls, a):
     for i in range(len(g.seed)):
         code = int(res["status"][i])
         text = "ok" if code == 0 else describe(code).split(" (")[0]
+        if res["repeat_cycle"][i] >= 0:
+            text += f", repeats from cycle {int(res['repeat_cycle'][i])}"
         cells = [f"{int(g.seed[i]):>10d}", *(f"{g.params[k][i]:>10.5g}" for k in cls.grid_names)]
         cells += [f"{res['summary'][k][i]:>10.4g}" for k in scalars]
         print(" ".join(cells) + f"  {text}")

@@ -18,7 +18,9 @@ File layout (P points; a single run drops the P axis): root attributes (the
 scene's structure, every parameter, the setup, the run's settings,
 ``completed_cycles``); ``cycles/<record field>`` (P, C + 1, ...);
 ``points/<parameter>``, ``points/seed``, ``points/status``,
-``points/failed_cycle``, ``points/failed_increment`` (sweeps);
+``points/failed_cycle``, ``points/failed_increment``, ``points/repeat_cycle``,
+``points/repeat_period`` (a point found repeating, :class:`RunSettings`
+``stop_repeats``: from the end of which cycle, with which period; -1 and 0: never);
 ``state/<field>``, ``packing/<field>`` and ``state/positions`` (the last
 checkpoint); ``summary/<name>`` (the scene's observables);
 ``seeds/<name>`` (per-seed measurements); ``neighbors/*`` (the list layout).
@@ -348,7 +350,7 @@ def _resume(fixed: dict, attrs: dict) -> _Run | None:
         state=state,
         layout=(int(data["neighbors/max_occupancy"]), None if cell < 0 else cell),
         rows={k: _resized(lift(data[f"cycles/{k}"]), cycles) for k in _kept(scene, single)},
-        book={k: lift(data[f"points/{k}"]).copy() for k in _BOOK},
+        book=_book_read(data, lift, len(fixed["grid"].seed)),
         seed_data=seed_data,
         done=done,
         saved=[done],
@@ -356,6 +358,15 @@ def _resume(fixed: dict, attrs: dict) -> _Run | None:
     if any(file_attrs[k] != attrs[k] for k in ("cycles", "transient")):
         _save(run)  # the new settings (and the summary's new transient) on disk
     return run
+
+
+def _book_read(data: dict, lift, points: int) -> dict:
+    """The per-point book of a file; the repeat entries where it has none (older files)."""
+    book = {k: lift(data[f"points/{k}"]).copy() for k in _BOOK}
+    for k, never in _REPEAT.items():
+        key = f"points/{k}"
+        book[k] = lift(data[key]).copy() if key in data else np.full(points, never, np.int64)
+    return book
 
 
 def _prepare(fixed: dict, attrs: dict) -> _Run:
@@ -424,6 +435,7 @@ def _load(run: _Run) -> None:
         status=status,
         failed_cycle=np.where(status != 0, 0, -1),
         failed_increment=np.where(status != 0, failed[:points], -1).astype(np.int64),
+        **{k: np.full(points, never, np.int64) for k, never in _REPEAT.items()},
     )
     failure = ""
     if run.single and status[0]:
@@ -468,14 +480,16 @@ def _chunks(run: _Run) -> None:
 
 def _chunk(run: _Run) -> int:
     """One chunk of cycles from the run's state, booked and saved; the cycles it kept.
+    Points that repeat (:func:`_repeats`) take no step: their records are copied.
 
     Raises:
       SimulationError: a single run's failure in it (after saving the cycles before it).
     """
-    settings, book, size = run.settings, run.book, run.pad.shape[0]
+    settings, book = run.settings, run.book
     active = min(settings.chunk, settings.cycles - run.done)
+    repeating = (book["repeat_cycle"] >= 0) & (book["repeat_period"] == settings.chunk)
     status_d = batch.shard(book["status"][run.pad].astype(np.int32), run.mesh)
-    active_d = batch.shard(np.full(size, active, np.int32), run.mesh)
+    active_d = batch.shard(np.where(repeating, 0, active)[run.pad].astype(np.int32), run.mesh)
     (st, _, _, recs), _ = _on_layout(
         run,
         lambda nb: batch.run(
@@ -493,9 +507,10 @@ def _chunk(run: _Run) -> int:
         lambda result: result[2],
         f"cycles {run.done + 1}-{run.done + active}",
     )
+    before = run.state
     run.state, recs = batch.host((st, recs))
     run.state_d = st  # already sharded on the mesh
-    codes = np.asarray(recs.status)[: run.points, :active]
+    codes = np.where(repeating[:, None], 0, np.asarray(recs.status)[: run.points, :active])
     last = active
     for p in range(run.points):
         bad = np.flatnonzero(codes[p])
@@ -508,7 +523,10 @@ def _chunk(run: _Run) -> int:
     sl = slice(run.done + 1, run.done + last + 1)
     for k in run.rows:
         run.rows[k][:, sl] = np.asarray(getattr(recs, k))[: run.points, :last]
+    _copy_repeats(run, repeating, last)
     run.done += last
+    if settings.stop_repeats and active == settings.chunk:
+        _repeats(run, before, ~repeating)
     failure = ""
     if run.single and book["status"][0]:
         failure = f"cycle {run.done}, increment {int(book['failed_increment'][0])}"
@@ -516,6 +534,48 @@ def _chunk(run: _Run) -> int:
     if failure:
         raise SimulationError(int(book["status"][0]), failure)
     return last
+
+
+def _copy_repeats(run: _Run, repeating: np.ndarray, count: int) -> None:
+    """The records of the next ``count`` cycles of each repeating point, copied from the
+    chunk it repeats: cycle t > L (L its ``repeat_cycle``, c its period) has the record of
+    cycle L - c + 1 + ((t - L - 1) mod c)."""
+    for p in np.flatnonzero(repeating):
+        last, period = int(run.book["repeat_cycle"][p]), int(run.book["repeat_period"][p])
+        cycles = np.arange(run.done + 1, run.done + count + 1)
+        source = last - period + 1 + (cycles - last - 1) % period
+        for rows in run.rows.values():
+            rows[p, cycles] = rows[p, source]
+
+
+def _repeats(run: _Run, before, candidates: np.ndarray) -> None:
+    """Book the held points among ``candidates`` whose state after the chunk just run is
+    the state ``before`` it (:func:`repeated`): they repeat that chunk from now on."""
+    same = repeated(run.scene, before, run.state, run.packing, run.settings.repeat_tol)
+    found = same[: run.points] & candidates & (run.book["status"] == 0)
+    run.book["repeat_cycle"][found] = run.done
+    run.book["repeat_period"][found] = run.settings.chunk
+
+
+def repeated(scene: Scene, before, after, packing, tol: float) -> np.ndarray:
+    """Which points of a batch are back where they were: every disk's position
+    (:meth:`Scene.positions`, length units) within ``tol`` of its position ``before``, the
+    other float State fields (lengths, such as the Lees-Edwards shift) within ``tol``, the
+    integer ones (wrap and image counts) equal. Shape (P,) bool.
+
+    A periodic state of the quasistatic protocol comes back to round-off (about 1e-14 r_min
+    at N = 100, l = 28), not bit for bit: each relaxation stops at its force tolerance.
+    """
+    positions = jax.vmap(scene.positions)
+    gap = np.abs(np.asarray(positions(after, packing)) - np.asarray(positions(before, packing)))
+    same = np.all(gap.reshape(gap.shape[0], -1) <= tol, axis=1)
+    for name in scene.State._fields:
+        a, b = np.asarray(getattr(before, name)), np.asarray(getattr(after, name))
+        if name == "s":
+            continue
+        close = (a == b) if np.issubdtype(a.dtype, np.integer) else (np.abs(a - b) <= tol)
+        same &= np.all(close.reshape(close.shape[0], -1), axis=1)
+    return same
 
 
 def _checkpoint(run: _Run) -> dict:
@@ -575,6 +635,8 @@ def _result(run: _Run) -> dict:
         status=run.book["status"],
         failed_cycle=run.book["failed_cycle"],
         failed_increment=run.book["failed_increment"],
+        repeat_cycle=run.book["repeat_cycle"],
+        repeat_period=run.book["repeat_period"],
         summary={**per_point},
     )
     seed_data = run.seed_data
@@ -656,6 +718,9 @@ def _resized(a: np.ndarray, cycles: int) -> np.ndarray:
 
 #: Per-point bookkeeping datasets (``points/<name>``).
 _BOOK = ("status", "failed_cycle", "failed_increment")
+#: The book entries of a point found repeating, with their values for one that never did
+#: (a file written before them resumes with these).
+_REPEAT = dict(repeat_cycle=-1, repeat_period=0)
 
 
 def _kept(scene, single: bool) -> tuple:

@@ -38,6 +38,15 @@ class RunSettings:
       shift_step: slow-shift option (:func:`jaxcreep.slow_shift.make_slow_shift`).
       progress: show a tqdm bar.
       allow_kernel_change: resume a file written with the other kernels (compiled or XLA).
+      stop_repeats: a point whose state at the end of a whole chunk is its state at the
+        chunk's start (:func:`jaxcreep.runner.repeated`: positions and shift within
+        ``repeat_tol``, counts equal) repeats that chunk for ever: its later cycles are not
+        integrated but their records copied from the repeating chunk; the file's
+        ``points/repeat_cycle`` and ``points/repeat_period`` say from where (-1 and 0:
+        never). False integrates every cycle.
+      repeat_tol: largest change of a disk's position (r_min) over a chunk that counts as
+        none, > 0 (the default, 1e-9, lies far above the round-off of a periodic state and
+        far below any creep the package resolves: docs/finite-size.md).
 
     Raises:
       ValueError: (at construction) for cycles, chunk or transient out of range or an
@@ -56,6 +65,8 @@ class RunSettings:
     hold_shift_step: float | None = None
     progress: bool = True
     allow_kernel_change: bool = False
+    stop_repeats: bool = True
+    repeat_tol: float = 1e-9
 
     def __post_init__(self):
         cycles = _checks.integer("cycles", self.cycles, lo=1)
@@ -65,6 +76,7 @@ class RunSettings:
         object.__setattr__(self, "transient", transient)
         if self.solver is not None:
             _checks.choice("solver", self.solver, SOLVERS)
+        object.__setattr__(self, "repeat_tol", _checks.positive("repeat_tol", self.repeat_tol))
 
     def solver_for(self, scene) -> str:
         """The solver's name in ``scene``: the one given or the scene's default."""
