@@ -1,0 +1,279 @@
+"""The paper's finite-size question: sigma_c, the periodic locking at small Delta and the creep
+rate against the system size N (docs/finite-size.md).
+
+Usage:
+  python benchmarks/finite_size.py critical --n N --seeds K [--step 0.0002] [--start 0.02]
+      [--solver fire|slow-shift] --csv critical.csv
+  python benchmarks/finite_size.py locking --n N --critical critical.csv --out sweep.h5
+      [--solver S] [--deltas 0.01,0.02,0.03] [--below 1,2,4,8] [--cycles 100] [--chunk 5]
+  python benchmarks/finite_size.py creep --n N --critical critical.csv --out sweep.h5
+      [--solver S] [--points 0.45:0.1,0.65:0.06,0.9:0.15] [--cycles 40] [--transient 10]
+  python benchmarks/finite_size.py report sweep.h5 [sweep.h5 ...] [--tail 10] [--zero 1e-9]
+
+``critical`` measures sigma_c of seeds 0 .. K-1 by the descending-stress protocol (the paper's,
+:func:`jaxcreep.scenes.homogeneous_measurements.critical_stress`) in steps of ``--step``, one
+CSV row per seed appended as it is done (a rerun skips the seeds in the file: resumable).
+``locking`` sweeps, for every seed in the CSV at this N and solver, the stresses
+sigma_c - k * step (k in ``--below``) at each Delta, every point from the seed's packing, and
+``creep`` the points (sigma / sigma_c, Delta); both are ordinary checkpointed sweeps
+(the same command resumes), with repeating points not integrated
+(:class:`jaxcreep.RunSettings` ``stop_repeats``). ``report`` prints, per point, whether it
+locks (its strain within ``--zero`` of its final value over the last ``--tail`` cycles), the
+cycle from which it stays there, the strain it crept before, the cycle from which its state
+repeated, and the fraction of locked points per (N, Delta, k) with its binomial standard
+error; for creep sweeps the mean delta eps per (N, sigma / sigma_c, Delta) over the seeds.
+"""
+
+import argparse
+import csv
+import datetime
+import platform
+import sys
+import time
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import numpy as np  # noqa: E402
+from _results import append_row, commit  # noqa: E402
+
+from jaxcreep import io, sweep  # noqa: E402
+from jaxcreep.scenes.homogeneous import Homogeneous  # noqa: E402
+from jaxcreep.scenes.homogeneous_measurements import critical_stress  # noqa: E402
+from jaxcreep.settings import dynamics_for  # noqa: E402
+
+CRITICAL_FIELDS = ("n", "seed", "solver", "step", "start", "sigma_c", "levels", "seconds", "commit")
+
+
+def header() -> str:
+    """The raw-output header: command, date, commit, machine."""
+    return (
+        f"# python benchmarks/finite_size.py {' '.join(sys.argv[1:])}\n"
+        f"# {datetime.date.today()}, commit {commit()}, {platform.machine()} "
+        f"{len(jax.devices())} device(s) ({jax.devices()[0].platform}), float64"
+    )
+
+
+def critical(a) -> None:
+    """sigma_c of each seed, a CSV row per seed; seeds already in the CSV are skipped."""
+    path = Path(a.csv)
+    done = {(int(r["n"]), int(r["seed"]), r["solver"], float(r["step"])) for r in _rows(path)}
+    scene = Homogeneous(n=a.n)
+    slow = dynamics_for("slow-shift", scene) if a.solver == "slow-shift" else None
+    print(header(), flush=True)
+    for seed in range(a.seeds):
+        if (a.n, seed, a.solver, a.step) in done:
+            continue
+        t0 = time.perf_counter()
+        prep = scene.prepare(seed)
+        res = critical_stress(scene, prep.packing, prep.state, prep.nb, a.start, a.step, slow=slow)
+        row = dict(
+            n=a.n,
+            seed=seed,
+            solver=a.solver,
+            step=a.step,
+            start=a.start,
+            sigma_c=f"{res.sigma_c:.6g}",
+            levels=len(res.sigmas),
+            seconds=f"{time.perf_counter() - t0:.1f}",
+            commit=commit(),
+        )
+        append_row(path, CRITICAL_FIELDS, row)
+
+
+def _rows(path: Path) -> list:
+    return list(csv.DictReader(path.open(newline=""))) if path.exists() else []
+
+
+def _critical_of(path, n, solver) -> dict:
+    """{seed: (sigma_c, step)} at this N by this solver's protocol."""
+    out = {}
+    for r in _rows(Path(path)):
+        if int(r["n"]) == n and r["solver"] == solver:
+            out[int(r["seed"])] = (float(r["sigma_c"]), float(r["step"]))
+    if not out:
+        raise SystemExit(f"no sigma_c at N = {n} by {solver} in {path}")
+    return out
+
+
+def _sweep(a, seeds, sigmas, deltas, **extra) -> None:
+    scene = Homogeneous(n=a.n)
+    grid = sweep.points_grid(scene, seeds, sigma=sigmas, delta=deltas)
+    print(header(), flush=True)
+    print(f"{len(grid.seed)} points, solver {a.solver}, {a.cycles} cycles, chunk {a.chunk}")
+    t0 = time.perf_counter()
+    res = sweep.run(
+        scene,
+        a.out,
+        points=grid,
+        cycles=a.cycles,
+        chunk=a.chunk,
+        solver=a.solver,
+        progress=not a.quiet,
+        **extra,
+    )
+    print(f"wall {time.perf_counter() - t0:.1f} s, status {np.bincount(res['status'])}")
+
+
+def locking(a) -> None:
+    """Stresses k fine steps below each seed's sigma_c at each Delta."""
+    crit = _critical_of(a.critical, a.n, a.critical_solver or a.solver)
+    below = [int(k) for k in a.below.split(",")]
+    deltas = [float(d) for d in a.deltas.split(",")]
+    seeds, sigmas, ds = [], [], []
+    for seed, (sc, step) in sorted(crit.items())[: a.seeds]:
+        for d in deltas:
+            for k in below:
+                seeds.append(seed)
+                sigmas.append(round(sc - k * step, 12))
+                ds.append(d)
+    _sweep(a, seeds, sigmas, ds, transient=0)
+
+
+def creep(a) -> None:
+    """The points (sigma / sigma_c, Delta) of the creep-rate figure, per seed's sigma_c."""
+    crit = _critical_of(a.critical, a.n, a.critical_solver or a.solver)
+    pts = [tuple(float(v) for v in p.split(":")) for p in a.points.split(",")]
+    seeds, sigmas, ds = [], [], []
+    for seed, (sc, _) in sorted(crit.items())[: a.seeds]:
+        for ratio, d in pts:
+            seeds.append(seed)
+            sigmas.append(round(ratio * sc, 12))
+            ds.append(d)
+    _sweep(a, seeds, sigmas, ds, transient=a.transient)
+
+
+def _point_rows(attrs, data, tail, zero) -> list:
+    """One dict per point: status, locked, lock cycle, creep before it, repeat found, and
+    delta eps over the cycles after the file's transient."""
+    done = int(attrs["completed_cycles"])
+    transient = int(attrs["transient"])
+    strain = data["cycles/strain"][:, : done + 1]
+    repeat = data.get("points/repeat_cycle", np.full(strain.shape[0], -1))
+    rows = []
+    for i in range(strain.shape[0]):
+        off = np.abs(strain[i] - strain[i, -1]) >= zero
+        held = int(data["points/status"][i]) == 0
+        locked = held and not off[-tail - 1 :].any()
+        cycle = int(np.nonzero(off)[0].max() + 1) if off.any() else 0
+        end = cycle if locked else done
+        rows.append(
+            dict(
+                seed=int(data["points/seed"][i]),
+                sigma=float(data["points/sigma"][i]),
+                delta=float(data["points/delta"][i]),
+                status=int(data["points/status"][i]),
+                locked=locked,
+                cycle=cycle,
+                crept=float(strain[i, end] - strain[i, 0]),
+                repeat=int(repeat[i]),
+                deps=float(np.diff(strain[i])[transient:].mean()) if held else np.nan,
+            )
+        )
+    return rows
+
+
+def _fraction(k: int, n: int) -> str:
+    p = k / n
+    return f"{k}/{n} = {p:.2f} +- {np.sqrt(max(p * (1 - p), 1 / n) / n):.2f}"
+
+
+def report(a) -> None:
+    """Per point and per group: locked or not, when, how much creep before; creep rates."""
+    print(header())
+    crit = {}
+    for r in _rows(Path(a.critical)) if a.critical else []:
+        crit[(int(r["n"]), r["solver"], int(r["seed"]))] = (float(r["sigma_c"]), float(r["step"]))
+    for path in a.files:
+        attrs, data = io.read(path)
+        n, solver = int(attrs["n"]), attrs["solver"]
+        whose = a.critical_solver or solver
+        rows = _point_rows(attrs, data, a.tail, a.zero)
+        print(f"\n## {path}: N = {n}, solver {solver}, {attrs['completed_cycles']} cycles")
+        print(
+            "| seed | sigma | k | Delta | status | locked | lock cycle | creep before | repeat "
+            "found | deps (after transient) |"
+        )
+        print("|---|---|---|---|---|---|---|---|---|---|")
+        for r in rows:
+            sc, step = crit.get((n, whose, r["seed"]), (np.nan, np.nan))
+            r["k"] = int(round((sc - r["sigma"]) / step)) if np.isfinite(sc) else -1
+            r["ratio"] = round(r["sigma"] / sc, 2) if np.isfinite(sc) else np.nan
+            print(
+                f"| {r['seed']} | {r['sigma']:.5f} | {r['k']} | {r['delta']:g} | {r['status']} "
+                f"| {'yes' if r['locked'] else 'no'} | {r['cycle'] if r['locked'] else '-'} | "
+                f"{r['crept']:.4g} | {r['repeat']} | {r['deps']:.4g} |"
+            )
+        if attrs["transient"] == 0:  # a locking sweep: fractions per (Delta, k)
+            print(
+                "\n| Delta | k | locked (of held, binomial s.e.) | flowed | median lock cycle "
+                "| mean creep before locking |"
+            )
+            print("|---|---|---|---|---|---|")
+            for d in sorted({r["delta"] for r in rows}):
+                for k in sorted({r["k"] for r in rows}):
+                    g = [r for r in rows if r["delta"] == d and r["k"] == k]
+                    held = [r for r in g if r["status"] == 0]
+                    lk = [r for r in held if r["locked"]]
+                    if not g:
+                        continue
+                    frac = _fraction(len(lk), len(held)) if held else "-"
+                    med = f"{np.median([r['cycle'] for r in lk]):g}" if lk else "-"
+                    mean = f"{np.mean([r['crept'] for r in lk]):.3g}" if lk else "-"
+                    print(f"| {d:g} | {k} | {frac} | {len(g) - len(held)} | {med} | {mean} |")
+        else:  # a creep sweep: delta eps per (sigma / sigma_c, Delta) over the seeds
+            print("\n| sigma/sigma_c | Delta | deps (mean +- s.e. over held seeds) | held |")
+            print("|---|---|---|---|")
+            for key in sorted({(r["ratio"], r["delta"]) for r in rows}):
+                v = [r["deps"] for r in rows if (r["ratio"], r["delta"]) == key and not r["status"]]
+                err = np.std(v, ddof=1) / np.sqrt(len(v)) if len(v) > 1 else np.nan
+                mean = f"{np.mean(v):.4g} +- {err:.2g}" if v else "flows"
+                g = [r for r in rows if (r["ratio"], r["delta"]) == key]
+                print(f"| {key[0]:g} | {key[1]:g} | {mean} | {len(v)}/{len(g)} |")
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="cmd", required=True)
+    c = sub.add_parser("critical")
+    c.add_argument("--n", type=int, required=True)
+    c.add_argument("--seeds", type=int, required=True)
+    c.add_argument("--step", type=float, default=0.0002)
+    c.add_argument("--start", type=float, default=0.02)
+    c.add_argument("--solver", choices=("fire", "slow-shift"), default="fire")
+    c.add_argument("--csv", required=True)
+    c.set_defaults(func=critical)
+    for name, func in (("locking", locking), ("creep", creep)):
+        s = sub.add_parser(name)
+        s.add_argument("--n", type=int, required=True)
+        s.add_argument("--critical", required=True, help="the critical command's CSV")
+        s.add_argument("--critical-solver", help="whose sigma_c (default: --solver's)")
+        s.add_argument("--seeds", type=int, default=1000, help="the first K seeds of the CSV")
+        s.add_argument("--solver", choices=("fire", "slow-shift"), default="slow-shift")
+        s.add_argument("--chunk", type=int, default=5)
+        s.add_argument("--out", required=True)
+        s.add_argument("--quiet", action="store_true")
+        s.set_defaults(func=func)
+    lk = sub.choices["locking"]
+    lk.add_argument("--deltas", default="0.01,0.02,0.03")
+    lk.add_argument("--below", default="1,2,4,8", help="fine steps below sigma_c")
+    lk.add_argument("--cycles", type=int, default=100)
+    cr = sub.choices["creep"]
+    cr.add_argument("--points", default="0.45:0.1,0.65:0.06,0.9:0.15")
+    cr.add_argument("--cycles", type=int, default=40)
+    cr.add_argument("--transient", type=int, default=10)
+    r = sub.add_parser("report")
+    r.add_argument("files", nargs="+")
+    r.add_argument("--tail", type=int, default=10)
+    r.add_argument("--zero", type=float, default=1e-9)
+    r.add_argument("--critical", help="the critical CSV (k and sigma / sigma_c per point)")
+    r.add_argument("--critical-solver", help="whose sigma_c (default: each file's solver)")
+    r.set_defaults(func=report)
+    a = p.parse_args()
+    a.func(a)
+
+
+if __name__ == "__main__":
+    main()
