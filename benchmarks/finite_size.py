@@ -8,6 +8,7 @@ Usage:
       [--solver S] [--deltas 0.01,0.02,0.03] [--below 1,2,4,8] [--cycles 100] [--chunk 5]
   python benchmarks/finite_size.py creep --n N --critical critical.csv --out sweep.h5
       [--solver S] [--points 0.45:0.1,0.65:0.06,0.9:0.15] [--cycles 40] [--transient 10]
+  python benchmarks/finite_size.py time --n N [--sigma 0.004] [--delta 0.02] [--cycles 3]
   python benchmarks/finite_size.py report sweep.h5 [sweep.h5 ...] [--tail 10] [--zero 1e-9]
 
 ``critical`` measures sigma_c of seeds 0 .. K-1 by the descending-stress protocol (the paper's,
@@ -22,6 +23,7 @@ locks (its strain within ``--zero`` of its final value over the last ``--tail`` 
 cycle from which it stays there, the strain it crept before, the cycle from which its state
 repeated, and the fraction of locked points per (N, Delta, k) with its binomial standard
 error; for creep sweeps the mean delta eps per (N, sigma / sigma_c, Delta) over the seeds.
+``time`` times a few cycles of each solver at N (seed 0, after compilation).
 """
 
 import argparse
@@ -39,7 +41,7 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 from _results import append_row, commit  # noqa: E402
 
-from jaxcreep import io, sweep  # noqa: E402
+from jaxcreep import io, protocol, slow_shift, sweep  # noqa: E402
 from jaxcreep.scenes.homogeneous import Homogeneous  # noqa: E402
 from jaxcreep.scenes.homogeneous_measurements import critical_stress  # noqa: E402
 from jaxcreep.settings import dynamics_for  # noqa: E402
@@ -81,6 +83,45 @@ def critical(a) -> None:
             commit=commit(),
         )
         append_row(path, CRITICAL_FIELDS, row)
+
+
+def timing(a) -> None:
+    """Seconds and FIRE steps per cycle of each solver at N, from a prepared and loaded
+    packing of seed 0, after compilation, the state carried from cycle to cycle."""
+    print(header(), flush=True)
+    scene = Homogeneous(n=a.n)
+    t0 = time.perf_counter()
+    prep = scene.prepare(0)
+    t_prep = time.perf_counter() - t0
+    params = scene.make_params(sigma=a.sigma, delta=a.delta)
+    t0 = time.perf_counter()
+    loaded, _ = jax.block_until_ready(
+        protocol.load(scene, prep.state, prep.nb, prep.packing, params)
+    )
+    t_load = time.perf_counter() - t0
+    print(
+        f"N = {a.n}, l = {float(prep.packing.lengths[0]):.1f}: prepared in {t_prep:.1f} s, "
+        f"loaded at sigma = {a.sigma} in {t_load:.1f} s (with compilation), status "
+        f"{int(loaded.status)}"
+    )
+    print("| N | solver | Delta | cycle | wall s | FIRE steps | status |")
+    print("|---|---|---|---|---|---|---|")
+    for solver in a.solvers.split(","):
+        slow = slow_shift.make_slow_shift() if solver == "slow-shift" else None
+        st, nb = loaded.x, loaded.aux
+        args = (scene, st, nb, prep.packing, params, 1, None, 0, slow)
+        fn = protocol.run_cycles.lower(*args).compile()
+        for k in range(a.cycles):
+            t0 = time.perf_counter()
+            st, nb, status, rec = jax.block_until_ready(
+                fn(st, nb, prep.packing, params, None, 0, slow)
+            )
+            wall = time.perf_counter() - t0
+            print(
+                f"| {a.n} | {solver} | {a.delta:g} | {k + 1} | {wall:.2f} | "
+                f"{int(rec.steps[0])} | {int(status)} |",
+                flush=True,
+            )
 
 
 def _rows(path: Path) -> list:
@@ -264,6 +305,13 @@ def main():
     cr.add_argument("--points", default="0.45:0.1,0.65:0.06,0.9:0.15")
     cr.add_argument("--cycles", type=int, default=40)
     cr.add_argument("--transient", type=int, default=10)
+    tm = sub.add_parser("time")
+    tm.add_argument("--n", type=int, required=True)
+    tm.add_argument("--sigma", type=float, default=0.004)
+    tm.add_argument("--delta", type=float, default=0.02)
+    tm.add_argument("--cycles", type=int, default=3)
+    tm.add_argument("--solvers", default="fire,slow-shift")
+    tm.set_defaults(func=timing)
     r = sub.add_parser("report")
     r.add_argument("files", nargs="+")
     r.add_argument("--tail", type=int, default=10)
