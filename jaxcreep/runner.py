@@ -448,7 +448,10 @@ def _load(run: _Run) -> None:
 def _check_time_step(run: _Run) -> None:
     """The overdamped time step checked against every held point's Euler bound."""
     for i in np.flatnonzero(run.book["status"] == 0):
-        st, pk = _take(run.state, int(i)), _take(run.packing, int(i))
+        # device arrays: the host state of a new run is numpy, and a scene's context may
+        # update arrays functionally (jax's .at)
+        st = jax.tree.map(jnp.asarray, _take(run.state, int(i)))
+        pk = jax.tree.map(jnp.asarray, _take(run.packing, int(i)))
         nb = run.scene.allocate(st, pk, run.params[i])
         bound = run.scene.euler_bound(st, nb, pk, run.params[i])
         overdamped.check_time_step(run.dynamics.dt, bound)

@@ -125,6 +125,15 @@ def test_stiff_contacts_move_the_bound_and_the_runner_refuses(held, tmp_path):
         )
 
 
+def test_a_new_layered_overdamped_run_passes_its_time_step_check(tmp_path, layered_kwargs):
+    """The runner checks the Euler step against each point's bound before the first cycle,
+    on the host state of a new run (the layered context updates arrays with jax's .at: it
+    failed there on numpy arrays)."""
+    kw = dict(layered_kwargs, cycles=1, transient=0)
+    res = runner.run(out=tmp_path / "lod.h5", solver="overdamped", period=200.0, hold=0.0, **kw)
+    assert res["status"] == 0 and int(res["cycles"]["steps"][1]) == 2000
+
+
 def test_overdamped_run_file_names_its_solver(tmp_path, run_kwargs):
     kw = dict(run_kwargs, cycles=1, transient=0)
     res = runner.run(out=tmp_path / "od.h5", solver="overdamped", period=500.0, hold=0.0, **kw)
