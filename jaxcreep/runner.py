@@ -554,8 +554,10 @@ def _copy_repeats(run: _Run, repeating: np.ndarray, count: int) -> None:
 def _repeats(run: _Run, before, candidates: np.ndarray) -> None:
     """Book the held points among ``candidates`` whose state after the chunk just run is
     the state ``before`` it (:func:`repeated`): they repeat that chunk from now on."""
-    same = repeated(run.scene, before, run.state, run.packing, run.settings.repeat_tol)
-    found = same[: run.points] & candidates & (run.book["status"] == 0)
+    points = np.arange(run.points)  # the host states carry the mesh's padding
+    before, after = _take(before, points), _take(run.state, points)
+    same = repeated(run.scene, before, after, run.packing, run.settings.repeat_tol)
+    found = same & candidates & (run.book["status"] == 0)
     run.book["repeat_cycle"][found] = run.done
     run.book["repeat_period"][found] = run.settings.chunk
 

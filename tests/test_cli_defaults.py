@@ -69,10 +69,12 @@ def _ok(ran, name) -> list[str]:
 
 
 def _sweep_rows(lines, points):
-    """The per-point table of a sweep: the header, then one row per point, each 'ok'."""
+    """The per-point table of a sweep: the header, then one row per point, each 'ok' (held;
+    perhaps 'ok, repeats from cycle L': its state came back and it was not integrated on)."""
     start = next(i for i, line in enumerate(lines) if line.split()[:1] == ["seed"])
     rows = lines[start + 1 : start + 1 + points]
-    assert len(rows) == points and all(row.endswith("  ok") for row in rows), lines
+    held = [row.endswith("  ok") or "  ok, repeats from cycle " in row for row in rows]
+    assert len(rows) == points and all(held), lines
 
 
 def test_homogeneous_runs_its_defaults(ran):

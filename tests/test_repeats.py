@@ -118,3 +118,24 @@ def test_repeated_compares_positions_shift_and_counts(small):
 def test_repeat_tol_must_be_positive():
     with pytest.raises(ValueError, match="repeat_tol"):
         RunSettings(repeat_tol=0.0)
+
+
+def test_a_padded_batch_is_compared_point_by_point(tmp_path):
+    """Three points on two CPU devices are padded to four on the mesh: the repeat test
+    compares the points themselves (it failed with a vmap of 4 states against 3 packings)."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    out = tmp_path / "padded.h5"
+    args = ["sweep", "--n", "100", "--increments", "6", "--sigma", "0.001", "--delta"]
+    args += ["0.005,0.01,0.02", "--cycles", "4", "--chunk", "2", "--solver", "fire"]
+    args += ["--cpu-devices", "2", "--quiet", "--out", str(out)]
+    res = subprocess.run(
+        [sys.executable, "-m", "jaxcreep.cli", *args], env=env, capture_output=True, text=True
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    attrs, data = io.read(out)
+    assert attrs["points"] == 3 and attrs["completed_cycles"] == 4
+    assert np.any(data["points/repeat_cycle"] >= 0), res.stdout
