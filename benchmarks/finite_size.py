@@ -17,7 +17,10 @@ CSV row per seed appended as it is done (a rerun skips the seeds in the file: re
 ``locking`` sweeps, for every seed in the CSV at this N and solver, the stresses
 sigma_c - k * step (k in ``--below``) at each Delta, every point from the seed's packing, and
 ``creep`` the points (sigma / sigma_c, Delta); both are ordinary checkpointed sweeps
-(the same command resumes), with repeating points not integrated
+(the same command resumes) in which every point starts from its seed's state arrested at
+sigma_c by the same descent (the paper's preparation, ``Setup.from_above``; the sweep
+records its own descents' sigma_c, which must equal the CSV's), with repeating points not
+integrated
 (:class:`jaxcreep.RunSettings` ``stop_repeats``). ``report`` prints, per point, whether it
 locks (its strain within ``--zero`` of its final value over the last ``--tail`` cycles), the
 cycle from which it stays there, the strain it crept before, the cycle from which its state
@@ -42,7 +45,7 @@ import numpy as np  # noqa: E402
 from _results import append_row, commit  # noqa: E402
 
 from jaxcreep import io, protocol, slow_shift, sweep  # noqa: E402
-from jaxcreep.scenes.homogeneous import Homogeneous  # noqa: E402
+from jaxcreep.scenes.homogeneous import Homogeneous, Setup  # noqa: E402
 from jaxcreep.scenes.homogeneous_measurements import critical_stress  # noqa: E402
 from jaxcreep.settings import dynamics_for  # noqa: E402
 
@@ -139,7 +142,9 @@ def _critical_of(path, n, solver) -> dict:
     return out
 
 
-def _sweep(a, seeds, sigmas, deltas, **extra) -> None:
+def _sweep(a, step, seeds, sigmas, deltas, **extra) -> None:
+    """The points as one sweep, each from its seed's state arrested at sigma_c (the
+    paper's preparation: ``Setup.from_above``, the descent in steps of ``step``)."""
     scene = Homogeneous(n=a.n)
     grid = sweep.points_grid(scene, seeds, sigma=sigmas, delta=deltas)
     print(header(), flush=True)
@@ -148,6 +153,7 @@ def _sweep(a, seeds, sigmas, deltas, **extra) -> None:
     res = sweep.run(
         scene,
         a.out,
+        setup=Setup(from_above=True, critical_step=step),
         points=grid,
         cycles=a.cycles,
         chunk=a.chunk,
@@ -156,6 +162,7 @@ def _sweep(a, seeds, sigmas, deltas, **extra) -> None:
         **extra,
     )
     print(f"wall {time.perf_counter() - t0:.1f} s, status {np.bincount(res['status'])}")
+    print(f"sigma_c of the sweep's own descents: {res['seeds']['sigma_c']}")
 
 
 def locking(a) -> None:
@@ -170,7 +177,7 @@ def locking(a) -> None:
                 seeds.append(seed)
                 sigmas.append(round(sc - k * step, 12))
                 ds.append(d)
-    _sweep(a, seeds, sigmas, ds, transient=0)
+    _sweep(a, _step(crit), seeds, sigmas, ds, transient=0)
 
 
 def creep(a) -> None:
@@ -183,7 +190,15 @@ def creep(a) -> None:
             seeds.append(seed)
             sigmas.append(round(ratio * sc, 12))
             ds.append(d)
-    _sweep(a, seeds, sigmas, ds, transient=a.transient)
+    _sweep(a, _step(crit), seeds, sigmas, ds, transient=a.transient)
+
+
+def _step(crit: dict) -> float:
+    """The one descent step of the seeds' sigma_c."""
+    steps = {step for _, step in crit.values()}
+    if len(steps) != 1:
+        raise SystemExit(f"sigma_c measured in several steps {sorted(steps)}: choose one")
+    return steps.pop()
 
 
 def _point_rows(attrs, data, tail, zero) -> list:

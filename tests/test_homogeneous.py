@@ -261,3 +261,31 @@ def test_static_yield_holds_below_and_flows_above(small):
     assert float(out.info.pressure) == pytest.approx(res.pressure, rel=1e-12)
     with pytest.raises(RuntimeError, match="held up to sigma_max"):
         static_yield(scene, packing, state, nb, sigma_step=0.001, sigma_max=0.002)
+
+
+def test_from_above_starts_at_the_arrested_state_of_the_descent(run_kwargs, tmp_path):
+    """With ``from_above`` a run starts from the state in which the descent from above
+    arrested (the paper's preparation), loaded from there to sigma: its strain after loading
+    is the descent's state loaded at sigma, computed here by the protocol functions, and not
+    the stress-free packing's; the seed's sigma_c is recorded."""
+    from jaxcreep.scenes.homogeneous import Setup
+    from jaxcreep.scenes.homogeneous_measurements import critical_stress
+
+    scene = run_kwargs["scene"]
+    kw = dict(run_kwargs, cycles=1, sigma=0.002)
+    step = 0.001
+    setup = Setup(from_above=True, critical_step=step)
+    above = runner.run(out=tmp_path / "a.h5", setup=setup, **kw)
+    plain = runner.run(out=tmp_path / "p.h5", **kw)
+    prep = scene.prepare(kw["seed"])
+    found = critical_stress(scene, prep.packing, prep.state, prep.nb, sigma_step=step)
+    assert above["seeds"]["sigma_c"] == pytest.approx(found.sigma_c, abs=1e-12)
+    params = scene.make_params(sigma=kw["sigma"], delta=kw["delta"])
+    loaded, _ = protocol.load(scene, found.state, found.nb, prep.packing, params)
+    strain0 = float(boxes.strain(loaded.x.shift, loaded.x.wraps, prep.packing.lengths))
+    assert above["cycles"]["strain"][0] == pytest.approx(strain0, abs=1e-12)
+    assert abs(above["cycles"]["strain"][0] - plain["cycles"]["strain"][0]) > 1e-3
+    attrs, _ = io.read(tmp_path / "a.h5")
+    assert attrs["from_above"] and attrs["critical"] and attrs["critical_step"] == step
+    with pytest.raises(ValueError, match="critical_step"):
+        Setup(critical_step=0.0)

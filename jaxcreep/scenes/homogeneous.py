@@ -129,15 +129,26 @@ class Setup:
       packing_fraction: nominal N pi <R^2> / l^2 of the random placement
         (default: the paper's, 0.938).
       critical: also measure sigma_c of every seed (the descending-stress
-        protocol, :func:`critical_stress`) into ``seeds/sigma_c``, with the pressure of
-        the arrested state in ``seeds/pressure_c``.
+        protocol, :func:`critical_stress`, by FIRE from sigma = 0.02) into
+        ``seeds/sigma_c``, with the pressure of the arrested state in ``seeds/pressure_c``.
+      critical_step: that protocol's stress step, in (0, 0.02).
+      from_above: start every point from the state in which the descent from above
+        arrested (at its seed's sigma_c), loaded from there to the point's sigma: the
+        paper's preparation ("sigma above sigma_c so the system flows, lowered in small
+        steps until delta stops growing ... then sigma < sigma_c and the cycles start").
+        Implies ``critical``. False: from the stress-free packing, loaded at sigma.
     """
 
     packing_fraction: float = disks.PAPER_PACKING_FRACTION
     critical: bool = False
+    critical_step: float = 0.0005
+    from_above: bool = False
 
     def __post_init__(self):
         _checks.in_range("packing_fraction", self.packing_fraction, 0.0, 2.0, lo_open=True)
+        _checks.in_range("critical_step", self.critical_step, 0.0, 0.02, lo_open=True)
+        if self.from_above:
+            object.__setattr__(self, "critical", True)
 
 
 class _Engine(NamedTuple):
@@ -491,7 +502,8 @@ class Homogeneous(Scene):
     def prepare(self, seed: int, params=None, setup=None) -> Prepared:
         """Random placement and relaxation to a stress-free (sigma = 0) equilibrium.
 
-        With ``setup.critical``, also sigma_c of the packing (``seed_data``).
+        With ``setup.critical``, also sigma_c of the packing (``seed_data``); with
+        ``setup.from_above``, the state arrested at sigma_c instead.
 
         Raises:
           SimulationError: if the relaxation does not converge.
@@ -508,8 +520,12 @@ class Homogeneous(Scene):
             raise SimulationError(status, "preparation (relaxation after random placement)")
         seed_data: dict = {}
         if setup.critical:
-            found = critical_stress(self, packing, state, nb, params=params)
+            found = critical_stress(
+                self, packing, state, nb, sigma_step=setup.critical_step, params=params
+            )
             seed_data.update(sigma_c=found.sigma_c, pressure_c=found.pressure)
+            if setup.from_above:
+                state, nb = found.state, found.nb
         return Prepared(packing, state, nb, seed_data)
 
     def neighbor_reach(self, packing):
