@@ -221,6 +221,7 @@ def _point_rows(attrs, data, tail, zero) -> list:
                 sigma=float(data["points/sigma"][i]),
                 delta=float(data["points/delta"][i]),
                 status=int(data["points/status"][i]),
+                failed=int(data["points/failed_cycle"][i]),
                 locked=locked,
                 cycle=cycle,
                 crept=float(strain[i, end] - strain[i, 0]),
@@ -259,13 +260,14 @@ def report(a) -> None:
             r["ratio"] = round(r["sigma"] / sc, 2) if np.isfinite(sc) else np.nan
             print(
                 f"| {r['seed']} | {r['sigma']:.5f} | {r['k']} | {r['delta']:g} | {r['status']} "
+                f"({r['failed']}) "
                 f"| {'yes' if r['locked'] else 'no'} | {r['cycle'] if r['locked'] else '-'} | "
                 f"{r['crept']:.4g} | {r['repeat']} | {r['deps']:.4g} |"
             )
         if attrs["transient"] == 0:  # a locking sweep: fractions per (Delta, k)
             print(
-                "\n| Delta | k | locked (of held, binomial s.e.) | flowed | median lock cycle "
-                "| mean creep before locking |"
+                "\n| Delta | k | locked (of held, binomial s.e.) | flowed (in cycle 1) "
+                "| median lock cycle | mean creep before locking |"
             )
             print("|---|---|---|---|---|---|")
             for d in sorted({r["delta"] for r in rows}):
@@ -278,7 +280,9 @@ def report(a) -> None:
                     frac = _fraction(len(lk), len(held)) if held else "-"
                     med = f"{np.median([r['cycle'] for r in lk]):g}" if lk else "-"
                     mean = f"{np.mean([r['crept'] for r in lk]):.3g}" if lk else "-"
-                    print(f"| {d:g} | {k} | {frac} | {len(g) - len(held)} | {med} | {mean} |")
+                    first = sum(r["status"] != 0 and r["failed"] == 1 for r in g)
+                    flowed = f"{len(g) - len(held)} ({first})"
+                    print(f"| {d:g} | {k} | {frac} | {flowed} | {med} | {mean} |")
         else:  # a creep sweep: delta eps per (sigma / sigma_c, Delta) over the seeds
             print("\n| sigma/sigma_c | Delta | deps (mean +- s.e. over held seeds) | held |")
             print("|---|---|---|---|")
