@@ -125,6 +125,8 @@ def solver_options(
 
 
 def _run_options(p, cls, defaults: dict):
+    from .settings import RunSettings
+
     for name, (kind, text) in _RUN.items():
         if name == "transient":
             text += f" (default: {defaults[name]}, or cycles - 1 if fewer)"
@@ -156,7 +158,7 @@ def _run_options(p, cls, defaults: dict):
     p.add_argument(
         "--repeat-tol",
         type=float,
-        default=1e-9,
+        default=RunSettings.repeat_tol,
         help="largest change of a disk's position over a chunk (r_min) that counts as none",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -363,10 +363,15 @@ def _resume(fixed: dict, attrs: dict) -> _Run | None:
 def _book_read(data: dict, lift, points: int) -> dict:
     """The per-point book of a file; the repeat entries where it has none (older files)."""
     book = {k: lift(data[f"points/{k}"]).copy() for k in _BOOK}
-    for k, never in _REPEAT.items():
+    for k, v in _never_repeated(points).items():
         key = f"points/{k}"
-        book[k] = lift(data[key]).copy() if key in data else np.full(points, never, np.int64)
+        book[k] = lift(data[key]).copy() if key in data else v
     return book
+
+
+def _never_repeated(points: int) -> dict:
+    """The repeat entries of ``points`` points that never repeated."""
+    return {k: np.full(points, never, np.int64) for k, never in _REPEAT.items()}
 
 
 def _prepare(fixed: dict, attrs: dict) -> _Run:
@@ -435,7 +440,7 @@ def _load(run: _Run) -> None:
         status=status,
         failed_cycle=np.where(status != 0, 0, -1),
         failed_increment=np.where(status != 0, failed[:points], -1).astype(np.int64),
-        **{k: np.full(points, never, np.int64) for k, never in _REPEAT.items()},
+        **_never_repeated(points),
     )
     failure = ""
     if run.single and status[0]:
@@ -574,10 +579,8 @@ def repeated(scene: Scene, before, after, packing, tol: float) -> np.ndarray:
     positions = jax.vmap(scene.positions)
     gap = np.abs(np.asarray(positions(after, packing)) - np.asarray(positions(before, packing)))
     same = np.all(gap.reshape(gap.shape[0], -1) <= tol, axis=1)
-    for name in scene.State._fields:
+    for name in (k for k in scene.State._fields if k != "s"):  # s: by the positions above
         a, b = np.asarray(getattr(before, name)), np.asarray(getattr(after, name))
-        if name == "s":
-            continue
         close = (a == b) if np.issubdtype(a.dtype, np.integer) else (np.abs(a - b) <= tol)
         same &= np.all(close.reshape(close.shape[0], -1), axis=1)
     return same
