@@ -11,21 +11,22 @@ Usage:
   python benchmarks/finite_size.py time --n N [--sigma 0.004] [--delta 0.02] [--cycles 3]
   python benchmarks/finite_size.py report sweep.h5 [sweep.h5 ...] [--tail 10] [--zero 1e-9]
 
-``critical`` measures sigma_c of seeds 0 .. K-1 by the descending-stress protocol (the paper's,
-:func:`jaxcreep.scenes.homogeneous_measurements.critical_stress`) in steps of ``--step``, one
-CSV row per seed appended as it is done (a rerun skips the seeds in the file: resumable).
-``locking`` sweeps, for every seed in the CSV at this N and solver, the stresses
-sigma_c - k * step (k in ``--below``) at each Delta, every point from the seed's packing, and
-``creep`` the points (sigma / sigma_c, Delta); both are ordinary checkpointed sweeps
-(the same command resumes) in which every point starts from its seed's state arrested at
-sigma_c by the same descent (the paper's preparation, ``Setup.from_above``; the sweep
-records its own descents' sigma_c, which must equal the CSV's), with repeating points not
-integrated
-(:class:`jaxcreep.RunSettings` ``stop_repeats``). ``report`` prints, per point, whether it
-locks (its strain within ``--zero`` of its final value over the last ``--tail`` cycles), the
-cycle from which it stays there, the strain it crept before, the cycle from which its state
-repeated, and the fraction of locked points per (N, Delta, k) with its binomial standard
-error; for creep sweeps the mean delta eps per (N, sigma / sigma_c, Delta) over the seeds.
+``critical`` measures sigma_c of seeds 0 .. K-1 by the descending-stress protocol (the
+paper's, :func:`jaxcreep.scenes.homogeneous_measurements.critical_stress`) in steps of
+``--step``, one CSV row per seed appended as it is done (a rerun skips the seeds in the
+file: resumable). ``locking`` sweeps, for every seed in the CSV at this N and solver, the
+stresses sigma_c - k * step (k in ``--below``) at each Delta, every point from the seed's
+packing, and ``creep`` the points (sigma / sigma_c, Delta); both are ordinary checkpointed
+sweeps (the same command resumes) in which every point starts from its seed's state arrested
+at sigma_c by the same descent (the paper's preparation, ``Setup.from_above`` with
+``Setup.critical_solver`` the CSV rows' solver, ``--critical-solver`` or else ``--solver``;
+the sweep records its own descents' sigma_c, which must equal the CSV's), with repeating
+points not integrated (:class:`jaxcreep.RunSettings` ``stop_repeats``). ``report`` prints,
+per point, whether it locks (its strain within ``--zero`` of its final value over the last
+``--tail`` cycles), the cycle from which it stays there, the strain it crept before, the
+cycle from which its state repeated, and the fraction of locked points per (N, Delta, k)
+with its binomial standard error; for creep sweeps the mean delta eps per (N, sigma /
+sigma_c, Delta) over the seeds.
 ``time`` times a few cycles of each solver at N (seed 0, after compilation).
 """
 
@@ -153,7 +154,7 @@ def _sweep(a, step, seeds, sigmas, deltas, **extra) -> None:
     res = sweep.run(
         scene,
         a.out,
-        setup=Setup(from_above=True, critical_step=step),
+        setup=Setup(from_above=True, critical_step=step, critical_solver=_descent(a)),
         points=grid,
         cycles=a.cycles,
         chunk=a.chunk,
@@ -165,9 +166,14 @@ def _sweep(a, step, seeds, sigmas, deltas, **extra) -> None:
     print(f"sigma_c of the sweep's own descents: {res['seeds']['sigma_c']}")
 
 
+def _descent(a) -> str:
+    """Whose descent places the points: ``--critical-solver``, else ``--solver``."""
+    return a.critical_solver or a.solver
+
+
 def locking(a) -> None:
     """Stresses k fine steps below each seed's sigma_c at each Delta."""
-    crit = _critical_of(a.critical, a.n, a.critical_solver or a.solver)
+    crit = _critical_of(a.critical, a.n, _descent(a))
     below = [int(k) for k in a.below.split(",")]
     deltas = [float(d) for d in a.deltas.split(",")]
     seeds, sigmas, ds = [], [], []
@@ -182,7 +188,7 @@ def locking(a) -> None:
 
 def creep(a) -> None:
     """The points (sigma / sigma_c, Delta) of the creep-rate figure, per seed's sigma_c."""
-    crit = _critical_of(a.critical, a.n, a.critical_solver or a.solver)
+    crit = _critical_of(a.critical, a.n, _descent(a))
     pts = [tuple(float(v) for v in p.split(":")) for p in a.points.split(",")]
     seeds, sigmas, ds = [], [], []
     for seed, (sc, _) in sorted(crit.items())[: a.seeds]:
@@ -246,7 +252,7 @@ def report(a) -> None:
     for path in a.files:
         attrs, data = io.read(path)
         n, solver = int(attrs["n"]), attrs["solver"]
-        whose = a.critical_solver or solver
+        whose = a.critical_solver or attrs.get("critical_solver", io.IMPLIED["critical_solver"])
         rows = _point_rows(attrs, data, a.tail, a.zero)
         print(f"\n## {path}: N = {n}, solver {solver}, {attrs['completed_cycles']} cycles")
         print(
@@ -309,7 +315,7 @@ def main():
         s = sub.add_parser(name)
         s.add_argument("--n", type=int, required=True)
         s.add_argument("--critical", required=True, help="the critical command's CSV")
-        s.add_argument("--critical-solver", help="whose sigma_c (default: --solver's)")
+        s.add_argument("--critical-solver", help="whose sigma_c and descent (default: --solver's)")
         s.add_argument("--seeds", type=int, default=1000, help="the first K seeds of the CSV")
         s.add_argument("--solver", choices=("fire", "slow-shift"), default="slow-shift")
         s.add_argument("--chunk", type=int, default=5)
@@ -336,7 +342,7 @@ def main():
     r.add_argument("--tail", type=int, default=10)
     r.add_argument("--zero", type=float, default=1e-9)
     r.add_argument("--critical", help="the critical CSV (k and sigma / sigma_c per point)")
-    r.add_argument("--critical-solver", help="whose sigma_c (default: each file's solver)")
+    r.add_argument("--critical-solver", help="whose sigma_c (default: each file's descent)")
     r.set_defaults(func=report)
     a = p.parse_args()
     a.func(a)

@@ -7,6 +7,7 @@ import pytest
 
 from jaxcreep import boxes, io, protocol, runner, schedules
 from jaxcreep.scenes.homogeneous import Homogeneous
+from jaxcreep.slow_shift import make_slow_shift
 from jaxcreep.status import SimulationError, Status
 
 
@@ -289,3 +290,27 @@ def test_from_above_starts_at_the_arrested_state_of_the_descent(run_kwargs, tmp_
     assert attrs["from_above"] and attrs["critical"] and attrs["critical_step"] == step
     with pytest.raises(ValueError, match="critical_step"):
         Setup(critical_step=0.0)
+
+
+def test_from_above_by_the_slow_shift_descent(run_kwargs):
+    """``critical_solver="slow-shift"`` makes the preparation's descent the slow-shift
+    solver's: its sigma_c and arrested state are those of :func:`critical_stress` given that
+    solver's hold directly, and not FIRE's descent's; another solver is refused by name."""
+    from jaxcreep.scenes.homogeneous import Setup
+    from jaxcreep.scenes.homogeneous_measurements import critical_stress
+
+    scene, seed, step = run_kwargs["scene"], run_kwargs["seed"], 0.001
+    setup = Setup(from_above=True, critical_step=step, critical_solver="slow-shift")
+    prepared = scene.prepare(seed, setup=setup)
+    plain = scene.prepare(seed)
+    slow = critical_stress(
+        scene, plain.packing, plain.state, plain.nb, sigma_step=step, slow=make_slow_shift()
+    )
+    fire = critical_stress(scene, plain.packing, plain.state, plain.nb, sigma_step=step)
+    assert prepared.seed_data["sigma_c"] == pytest.approx(slow.sigma_c, abs=1e-12)
+    np.testing.assert_allclose(prepared.state.s, slow.state.s, rtol=0, atol=1e-12)
+    assert float(prepared.state.shift) == pytest.approx(float(slow.state.shift), abs=1e-12)
+    moved = np.max(np.abs(np.asarray(fire.state.s) - np.asarray(slow.state.s)))
+    assert slow.sigma_c != fire.sigma_c or moved > 1e-6
+    with pytest.raises(ValueError, match="critical_solver"):
+        Setup(critical_solver="overdamped")

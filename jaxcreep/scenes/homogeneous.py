@@ -121,6 +121,10 @@ class CycleRecord(NamedTuple):
     shift: jax.Array
 
 
+#: The solvers a descent from above (:func:`critical_stress`) can use.
+DESCENT_SOLVERS = ("fire", "slow-shift")
+
+
 @dataclasses.dataclass(frozen=True)
 class Setup:
     """Host-side settings of a homogeneous run.
@@ -129,9 +133,13 @@ class Setup:
       packing_fraction: nominal N pi <R^2> / l^2 of the random placement
         (default: the paper's, 0.938).
       critical: also measure sigma_c of every seed (the descending-stress
-        protocol, :func:`critical_stress`, by FIRE from sigma = 0.02) into
+        protocol, :func:`critical_stress`, from sigma = 0.02) into
         ``seeds/sigma_c``, with the pressure of the arrested state in ``seeds/pressure_c``.
       critical_step: that protocol's stress step, in (0, 0.02).
+      critical_solver: the solver of that descent, ``"fire"`` (FIRE relaxes positions
+        and shift together) or ``"slow-shift"`` (the slow-shift solver's hold at its
+        default settings, :func:`jaxcreep.slow_shift.make_slow_shift`: the shift moved
+        slowly through adiabatically relaxed disks, the paper's dynamics within error).
       from_above: start every point from the state in which the descent from above
         arrested (at its seed's sigma_c), loaded from there to the point's sigma: the
         paper's preparation ("sigma above sigma_c so the system flows, lowered in small
@@ -142,11 +150,13 @@ class Setup:
     packing_fraction: float = disks.PAPER_PACKING_FRACTION
     critical: bool = False
     critical_step: float = 0.0005
+    critical_solver: str = "fire"
     from_above: bool = False
 
     def __post_init__(self):
         _checks.in_range("packing_fraction", self.packing_fraction, 0.0, 2.0, lo_open=True)
         _checks.in_range("critical_step", self.critical_step, 0.0, 0.02, lo_open=True)
+        _checks.choice("critical_solver", self.critical_solver, DESCENT_SOLVERS)
         if self.from_above:
             object.__setattr__(self, "critical", True)
 
@@ -520,8 +530,11 @@ class Homogeneous(Scene):
             raise SimulationError(status, "preparation (relaxation after random placement)")
         seed_data: dict = {}
         if setup.critical:
+            slow = None
+            if setup.critical_solver == "slow-shift":
+                slow = slow_shift.make_slow_shift()
             found = critical_stress(
-                self, packing, state, nb, sigma_step=setup.critical_step, params=params
+                self, packing, state, nb, sigma_step=setup.critical_step, params=params, slow=slow
             )
             seed_data.update(sigma_c=found.sigma_c, pressure_c=found.pressure)
             if setup.from_above:

@@ -16,8 +16,9 @@ HELP: dict[str, str] = dict(
     stress_tol="and |sigma_m - sigma| < stress_tol",
     flow_strain="strain moved in one relaxation that counts as flowing",
     packing_fraction="nominal packing fraction of the random placement",
-    critical="also measure sigma_c of every seed (descending stress, FIRE, from 0.02)",
+    critical="also measure sigma_c of every seed (descending stress from 0.02)",
     critical_step="stress step of that descent",
+    critical_solver="solver of that descent: fire or slow-shift (its default settings)",
     from_above="start every point from the state arrested at its seed's sigma_c (the "
     "paper's preparation), loaded from there to sigma; implies --critical",
     direction="first-half deformation of the box",
