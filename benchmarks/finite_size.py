@@ -10,6 +10,8 @@ Usage:
       [--solver S] [--points 0.45:0.1,0.65:0.06,0.9:0.15] [--cycles 40] [--transient 10]
   python benchmarks/finite_size.py time --n N [--sigma 0.004] [--delta 0.02] [--cycles 3]
   python benchmarks/finite_size.py report sweep.h5 [sweep.h5 ...] [--tail 10] [--zero 1e-9]
+  python benchmarks/finite_size.py figure sweep.h5 [sweep.h5 ...] --critical critical.csv
+      --png finite_size.png
 
 ``critical`` measures sigma_c of seeds 0 .. K-1 by the descending-stress protocol (the
 paper's, :func:`jaxcreep.scenes.homogeneous_measurements.critical_stress`) in steps of
@@ -27,7 +29,8 @@ per point, whether it locks (its strain within ``--zero`` of its final value ove
 cycle from which its state repeated, and the fraction of locked points per (N, Delta, k)
 with its binomial standard error; for creep sweeps the mean delta eps per (N, sigma /
 sigma_c, Delta) over the seeds.
-``time`` times a few cycles of each solver at N (seed 0, after compilation).
+``time`` times a few cycles of each solver at N (seed 0, after compilation); ``figure`` draws
+sigma_c, the locked fraction of held points per Delta and delta eps against N, per solver.
 """
 
 import argparse
@@ -238,22 +241,134 @@ def _point_rows(attrs, data, tail, zero) -> list:
     return rows
 
 
-def _fraction(k: int, n: int) -> str:
+def _binomial(k: int, n: int) -> tuple:
+    """k / n and its binomial standard error, at least the 1/n floor's."""
     p = k / n
-    return f"{k}/{n} = {p:.2f} +- {np.sqrt(max(p * (1 - p), 1 / n) / n):.2f}"
+    return p, float(np.sqrt(max(p * (1 - p), 1 / n) / n))
 
 
-def report(a) -> None:
-    """Per point and per group: locked or not, when, how much creep before; creep rates."""
-    print(header())
+def _fraction(k: int, n: int) -> str:
+    p, err = _binomial(k, n)
+    return f"{k}/{n} = {p:.2f} +- {err:.2f}"
+
+
+def _sweeps(a):
+    """Each file of ``a.files`` as (path, attrs, rows): its points (:func:`_point_rows`) with
+    ``k`` (fine steps below the seed's sigma_c, -1 unknown) and ``ratio`` (sigma / sigma_c)
+    from the CSV ``a.critical``, by ``a.critical_solver`` or else the file's descent."""
     crit = {}
     for r in _rows(Path(a.critical)) if a.critical else []:
         crit[(int(r["n"]), r["solver"], int(r["seed"]))] = (float(r["sigma_c"]), float(r["step"]))
     for path in a.files:
         attrs, data = io.read(path)
-        n, solver = int(attrs["n"]), attrs["solver"]
         whose = a.critical_solver or attrs.get("critical_solver", io.IMPLIED["critical_solver"])
         rows = _point_rows(attrs, data, a.tail, a.zero)
+        for r in rows:
+            sc, step = crit.get((int(attrs["n"]), whose, r["seed"]), (np.nan, np.nan))
+            r["k"] = int(round((sc - r["sigma"]) / step)) if np.isfinite(sc) else -1
+            r["ratio"] = round(r["sigma"] / sc, 2) if np.isfinite(sc) else np.nan
+        yield path, attrs, rows
+
+
+def _locked_by_delta(rows) -> list:
+    """(Delta, points that held, of them locked) over every k, per Delta of a locking sweep."""
+    out = []
+    for d in sorted({r["delta"] for r in rows}):
+        held = [r for r in rows if r["delta"] == d and r["status"] == 0]
+        out.append((d, len(held), sum(r["locked"] for r in held)))
+    return out
+
+
+def _mean_err(v) -> tuple:
+    """Mean and its standard error (nan for fewer than two values)."""
+    err = np.std(v, ddof=1) / np.sqrt(len(v)) if len(v) > 1 else np.nan
+    return float(np.mean(v)), float(err)
+
+
+def figure(a) -> None:
+    """sigma_c, the locked fraction of held points and delta eps against N, per solver."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_c, ax_l, ax_r) = plt.subplots(1, 3, figsize=(14, 4.2))
+    by = {}
+    for r in _rows(Path(a.critical)):
+        by.setdefault(r["solver"], {}).setdefault(int(r["n"]), []).append(float(r["sigma_c"]))
+    for solver, sizes in sorted(by.items()):
+        ns = sorted(sizes)
+        stats = [_mean_err(sizes[n]) for n in ns]
+        line = ax_c.errorbar(
+            ns, [m for m, _ in stats], [e for _, e in stats], marker="o", capsize=3, label=solver
+        )
+        for n in ns:
+            ax_c.plot([n] * len(sizes[n]), sizes[n], ".", color=line[0].get_color(), alpha=0.4)
+    ax_c.set(
+        xscale="log",
+        xlabel="N",
+        ylabel="sigma_c (descent from 0.02)",
+        title="sigma_c: seeds (dots), mean +- s.e.",
+    )
+    locked, rates = {}, {}
+    for _, attrs, rows in _sweeps(a):
+        n, solver = int(attrs["n"]), attrs["solver"]
+        if attrs["transient"] == 0:
+            for d, held, lk in _locked_by_delta(rows):
+                if held:
+                    locked.setdefault((solver, d), []).append((n, lk, held))
+            continue
+        for key in sorted({(r["ratio"], r["delta"]) for r in rows}):
+            v = [r["deps"] for r in rows if (r["ratio"], r["delta"]) == key and not r["status"]]
+            if len(v) > 1:
+                rates.setdefault((solver, *key), []).append((n, *_mean_err(v)))
+    for i, ((solver, d), pts) in enumerate(sorted(locked.items())):
+        pts.sort()
+        frac, err = zip(*(_binomial(lk, held) for _, lk, held in pts), strict=True)
+        x = [p[0] * 1.1 ** (i - (len(locked) - 1) / 2) for p in pts]  # apart, not on top
+        ax_l.errorbar(x, frac, err, marker="o", capsize=3, label=f"{solver}, Delta {d:g}")
+        for xi, (_, lk, held), f in zip(x, pts, frac, strict=True):
+            ax_l.annotate(
+                f"{lk}/{held}", (xi, f), textcoords="offset points", xytext=(3, -10), fontsize=6
+            )
+    ax_l.set(
+        xscale="log",
+        xlabel="N",
+        ylabel="locked / held (1-8 steps below sigma_c)",
+        ylim=(-0.1, 1.15),
+        title="periodic locking, 100 cycles",
+    )
+    for (solver, ratio, d), pts in sorted(rates.items()):
+        pts.sort()
+        ax_r.errorbar(
+            [p[0] for p in pts],
+            [p[1] for p in pts],
+            [p[2] for p in pts],
+            marker="o",
+            capsize=3,
+            label=f"{solver}, {ratio:g} sigma_c, Delta {d:g}",
+        )
+    ax_r.set(
+        xscale="log",
+        xlabel="N",
+        ylabel="delta eps per cycle (mean +- s.e. over seeds)",
+        title="creep rate at fixed sigma / sigma_c",
+    )
+    sizes = sorted({n for solver in by.values() for n in solver})
+    for ax in (ax_c, ax_l, ax_r):
+        ax.legend(fontsize=7)
+        ax.set_xticks(sizes, [str(n) for n in sizes])
+        ax.minorticks_off()
+    fig.tight_layout()
+    fig.savefig(a.png, dpi=120)
+    print(f"wrote {a.png}")
+
+
+def report(a) -> None:
+    """Per point and per group: locked or not, when, how much creep before; creep rates."""
+    print(header())
+    for path, attrs, rows in _sweeps(a):
+        n, solver = int(attrs["n"]), attrs["solver"]
         print(f"\n## {path}: N = {n}, solver {solver}, {attrs['completed_cycles']} cycles")
         print(
             "| seed | sigma | k | Delta | status | locked | lock cycle | creep before | repeat "
@@ -261,9 +376,6 @@ def report(a) -> None:
         )
         print("|---|---|---|---|---|---|---|---|---|---|")
         for r in rows:
-            sc, step = crit.get((n, whose, r["seed"]), (np.nan, np.nan))
-            r["k"] = int(round((sc - r["sigma"]) / step)) if np.isfinite(sc) else -1
-            r["ratio"] = round(r["sigma"] / sc, 2) if np.isfinite(sc) else np.nan
             print(
                 f"| {r['seed']} | {r['sigma']:.5f} | {r['k']} | {r['delta']:g} | {r['status']} "
                 f"({r['failed']}) "
@@ -289,6 +401,8 @@ def report(a) -> None:
                     first = sum(r["status"] != 0 and r["failed"] == 1 for r in g)
                     flowed = f"{len(g) - len(held)} ({first})"
                     print(f"| {d:g} | {k} | {frac} | {flowed} | {med} | {mean} |")
+            for d, held, lk in _locked_by_delta(rows):
+                print(f"| {d:g} | all | {_fraction(lk, held) if held else '-'} | | | |")
         else:  # a creep sweep: delta eps per (sigma / sigma_c, Delta) over the seeds
             print("\n| sigma/sigma_c | Delta | deps (mean +- s.e. over held seeds) | held |")
             print("|---|---|---|---|")
@@ -344,6 +458,14 @@ def main():
     r.add_argument("--critical", help="the critical CSV (k and sigma / sigma_c per point)")
     r.add_argument("--critical-solver", help="whose sigma_c (default: each file's descent)")
     r.set_defaults(func=report)
+    f = sub.add_parser("figure")
+    f.add_argument("files", nargs="*", help="locking and creep sweeps")
+    f.add_argument("--critical", required=True, help="the critical CSV")
+    f.add_argument("--critical-solver", help="whose sigma_c (default: each file's descent)")
+    f.add_argument("--tail", type=int, default=10)
+    f.add_argument("--zero", type=float, default=1e-9)
+    f.add_argument("--png", required=True)
+    f.set_defaults(func=figure)
     a = p.parse_args()
     a.func(a)
 
