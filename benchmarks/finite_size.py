@@ -136,19 +136,20 @@ def _rows(path: Path) -> list:
 
 
 def _critical_of(path, n, solver) -> dict:
-    """{seed: (sigma_c, step)} at this N by this solver's protocol."""
+    """{seed: (sigma_c, step, start)} at this N by this solver's protocol."""
     out = {}
     for r in _rows(Path(path)):
         if int(r["n"]) == n and r["solver"] == solver:
-            out[int(r["seed"])] = (float(r["sigma_c"]), float(r["step"]))
+            out[int(r["seed"])] = (float(r["sigma_c"]), float(r["step"]), float(r["start"]))
     if not out:
         raise SystemExit(f"no sigma_c at N = {n} by {solver} in {path}")
     return out
 
 
-def _sweep(a, step, seeds, sigmas, deltas, **extra) -> None:
+def _sweep(a, crit, seeds, sigmas, deltas, **extra) -> None:
     """The points as one sweep, each from its seed's state arrested at sigma_c (the
-    paper's preparation: ``Setup.from_above``, the descent in steps of ``step``)."""
+    paper's preparation: ``Setup.from_above``, the descent of the CSV rows ``crit``)."""
+    step, start = _descent_of(crit)
     scene = Homogeneous(n=a.n)
     grid = sweep.points_grid(scene, seeds, sigma=sigmas, delta=deltas)
     print(header(), flush=True)
@@ -157,7 +158,12 @@ def _sweep(a, step, seeds, sigmas, deltas, **extra) -> None:
     res = sweep.run(
         scene,
         a.out,
-        setup=Setup(from_above=True, critical_step=step, critical_solver=_descent(a)),
+        setup=Setup(
+            from_above=True,
+            critical_start=start,
+            critical_step=step,
+            critical_solver=_descent(a),
+        ),
         points=grid,
         cycles=a.cycles,
         chunk=a.chunk,
@@ -180,13 +186,13 @@ def locking(a) -> None:
     below = [int(k) for k in a.below.split(",")]
     deltas = [float(d) for d in a.deltas.split(",")]
     seeds, sigmas, ds = [], [], []
-    for seed, (sc, step) in sorted(crit.items())[: a.seeds]:
+    for seed, (sc, step, _) in sorted(crit.items())[: a.seeds]:
         for d in deltas:
             for k in below:
                 seeds.append(seed)
                 sigmas.append(round(sc - k * step, 12))
                 ds.append(d)
-    _sweep(a, _step(crit), seeds, sigmas, ds, transient=0)
+    _sweep(a, crit, seeds, sigmas, ds, transient=0)
 
 
 def creep(a) -> None:
@@ -194,20 +200,20 @@ def creep(a) -> None:
     crit = _critical_of(a.critical, a.n, _descent(a))
     pts = [tuple(float(v) for v in p.split(":")) for p in a.points.split(",")]
     seeds, sigmas, ds = [], [], []
-    for seed, (sc, _) in sorted(crit.items())[: a.seeds]:
+    for seed, (sc, _, _) in sorted(crit.items())[: a.seeds]:
         for ratio, d in pts:
             seeds.append(seed)
             sigmas.append(round(ratio * sc, 12))
             ds.append(d)
-    _sweep(a, _step(crit), seeds, sigmas, ds, transient=a.transient)
+    _sweep(a, crit, seeds, sigmas, ds, transient=a.transient)
 
 
-def _step(crit: dict) -> float:
-    """The one descent step of the seeds' sigma_c."""
-    steps = {step for _, step in crit.values()}
-    if len(steps) != 1:
-        raise SystemExit(f"sigma_c measured in several steps {sorted(steps)}: choose one")
-    return steps.pop()
+def _descent_of(crit: dict) -> tuple:
+    """The one descent (step, start) of the seeds' sigma_c."""
+    descents = {(step, start) for _, step, start in crit.values()}
+    if len(descents) != 1:
+        raise SystemExit(f"sigma_c by several descents (step, start) {sorted(descents)}")
+    return descents.pop()
 
 
 def _point_rows(attrs, data, tail, zero) -> list:

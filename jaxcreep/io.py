@@ -168,13 +168,14 @@ def _same(a, b) -> bool:
 
 #: Attributes that files gained after some were written, with the value a file without one
 #: was made with, so that such a file still resumes: the layered scene's weight convention
-#: (pi R_i^2 before it could be chosen), the homogeneous descent's step and solver and the
-#: from-above start.
+#: (pi R_i^2 before it could be chosen), the homogeneous descent's start, step and solver and
+#: the from-above preparation.
 IMPLIED = {
     "weight": "pi_r2",
     "critical_step": 0.0005,
     "from_above": False,
     "critical_solver": "fire",
+    "critical_start": 0.02,
 }
 
 

@@ -294,19 +294,22 @@ def test_from_above_starts_at_the_arrested_state_of_the_descent(run_kwargs, tmp_
 
 def test_from_above_by_the_slow_shift_descent(run_kwargs):
     """``critical_solver="slow-shift"`` makes the preparation's descent the slow-shift
-    solver's: its sigma_c and arrested state are those of :func:`critical_stress` given that
-    solver's hold directly, and not FIRE's descent's; another solver is refused by name."""
+    solver's, from ``critical_start``: its sigma_c and arrested state are those of
+    :func:`critical_stress` given that solver's hold directly, and not FIRE's descent's;
+    another solver, a bad start or step, and a start that does not flow are refused by name."""
     from jaxcreep.scenes.homogeneous import Setup
     from jaxcreep.scenes.homogeneous_measurements import critical_stress
 
-    scene, seed, step = run_kwargs["scene"], run_kwargs["seed"], 0.001
-    setup = Setup(from_above=True, critical_step=step, critical_solver="slow-shift")
+    scene, seed, start, step = run_kwargs["scene"], run_kwargs["seed"], 0.024, 0.001
+    setup = Setup(
+        from_above=True, critical_start=start, critical_step=step, critical_solver="slow-shift"
+    )
     prepared = scene.prepare(seed, setup=setup)
     plain = scene.prepare(seed)
     slow = critical_stress(
-        scene, plain.packing, plain.state, plain.nb, sigma_step=step, slow=make_slow_shift()
+        scene, plain.packing, plain.state, plain.nb, start, step, slow=make_slow_shift()
     )
-    fire = critical_stress(scene, plain.packing, plain.state, plain.nb, sigma_step=step)
+    fire = critical_stress(scene, plain.packing, plain.state, plain.nb, start, step)
     assert prepared.seed_data["sigma_c"] == pytest.approx(slow.sigma_c, abs=1e-12)
     np.testing.assert_allclose(prepared.state.s, slow.state.s, rtol=0, atol=1e-12)
     assert float(prepared.state.shift) == pytest.approx(float(slow.state.shift), abs=1e-12)
@@ -314,3 +317,9 @@ def test_from_above_by_the_slow_shift_descent(run_kwargs):
     assert slow.sigma_c != fire.sigma_c or moved > 1e-6
     with pytest.raises(ValueError, match="critical_solver"):
         Setup(critical_solver="overdamped")
+    with pytest.raises(ValueError, match="critical_start"):
+        Setup(critical_start=0.0)
+    with pytest.raises(ValueError, match="critical_step"):
+        Setup(critical_start=0.01, critical_step=0.02)
+    with pytest.raises(RuntimeError, match="critical_start = 0.002.*does not make the system flow"):
+        scene.prepare(seed, setup=Setup(critical=True, critical_start=0.002, critical_step=0.001))

@@ -133,9 +133,11 @@ class Setup:
       packing_fraction: nominal N pi <R^2> / l^2 of the random placement
         (default: the paper's, 0.938).
       critical: also measure sigma_c of every seed (the descending-stress
-        protocol, :func:`critical_stress`, from sigma = 0.02) into
-        ``seeds/sigma_c``, with the pressure of the arrested state in ``seeds/pressure_c``.
-      critical_step: that protocol's stress step, in (0, 0.02).
+        protocol, :func:`critical_stress`) into ``seeds/sigma_c``, with the pressure of
+        the arrested state in ``seeds/pressure_c``.
+      critical_start: the stress that protocol starts from (it must flow there), in
+        (0, 0.2].
+      critical_step: that protocol's stress step, in (0, critical_start].
       critical_solver: the solver of that descent, ``"fire"`` (FIRE relaxes positions
         and shift together) or ``"slow-shift"`` (the slow-shift solver's hold at its
         default settings, :func:`jaxcreep.slow_shift.make_slow_shift`: the shift moved
@@ -149,13 +151,17 @@ class Setup:
 
     packing_fraction: float = disks.PAPER_PACKING_FRACTION
     critical: bool = False
+    critical_start: float = 0.02
     critical_step: float = 0.0005
     critical_solver: str = "fire"
     from_above: bool = False
 
     def __post_init__(self):
         _checks.in_range("packing_fraction", self.packing_fraction, 0.0, 2.0, lo_open=True)
-        _checks.in_range("critical_step", self.critical_step, 0.0, 0.02, lo_open=True)
+        _checks.in_range("critical_start", self.critical_start, 0.0, 0.2, lo_open=True)
+        _checks.in_range(
+            "critical_step", self.critical_step, 0.0, self.critical_start, lo_open=True
+        )
         _checks.choice("critical_solver", self.critical_solver, DESCENT_SOLVERS)
         if self.from_above:
             object.__setattr__(self, "critical", True)
@@ -517,6 +523,8 @@ class Homogeneous(Scene):
 
         Raises:
           SimulationError: if the relaxation does not converge.
+          RuntimeError: if the descent does not flow at ``setup.critical_start`` or flows
+            down to sigma = 0.
         """
         setup = setup or Setup()
         params = params if params is not None else self.make_params()
@@ -530,16 +538,24 @@ class Homogeneous(Scene):
             raise SimulationError(status, "preparation (relaxation after random placement)")
         seed_data: dict = {}
         if setup.critical:
-            slow = None
-            if setup.critical_solver == "slow-shift":
-                slow = slow_shift.make_slow_shift()
-            found = critical_stress(
-                self, packing, state, nb, sigma_step=setup.critical_step, params=params, slow=slow
-            )
+            found = self._descend(seed, setup, packing, state, nb, params)
             seed_data.update(sigma_c=found.sigma_c, pressure_c=found.pressure)
             if setup.from_above:
                 state, nb = found.state, found.nb
         return Prepared(packing, state, nb, seed_data)
+
+    def _descend(self, seed, setup, packing, state, nb, params):
+        """The descent from above of ``setup`` (:func:`critical_stress`) from the relaxed
+        packing of ``seed``; its RuntimeError names the setting to change."""
+        slow = slow_shift.make_slow_shift() if setup.critical_solver == "slow-shift" else None
+        start, step = setup.critical_start, setup.critical_step
+        try:
+            return critical_stress(self, packing, state, nb, start, step, params, slow=slow)
+        except RuntimeError as err:
+            raise RuntimeError(
+                f"seed {seed}, the descent from above (critical_start = {start}, "
+                f"--critical-start): {err}"
+            ) from err
 
     def neighbor_reach(self, packing):
         return disks.pair_reach(packing.radii, self.skin)
