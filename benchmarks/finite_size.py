@@ -370,6 +370,35 @@ def figure(a) -> None:
     print(f"wrote {a.png}")
 
 
+def _locking_table(rows) -> None:
+    """Per (Delta, k): locked of held, flowed, the lock cycle, the creep before locking, the
+    distance below sigma_c relative to it, and the rate of held points that did not lock."""
+    print(
+        "\n| Delta | k | (sigma_c - sigma)/sigma_c | locked (of held, binomial s.e.) "
+        "| flowed (in cycle 1) | median lock cycle | mean creep before locking "
+        "| not locked: mean deps per cycle |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for d in sorted({r["delta"] for r in rows}):
+        for k in sorted({r["k"] for r in rows}):
+            g = [r for r in rows if r["delta"] == d and r["k"] == k]
+            if not g:
+                continue
+            held = [r for r in g if r["status"] == 0]
+            lk = [r for r in held if r["locked"]]
+            creeping = [r["deps"] for r in held if not r["locked"]]
+            below = f"{1 - np.mean([r['ratio'] for r in g]):.3f}"
+            frac = _fraction(len(lk), len(held)) if held else "-"
+            med = f"{np.median([r['cycle'] for r in lk]):g}" if lk else "-"
+            mean = f"{np.mean([r['crept'] for r in lk]):.3g}" if lk else "-"
+            first = sum(r["status"] != 0 and r["failed"] == 1 for r in g)
+            flowed = f"{len(g) - len(held)} ({first})"
+            rate = f"{np.mean(creeping):.3g} ({len(creeping)})" if creeping else "-"
+            print(f"| {d:g} | {k} | {below} | {frac} | {flowed} | {med} | {mean} | {rate} |")
+    for d, held, lk in _locked_by_delta(rows):
+        print(f"| {d:g} | all | | {_fraction(lk, held) if held else '-'} | | | | |")
+
+
 def report(a) -> None:
     """Per point and per group: locked or not, when, how much creep before; creep rates."""
     print(header())
@@ -389,26 +418,7 @@ def report(a) -> None:
                 f"{r['crept']:.4g} | {r['repeat']} | {r['deps']:.4g} |"
             )
         if attrs["transient"] == 0:  # a locking sweep: fractions per (Delta, k)
-            print(
-                "\n| Delta | k | locked (of held, binomial s.e.) | flowed (in cycle 1) "
-                "| median lock cycle | mean creep before locking |"
-            )
-            print("|---|---|---|---|---|---|")
-            for d in sorted({r["delta"] for r in rows}):
-                for k in sorted({r["k"] for r in rows}):
-                    g = [r for r in rows if r["delta"] == d and r["k"] == k]
-                    held = [r for r in g if r["status"] == 0]
-                    lk = [r for r in held if r["locked"]]
-                    if not g:
-                        continue
-                    frac = _fraction(len(lk), len(held)) if held else "-"
-                    med = f"{np.median([r['cycle'] for r in lk]):g}" if lk else "-"
-                    mean = f"{np.mean([r['crept'] for r in lk]):.3g}" if lk else "-"
-                    first = sum(r["status"] != 0 and r["failed"] == 1 for r in g)
-                    flowed = f"{len(g) - len(held)} ({first})"
-                    print(f"| {d:g} | {k} | {frac} | {flowed} | {med} | {mean} |")
-            for d, held, lk in _locked_by_delta(rows):
-                print(f"| {d:g} | all | {_fraction(lk, held) if held else '-'} | | | |")
+            _locking_table(rows)
         else:  # a creep sweep: delta eps per (sigma / sigma_c, Delta) over the seeds
             print("\n| sigma/sigma_c | Delta | deps (mean +- s.e. over held seeds) | held |")
             print("|---|---|---|---|")
