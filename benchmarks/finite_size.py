@@ -6,6 +6,7 @@ Usage:
       [--solver fire|slow-shift] --csv critical.csv
   python benchmarks/finite_size.py locking --n N --critical critical.csv --out sweep.h5
       [--solver S] [--deltas 0.01,0.02,0.03] [--below 1,2,4,8] [--cycles 100] [--chunk 5]
+      [--seeds K | --seed-list a,b]
   python benchmarks/finite_size.py creep --n N --critical critical.csv --out sweep.h5
       [--solver S] [--points 0.45:0.1,0.65:0.06,0.9:0.15] [--cycles 40] [--transient 10]
   python benchmarks/finite_size.py time --n N [--sigma 0.004] [--delta 0.02] [--cycles 3]
@@ -180,13 +181,25 @@ def _descent(a) -> str:
     return a.critical_solver or a.solver
 
 
+def _chosen(a, crit: dict) -> list:
+    """The CSV's (seed, row) pairs a sweep runs: ``--seed-list`` if given, else the first
+    ``--seeds``; a listed seed without a row is an error."""
+    if a.seed_list is None:
+        return sorted(crit.items())[: a.seeds]
+    seeds = [int(v) for v in a.seed_list.split(",")]
+    missing = [v for v in seeds if v not in crit]
+    if missing:
+        raise SystemExit(f"--seed-list: no sigma_c for seed(s) {missing} at N = {a.n}")
+    return [(v, crit[v]) for v in seeds]
+
+
 def locking(a) -> None:
     """Stresses k fine steps below each seed's sigma_c at each Delta."""
     crit = _critical_of(a.critical, a.n, _descent(a))
     below = [int(k) for k in a.below.split(",")]
     deltas = [float(d) for d in a.deltas.split(",")]
     seeds, sigmas, ds = [], [], []
-    for seed, (sc, step, _) in sorted(crit.items())[: a.seeds]:
+    for seed, (sc, step, _) in _chosen(a, crit):
         for d in deltas:
             for k in below:
                 seeds.append(seed)
@@ -200,7 +213,7 @@ def creep(a) -> None:
     crit = _critical_of(a.critical, a.n, _descent(a))
     pts = [tuple(float(v) for v in p.split(":")) for p in a.points.split(",")]
     seeds, sigmas, ds = [], [], []
-    for seed, (sc, _, _) in sorted(crit.items())[: a.seeds]:
+    for seed, (sc, _, _) in _chosen(a, crit):
         for ratio, d in pts:
             seeds.append(seed)
             sigmas.append(round(ratio * sc, 12))
@@ -447,6 +460,7 @@ def main():
         s.add_argument("--critical", required=True, help="the critical command's CSV")
         s.add_argument("--critical-solver", help="whose sigma_c and descent (default: --solver's)")
         s.add_argument("--seeds", type=int, default=1000, help="the first K seeds of the CSV")
+        s.add_argument("--seed-list", help="these seeds of the CSV (a,b,c) instead")
         s.add_argument("--solver", choices=("fire", "slow-shift"), default="slow-shift")
         s.add_argument("--chunk", type=int, default=5)
         s.add_argument("--out", required=True)
