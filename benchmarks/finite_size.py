@@ -304,6 +304,27 @@ def _mean_err(v) -> tuple:
     return float(np.mean(v)), float(err)
 
 
+def _pooled(sweeps) -> tuple:
+    """The sweeps' points pooled per size, over files (a size's seeds may be split):
+    locking {(solver, Delta): {N: [locked, held]}} and creep
+    {(solver, sigma / sigma_c, Delta): {N: [delta eps of each held point]}}."""
+    locked: dict = {}
+    rates: dict = {}
+    for _, attrs, rows in sweeps:
+        n, solver = int(attrs["n"]), attrs["solver"]
+        if attrs["transient"] == 0:
+            for d, held, lk in _locked_by_delta(rows):
+                pair = locked.setdefault((solver, d), {}).setdefault(n, [0, 0])
+                pair[0] += lk
+                pair[1] += held
+            continue
+        for r in rows:
+            v = rates.setdefault((solver, r["ratio"], r["delta"]), {}).setdefault(n, [])
+            if r["status"] == 0:
+                v.append(r["deps"])
+    return locked, rates
+
+
 def figure(a) -> None:
     """sigma_c, the locked fraction of held points and delta eps against N, per solver."""
     import matplotlib
@@ -329,18 +350,12 @@ def figure(a) -> None:
         ylabel="sigma_c (descent from 0.02)",
         title="sigma_c: seeds (dots), mean +- s.e.",
     )
-    locked, rates = {}, {}
-    for _, attrs, rows in _sweeps(a):
-        n, solver = int(attrs["n"]), attrs["solver"]
-        if attrs["transient"] == 0:
-            for d, held, lk in _locked_by_delta(rows):
-                if held:
-                    locked.setdefault((solver, d), []).append((n, lk, held))
-            continue
-        for key in sorted({(r["ratio"], r["delta"]) for r in rows}):
-            v = [r["deps"] for r in rows if (r["ratio"], r["delta"]) == key and not r["status"]]
-            if len(v) > 1:
-                rates.setdefault((solver, *key), []).append((n, *_mean_err(v)))
+    locked, rates = _pooled(_sweeps(a))
+    locked = {key: sorted((n, *v) for n, v in by_n.items()) for key, by_n in locked.items()}
+    rates = {
+        key: sorted((n, *_mean_err(v)) for n, v in by_n.items() if len(v) > 1)
+        for key, by_n in rates.items()
+    }
     for i, ((solver, d), pts) in enumerate(sorted(locked.items())):
         pts.sort()
         frac, err = zip(*(_binomial(lk, held) for _, lk, held in pts), strict=True)
@@ -413,9 +428,11 @@ def _locking_table(rows) -> None:
 
 
 def report(a) -> None:
-    """Per point and per group: locked or not, when, how much creep before; creep rates."""
+    """Per point and per group: locked or not, when, how much creep before; creep rates;
+    then both pooled per size over the files."""
     print(header())
-    for path, attrs, rows in _sweeps(a):
+    sweeps = list(_sweeps(a))
+    for path, attrs, rows in sweeps:
         n, solver = int(attrs["n"]), attrs["solver"]
         print(f"\n## {path}: N = {n}, solver {solver}, {attrs['completed_cycles']} cycles")
         print(
@@ -441,6 +458,26 @@ def report(a) -> None:
                 mean = f"{np.mean(v):.4g} +- {err:.2g}" if v else "flows"
                 g = [r for r in rows if (r["ratio"], r["delta"]) == key]
                 print(f"| {key[0]:g} | {key[1]:g} | {mean} | {len(v)}/{len(g)} |")
+    _pooled_tables(sweeps)
+
+
+def _pooled_tables(sweeps) -> None:
+    """The locked fraction and delta eps against N, pooled over the files of a size."""
+    locked, rates = _pooled(sweeps)
+    if locked:
+        print("\n## Pooled per size: locked of held\n\n| solver | Delta | N | locked |")
+        print("|---|---|---|---|")
+        for (solver, d), by_n in sorted(locked.items()):
+            for n, (lk, held) in sorted(by_n.items()):
+                print(f"| {solver} | {d:g} | {n} | {_fraction(lk, held) if held else '-'} |")
+    if rates:
+        print("\n## Pooled per size: delta eps\n\n| solver | sigma/sigma_c | Delta | N | deps |")
+        print("|---|---|---|---|---|")
+        for (solver, ratio, d), by_n in sorted(rates.items()):
+            for n, v in sorted(by_n.items()):
+                m, e = _mean_err(v) if v else (np.nan, np.nan)
+                text = f"{m:.4g} +- {e:.2g} ({len(v)} held)" if v else "every point flowed"
+                print(f"| {solver} | {ratio:g} | {d:g} | {n} | {text} |")
 
 
 def main():
