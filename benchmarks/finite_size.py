@@ -368,12 +368,13 @@ def figure(a) -> None:
     ax_l.set(
         xscale="log",
         xlabel="N",
-        ylabel="locked / held (1-8 steps below sigma_c)",
+        ylabel="locked / held (every k of the sweeps)",
         ylim=(-0.1, 1.15),
         title="periodic locking, 100 cycles",
     )
     for (solver, ratio, d), pts in sorted(rates.items()):
-        pts.sort()
+        if not pts:  # no size with two held seeds
+            continue
         ax_r.errorbar(
             [p[0] for p in pts],
             [p[1] for p in pts],
