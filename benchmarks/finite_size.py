@@ -51,8 +51,11 @@ from _results import append_row, commit  # noqa: E402
 
 from jaxcreep import io, protocol, slow_shift, sweep  # noqa: E402
 from jaxcreep.scenes.homogeneous import Homogeneous, Setup  # noqa: E402
-from jaxcreep.scenes.homogeneous_measurements import critical_stress  # noqa: E402
-from jaxcreep.settings import dynamics_for  # noqa: E402
+from jaxcreep.scenes.homogeneous_measurements import (  # noqa: E402
+    DESCENT_SOLVERS,
+    critical_stress,
+    descent_hold,
+)
 
 CRITICAL_FIELDS = ("n", "seed", "solver", "step", "start", "sigma_c", "levels", "seconds", "commit")
 
@@ -71,7 +74,7 @@ def critical(a) -> None:
     path = Path(a.csv)
     done = {(int(r["n"]), int(r["seed"]), r["solver"], float(r["step"])) for r in _rows(path)}
     scene = Homogeneous(n=a.n)
-    slow = dynamics_for("slow-shift", scene) if a.solver == "slow-shift" else None
+    slow = descent_hold(a.solver)  # the hold the sweeps' own descents use (Setup)
     print(header(), flush=True)
     for seed in range(a.seeds):
         if (a.n, seed, a.solver, a.step) in done:
@@ -489,7 +492,7 @@ def main():
     c.add_argument("--seeds", type=int, required=True)
     c.add_argument("--step", type=float, default=0.0002)
     c.add_argument("--start", type=float, default=0.02)
-    c.add_argument("--solver", choices=("fire", "slow-shift"), default="fire")
+    c.add_argument("--solver", choices=DESCENT_SOLVERS, default="fire")
     c.add_argument("--csv", required=True)
     c.set_defaults(func=critical)
     for name, func in (("locking", locking), ("creep", creep)):

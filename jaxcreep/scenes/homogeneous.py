@@ -32,7 +32,7 @@ from .. import _checks, boxes, disks, overdamped, protocol, relax, slow_shift
 from ..native import terms
 from ..scene import Prepared, Scene
 from ..status import SimulationError, Status
-from .homogeneous_measurements import critical_stress
+from .homogeneous_measurements import DESCENT_SOLVERS, critical_stress, descent_hold
 
 #: Largest breathing amplitude the neighbor cell list is always allocated for.
 DELTA_ALLOCATION = 0.15
@@ -119,10 +119,6 @@ class CycleRecord(NamedTuple):
     failed_increment: jax.Array
     positions: jax.Array
     shift: jax.Array
-
-
-#: The solvers a descent from above (:func:`critical_stress`) can use.
-DESCENT_SOLVERS = ("fire", "slow-shift")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -547,7 +543,7 @@ class Homogeneous(Scene):
     def _descend(self, seed, setup, packing, state, nb, params):
         """The descent from above of ``setup`` (:func:`critical_stress`) from the relaxed
         packing of ``seed``; its RuntimeError names the setting to change."""
-        slow = slow_shift.make_slow_shift() if setup.critical_solver == "slow-shift" else None
+        slow = descent_hold(setup.critical_solver)
         start, step = setup.critical_start, setup.critical_step
         try:
             return critical_stress(self, packing, state, nb, start, step, params, slow=slow)

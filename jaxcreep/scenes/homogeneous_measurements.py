@@ -11,10 +11,25 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from .. import _checks, boxes, protocol
+from .. import _checks, boxes, protocol, slow_shift
 
 if TYPE_CHECKING:
     from .homogeneous import Homogeneous, Params
+
+#: The solvers a descent from above (:func:`critical_stress`) can use.
+DESCENT_SOLVERS = ("fire", "slow-shift")
+
+
+def descent_hold(solver: str):
+    """The ``slow`` argument of :func:`critical_stress` for a descent by ``solver`` (one of
+    :data:`DESCENT_SOLVERS`): None for FIRE, the slow-shift solver's hold at its default
+    settings for ``"slow-shift"``.
+
+    Raises:
+      ValueError: another solver.
+    """
+    _checks.choice("solver", solver, DESCENT_SOLVERS)
+    return slow_shift.make_slow_shift() if solver == "slow-shift" else None
 
 
 class CriticalStress(NamedTuple):
