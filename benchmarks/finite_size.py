@@ -3,10 +3,10 @@ rate against the system size N (docs/finite-size.md).
 
 Usage:
   python benchmarks/finite_size.py critical --n N --seeds K [--step 0.0002] [--start 0.02]
-      [--solver fire|slow-shift] --csv critical.csv
+      [--solver fire|slow-shift] --csv critical.csv [--preparations DIR]
   python benchmarks/finite_size.py locking --n N --critical critical.csv --out sweep.h5
       [--solver S] [--deltas 0.01,0.02,0.03] [--below 1,2,4,8] [--cycles 100] [--chunk 5]
-      [--seeds K | --seed-list a,b]
+      [--seeds K | --seed-list a,b] [--preparations DIR]
   python benchmarks/finite_size.py creep --n N --critical critical.csv --out sweep.h5
       [--solver S] [--points 0.45:0.1,0.65:0.06,0.9:0.15] [--cycles 40] [--transient 10]
   python benchmarks/finite_size.py time --n N [--sigma 0.004] [--delta 0.02] [--cycles 3]
@@ -24,7 +24,10 @@ sweeps (the same command resumes) in which every point starts from its seed's st
 at sigma_c by the same descent (the paper's preparation, ``Setup.from_above`` with
 ``Setup.critical_solver`` the CSV rows' solver, ``--critical-solver`` or else ``--solver``;
 the sweep records its own descents' sigma_c, which must equal the CSV's), with repeating
-points not integrated (:class:`jaxcreep.RunSettings` ``stop_repeats``). ``report`` prints,
+points not integrated (:class:`jaxcreep.RunSettings` ``stop_repeats``). With
+``--preparations DIR`` (a store, :mod:`jaxcreep.preparations`) ``critical`` keeps each seed's
+arrested state there and the sweeps given the same store start from it instead of descending
+again. ``report`` prints,
 per point, whether it locks (its strain within ``--zero`` of its final value over the last
 ``--tail`` cycles), the cycle from which it stays there, the strain it crept before, the
 cycle from which its state repeated, and the fraction of locked points per (N, Delta, k)
@@ -49,13 +52,9 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 from _results import append_row, commit  # noqa: E402
 
-from jaxcreep import io, protocol, slow_shift, sweep  # noqa: E402
+from jaxcreep import io, preparations, protocol, slow_shift, sweep  # noqa: E402
 from jaxcreep.scenes.homogeneous import Homogeneous, Setup  # noqa: E402
-from jaxcreep.scenes.homogeneous_measurements import (  # noqa: E402
-    DESCENT_SOLVERS,
-    critical_stress,
-    descent_hold,
-)
+from jaxcreep.scenes.homogeneous_measurements import DESCENT_SOLVERS  # noqa: E402
 
 CRITICAL_FIELDS = ("n", "seed", "solver", "step", "start", "sigma_c", "levels", "seconds", "commit")
 
@@ -70,26 +69,34 @@ def header() -> str:
 
 
 def critical(a) -> None:
-    """sigma_c of each seed, a CSV row per seed; seeds already in the CSV are skipped."""
+    """sigma_c of each seed, a CSV row per seed; seeds already in the CSV (same N, solver,
+    step and start) are skipped. With ``--preparations``, each seed's arrested state goes
+    into that store, from which the sweeps of the same descent then start."""
     path = Path(a.csv)
-    done = {(int(r["n"]), int(r["seed"]), r["solver"], float(r["step"])) for r in _rows(path)}
+    done = {
+        (int(r["n"]), int(r["seed"]), r["solver"], float(r["step"]), float(r["start"]))
+        for r in _rows(path)
+    }
     scene = Homogeneous(n=a.n)
-    slow = descent_hold(a.solver)  # the hold the sweeps' own descents use (Setup)
+    # The descent the sweeps' preparation makes (Setup.from_above), so the store serves them.
+    setup = Setup(
+        from_above=True, critical_start=a.start, critical_step=a.step, critical_solver=a.solver
+    )
     print(header(), flush=True)
     for seed in range(a.seeds):
-        if (a.n, seed, a.solver, a.step) in done:
+        if (a.n, seed, a.solver, a.step, a.start) in done:
             continue
         t0 = time.perf_counter()
-        prep = scene.prepare(seed)
-        res = critical_stress(scene, prep.packing, prep.state, prep.nb, a.start, a.step, slow=slow)
+        prep = preparations.prepare(scene, seed, scene.make_params(), setup, a.preparations)
+        sigma_c = prep.seed_data["sigma_c"]
         row = dict(
             n=a.n,
             seed=seed,
             solver=a.solver,
             step=a.step,
             start=a.start,
-            sigma_c=f"{res.sigma_c:.6g}",
-            levels=len(res.sigmas),
+            sigma_c=f"{sigma_c:.6g}",
+            levels=round((a.start - sigma_c) / a.step) + 1,
             seconds=f"{time.perf_counter() - t0:.1f}",
             commit=commit(),
         )
@@ -173,6 +180,7 @@ def _sweep(a, crit, seeds, sigmas, deltas, **extra) -> None:
         chunk=a.chunk,
         solver=a.solver,
         progress=not a.quiet,
+        preparations=a.preparations,
         **extra,
     )
     print(f"wall {time.perf_counter() - t0:.1f} s, status {np.bincount(res['status'])}")
@@ -494,6 +502,7 @@ def main():
     c.add_argument("--start", type=float, default=0.02)
     c.add_argument("--solver", choices=DESCENT_SOLVERS, default="fire")
     c.add_argument("--csv", required=True)
+    c.add_argument("--preparations", help="store of the arrested states (a folder)")
     c.set_defaults(func=critical)
     for name, func in (("locking", locking), ("creep", creep)):
         s = sub.add_parser(name)
@@ -505,6 +514,7 @@ def main():
         s.add_argument("--solver", choices=("fire", "slow-shift"), default="slow-shift")
         s.add_argument("--chunk", type=int, default=5)
         s.add_argument("--out", required=True)
+        s.add_argument("--preparations", help="store of the seeds' descents (a folder)")
         s.add_argument("--quiet", action="store_true")
         s.set_defaults(func=func)
     lk = sub.choices["locking"]

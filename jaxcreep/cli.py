@@ -161,6 +161,13 @@ def _run_options(p, cls, defaults: dict):
         default=RunSettings.repeat_tol,
         help="largest change of a disk's position over a chunk (r_min) that counts as none",
     )
+    p.add_argument(
+        "--preparations",
+        metavar="DIR",
+        help="folder of prepared packings: each seed's preparation (and descent from above) "
+        "is read from there where it was made with the same inputs, else made and written "
+        "there (default: none, every seed prepared anew)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -197,6 +204,7 @@ def _settings_of(cls, a, kind: str):
         allow_kernel_change=a.allow_kernel_change,
         stop_repeats=not a.integrate_repeats,
         repeat_tol=a.repeat_tol,
+        preparations=a.preparations,
         **options,
     )
 

@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _checks, batch, disks, io, native, overdamped, slow_shift
+from . import _checks, batch, disks, io, native, overdamped, preparations, slow_shift
 from .settings import RunSettings, solver_name, split
 from .status import STATUS_CODES, SimulationError
 
@@ -375,13 +375,13 @@ def _never_repeated(points: int) -> dict:
 
 
 def _prepare(fixed: dict, attrs: dict) -> _Run:
-    """A new run: every seed's packing prepared once, shared by its points; the neighbor
-    layout set from the geometry."""
+    """A new run: every seed's packing prepared once (or read from the run's store of
+    preparations), shared by its points; the neighbor layout set from the geometry."""
     scene, grid, params = fixed["scene"], fixed["grid"], fixed["params"]
-    prepared = {}
+    prepared, store = {}, fixed["settings"].preparations
     for k in fixed["seeds"]:
         first = int(np.flatnonzero(grid.seed == k)[0])
-        prepared[k] = scene.prepare(k, params[first], fixed["setup"])
+        prepared[k] = preparations.prepare(scene, k, params[first], fixed["setup"], store)
     p0 = prepared[fixed["seeds"][0]]
     template = scene.allocate(p0.state, p0.packing, fixed["params_b"])
     return _Run(

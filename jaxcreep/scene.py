@@ -216,6 +216,12 @@ class Scene(abc.ABC):
           SimulationError: if its relaxation fails.
         """
 
+    def preparation_params(self, params):
+        """``params`` as :meth:`prepare` reads them: two Params with the same image prepare
+        the same packing (:mod:`jaxcreep.preparations` keys its store by it). Default: all
+        of them; a scene whose preparation ignores some overrides this."""
+        return params
+
     @abc.abstractmethod
     def allocate(self, state, packing, params, extra_capacity: int = 0) -> disks.Neighbors:
         """A neighbor list sized for every box and radius the protocol of ``params`` reaches.

@@ -47,6 +47,10 @@ class RunSettings:
       repeat_tol: largest change of a disk's position (r_min) over a chunk that counts as
         none, > 0 (the default, 1e-9, lies far above the round-off of a periodic state and
         far below any creep the package resolves: docs/finite-size.md).
+      preparations: a folder of prepared packings (:mod:`jaxcreep.preparations`): each seed's
+        preparation (with the homogeneous ``Setup.from_above``, its descent) is read from
+        there where it holds the same inputs, and written there where not. None: every
+        seed prepared anew.
 
     Raises:
       ValueError: (at construction) for cycles, chunk or transient out of range or an
@@ -67,6 +71,7 @@ class RunSettings:
     allow_kernel_change: bool = False
     stop_repeats: bool = True
     repeat_tol: float = 1e-9
+    preparations: str | None = None
 
     def __post_init__(self):
         cycles = _checks.integer("cycles", self.cycles, lo=1)

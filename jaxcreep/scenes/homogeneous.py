@@ -553,6 +553,15 @@ class Homogeneous(Scene):
                 f"--critical-start): {err}"
             ) from err
 
+    def preparation_params(self, params):
+        """``params`` as :meth:`prepare` reads them: sigma not at all (the relaxation is at
+        sigma = 0 and the descent sets its own stresses), Delta only through the neighbor
+        allocation, as max(|Delta|, DELTA_ALLOCATION)."""
+        d = max(float(np.max(np.abs(np.asarray(params.delta)))), DELTA_ALLOCATION)
+        return params._replace(
+            sigma=jnp.zeros_like(params.sigma), delta=jnp.asarray(d, params.delta.dtype)
+        )
+
     def neighbor_reach(self, packing):
         return disks.pair_reach(packing.radii, self.skin)
 
