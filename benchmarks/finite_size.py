@@ -9,6 +9,7 @@ Usage:
       [--seeds K | --seed-list a,b] [--preparations DIR]
   python benchmarks/finite_size.py creep --n N --critical critical.csv --out sweep.h5
       [--solver S] [--points 0.45:0.1,0.65:0.06,0.9:0.15] [--cycles 40] [--transient 10]
+      [--seeds K | --seed-list a,b] [--preparations DIR]
   python benchmarks/finite_size.py time --n N [--sigma 0.004] [--delta 0.02] [--cycles 3]
   python benchmarks/finite_size.py report sweep.h5 [sweep.h5 ...] [--tail 10] [--zero 1e-9]
   python benchmarks/finite_size.py figure sweep.h5 [sweep.h5 ...] --critical critical.csv
@@ -86,8 +87,13 @@ def critical(a) -> None:
     for seed in range(a.seeds):
         if (a.n, seed, a.solver, a.step, a.start) in done:
             continue
+        params, store = scene.make_params(), a.preparations
+        stored = store and preparations.entry(store, scene, seed, params, setup)[0]
+        cached = bool(stored) and stored.exists()
         t0 = time.perf_counter()
-        prep = preparations.prepare(scene, seed, scene.make_params(), setup, a.preparations)
+        prep = preparations.prepare(scene, seed, params, setup, store)
+        # a descent read from the store: the time it took when it was made
+        seconds = io.read(stored)[0]["seconds"] if cached else time.perf_counter() - t0
         sigma_c = prep.seed_data["sigma_c"]
         row = dict(
             n=a.n,
@@ -97,7 +103,7 @@ def critical(a) -> None:
             start=a.start,
             sigma_c=f"{sigma_c:.6g}",
             levels=round((a.start - sigma_c) / a.step) + 1,
-            seconds=f"{time.perf_counter() - t0:.1f}",
+            seconds=f"{seconds:.1f}",
             commit=commit(),
         )
         append_row(path, CRITICAL_FIELDS, row)
@@ -151,6 +157,8 @@ def _critical_of(path, n, solver) -> dict:
     out = {}
     for r in _rows(Path(path)):
         if int(r["n"]) == n and r["solver"] == solver:
+            if int(r["seed"]) in out:
+                raise SystemExit(f"seed {r['seed']} at N = {n} by {solver} twice in {path}")
             out[int(r["seed"])] = (float(r["sigma_c"]), float(r["step"]), float(r["start"]))
     if not out:
         raise SystemExit(f"no sigma_c at N = {n} by {solver} in {path}")

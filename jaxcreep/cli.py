@@ -186,7 +186,8 @@ def setup_of(cls, a):
 def _settings_of(cls, a, kind: str):
     """The run settings of a ``run`` or ``sweep`` command line: cycles, chunk, the
     ``--transient`` given (or the scene's default capped at cycles - 1), the solver and its
-    options, progress and the kernel-change permission."""
+    options, progress, the kernel-change permission, the repeat handling and the store of
+    preparations."""
     from .settings import RunSettings
 
     options = {k: getattr(a, k) for k in cls.dynamics_fields}

@@ -1,12 +1,14 @@
 """A store of prepared packings: a seed's preparation computed once, reused by later runs.
 
 Preparing a seed (:meth:`jaxcreep.scene.Scene.prepare`: the random placement, its
-relaxation and, with the homogeneous ``Setup.critical``, the descent from above) is a
-function of the scene's structure, the seed, the Setup, the parameters the preparation
-reads (:meth:`jaxcreep.scene.Scene.preparation_params`), the dtype, the kernels and the
-package version: its *inputs*. A store is a folder with one file per set of inputs,
-``<scene>-seed<seed>-<key>.h5``, the key a digest of the inputs, which the file also holds
-in full (checked on reading). A run given a store (``RunSettings.preparations``,
+relaxation and, with the homogeneous ``Setup.critical``, the descent from above) is
+determined by its *inputs*: the scene's structure, the seed, the Setup, the parameters the
+preparation reads (:meth:`jaxcreep.scene.Scene.preparation_params`), the dtype, the kernels,
+the JAX backend, the versions of jax and jaxlib, jax's random-number setting
+(``jax_threefry_partitionable``) and the package's Python sources (a digest: any change to
+them starts new entries). A store is a folder with one file per set of inputs,
+``<scene>-seed<seed>-<key>.h5``, the key a digest of the inputs, which the file also holds in
+full (checked on reading). A run given a store (``RunSettings.preparations``,
 ``--preparations``) takes each seed's preparation from it where it is there and writes it
 there where not, so that a costly descent (the slow-shift one at large N) is done once for
 every sweep started from its arrested state.
@@ -14,23 +16,39 @@ every sweep started from its arrested state.
 A file holds ``packing/<field>``, ``state/<field>`` and ``seed_data/<name>`` of the
 :class:`jaxcreep.scene.Prepared`, and the attributes ``inputs`` (JSON), ``seed`` and
 ``seconds`` (the wall time the preparation took). Files are written atomically
-(:func:`jaxcreep.io.write_atomic`): an interrupted write leaves no entry.
+(:func:`jaxcreep.io.write_atomic`), by process 0 only: an interrupted write leaves no entry
+(at most a ``.tmp.<pid>`` file, which is never read).
 """
 
 from __future__ import annotations
 
-import dataclasses
+import functools
 import hashlib
 import json
 import time
+import warnings
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
+import jaxlib
 import numpy as np
 
 from . import io, native
 from ._version import __version__
-from .scene import Prepared
+from .scene import Prepared, plain_attrs
+
+_SEED_DATA = "seed_data/"
+
+
+@functools.cache
+def sources_digest() -> str:
+    """A digest (16 hex digits) of the package's Python sources."""
+    root = Path(__file__).parent
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def inputs(scene, seed: int, params, setup) -> dict:
@@ -44,22 +62,21 @@ def inputs(scene, seed: int, params, setup) -> dict:
     """
     dtype = jnp.result_type(params[0])
     read = scene.preparation_params(params)
-    kernel = "native" if native.available(dtype, "int32") else "xla"
     return dict(
         scene=scene.name,
         structure=scene.attrs(),
         seed=int(seed),
-        setup={k: _plain(v) for k, v in dataclasses.asdict(setup).items()},
+        setup=plain_attrs(setup),
         params={k: float(v) for k, v in read._asdict().items()},
         dtype=str(dtype),
-        kernel=kernel,
-        kernel_sources=native.sources_digest() if kernel == "native" else "",
+        **native.kernel_attrs(dtype),
+        backend=jax.default_backend(),
+        jax=jax.__version__,
+        jaxlib=jaxlib.__version__,
+        threefry_partitionable=bool(jax.config.jax_threefry_partitionable),  # type: ignore[attr-defined]
         version=__version__,
+        sources=sources_digest(),
     )
-
-
-def _plain(v):
-    return v if isinstance(v, (bool, int, float, str)) else str(v)
 
 
 def entry(store, scene, seed: int, params, setup) -> tuple[Path, str]:
@@ -76,15 +93,17 @@ def prepare(scene, seed: int, params, setup, store=None) -> Prepared:
 
     Args:
       scene, seed, params, setup: as :meth:`jaxcreep.scene.Scene.prepare`.
-      store: the store's folder (created if missing); None prepares without one.
+      store: the store's folder (created if missing, before preparing); None prepares
+        without one.
 
     Returns:
       The :class:`jaxcreep.scene.Prepared`; one read from the store has its neighbor list
-      allocated anew for ``params``.
+      allocated anew for ``params``. A preparation that cannot be written to the store is
+      returned all the same, with a warning.
 
     Raises:
       io.FileProblem: an entry that cannot be read, or whose inputs differ from these.
-      OSError: the store cannot be written.
+      OSError: the store's folder cannot be created.
       and whatever ``scene.prepare`` raises.
     """
     if store is None:
@@ -92,14 +111,22 @@ def prepare(scene, seed: int, params, setup, store=None) -> Prepared:
     path, text = entry(store, scene, seed, params, setup)
     if path.exists():
         return _read(path, text, scene, params)
+    path.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     prep = scene.prepare(seed, params, setup)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    datasets = {f"packing/{k}": np.asarray(v) for k, v in prep.packing._asdict().items()}
-    datasets.update({f"state/{k}": np.asarray(v) for k, v in prep.state._asdict().items()})
-    datasets.update({f"seed_data/{k}": np.asarray(v) for k, v in prep.seed_data.items()})
-    attrs = dict(inputs=text, seed=int(seed), seconds=time.perf_counter() - t0)
-    io.write_atomic(path, attrs, datasets)
+    if jax.process_index() == 0:
+        datasets = {f"packing/{k}": np.asarray(v) for k, v in prep.packing._asdict().items()}
+        datasets.update({f"state/{k}": np.asarray(v) for k, v in prep.state._asdict().items()})
+        datasets.update({_SEED_DATA + k: np.asarray(v) for k, v in prep.seed_data.items()})
+        attrs = dict(inputs=text, seed=int(seed), seconds=time.perf_counter() - t0)
+        try:
+            io.write_atomic(path, attrs, datasets)
+        except OSError as e:
+            warnings.warn(
+                f"jaxcreep: the preparation of seed {seed} could not be written to the store "
+                f"({e}); the run goes on with it",
+                stacklevel=2,
+            )
     return prep
 
 
@@ -115,5 +142,7 @@ def _read(path: Path, text: str, scene, params) -> Prepared:
         state = scene.State(*(jnp.asarray(data[f"state/{k}"]) for k in scene.State._fields))
     except KeyError as e:
         raise io.FileProblem(f"{str(path)!r} is damaged: it lacks {e}; delete it") from e
-    seed_data = {k[10:]: float(v) for k, v in data.items() if k.startswith("seed_data/")}
+    seed_data = {
+        k.removeprefix(_SEED_DATA): float(v) for k, v in data.items() if k.startswith(_SEED_DATA)
+    }
     return Prepared(packing, state, scene.allocate(state, packing, params), seed_data)

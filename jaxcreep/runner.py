@@ -40,6 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _checks, batch, disks, io, native, overdamped, preparations, slow_shift
+from .scene import plain_attrs
 from .settings import RunSettings, solver_name, split
 from .status import STATUS_CODES, SimulationError
 
@@ -81,8 +82,7 @@ def run_attrs(scene, params, dynamics, setup, **extra) -> dict:
         # The cycle takes an even number of Euler steps: the period actually run.
         attrs["period_used"] = float(overdamped.cycle_steps(dynamics)) * float(dynamics.dt)
     attrs.update(scene.attrs())
-    for k, v in dataclasses.asdict(setup).items():
-        attrs[k] = v if isinstance(v, (bool, int, float, str)) else str(v)
+    attrs.update(plain_attrs(setup))
     attrs.update(extra)
     return attrs
 
@@ -225,9 +225,7 @@ def _file_attrs(scene, grid, common, dynamics, setup, settings, single, extra) -
         seeds = ",".join(str(int(k)) for k in dict.fromkeys(grid.seed))
         points = len(grid.seed)
         attrs.update(kind="sweep", points=points, seed_values=seeds, grid_key=_grid_key(grid))
-    attrs["kernel"] = "native" if native.available(jnp.result_type(common[0]), "int32") else "xla"
-    if attrs["kernel"] == "native":
-        attrs["kernel_sources"] = native.sources_digest()
+    attrs.update(native.kernel_attrs(jnp.result_type(common[0])))
     return attrs
 
 

@@ -392,10 +392,16 @@ class Scene(abc.ABC):
 
     def attrs(self) -> dict:
         """The structure as file attributes (plain str, int, float, bool)."""
-        out = {}
-        for k, v in dataclasses.asdict(self).items():  # type: ignore[call-overload]
-            out[k] = v if isinstance(v, (bool, int, float, str)) else str(v)
-        return out
+        return plain_attrs(self)
+
+
+def plain_attrs(obj) -> dict:
+    """The fields of dataclass ``obj`` as file attributes: bool, int, float and str values
+    kept, any other written as its ``str``."""
+    out = {}
+    for k, v in dataclasses.asdict(obj).items():
+        out[k] = v if isinstance(v, (bool, int, float, str)) else str(v)
+    return out
 
 
 def plain_fields(cls) -> dict:

@@ -81,6 +81,28 @@ def test_the_key_holds_what_the_preparation_reads(run_kwargs):
     assert len({path(), *others}) == 1 + len(others)
 
 
+def test_the_key_holds_the_sources_and_an_unwritable_store_only_warns(
+    run_kwargs, tmp_path, monkeypatch
+):
+    """Another digest of the package's sources is another entry; a preparation whose entry
+    cannot be written is returned with a warning, equal to one made without a store."""
+    scene, seed = run_kwargs["scene"], run_kwargs["seed"]
+    params, setup = scene.make_params(), Setup()
+    before = preparations.entry(tmp_path, scene, seed, params, setup)[0]
+    monkeypatch.setattr(preparations, "sources_digest", lambda: "another")
+    assert preparations.entry(tmp_path, scene, seed, params, setup)[0] != before
+
+    def fail(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(io, "write_atomic", fail)
+    with pytest.warns(UserWarning, match="could not be written to the store.*disk full"):
+        prepared = preparations.prepare(scene, seed, params, setup, tmp_path / "store")
+    assert not list((tmp_path / "store").glob("*.h5"))
+    plain = scene.prepare(seed, params, setup)
+    np.testing.assert_array_equal(prepared.state.s, plain.state.s)
+
+
 def test_an_entry_of_other_inputs_is_refused(run_kwargs, tmp_path):
     """An entry renamed to another key's file is refused by name, not used."""
     scene, seed = run_kwargs["scene"], run_kwargs["seed"]

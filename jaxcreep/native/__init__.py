@@ -170,6 +170,15 @@ def enabled() -> bool:
     return os.environ.get("JAXCREEP_NATIVE", "1") != "0"
 
 
+def kernel_attrs(dtype: DTypeLike) -> dict:
+    """The kernels a run of ``dtype`` (int32 indices) uses, as a file records them:
+    ``{"kernel": "native" | "xla"}``, with ``kernel_sources`` (:func:`sources_digest`)
+    for the native ones."""
+    if available(dtype, "int32"):
+        return dict(kernel="native", kernel_sources=sources_digest())
+    return dict(kernel="xla")
+
+
 def available(dtype: DTypeLike, index_dtype: DTypeLike) -> bool:
     """Whether the native kernels serve these dtypes on the default backend (and are not
     switched off by ``JAXCREEP_NATIVE=0``)."""

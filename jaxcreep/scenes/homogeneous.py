@@ -557,10 +557,16 @@ class Homogeneous(Scene):
         """``params`` as :meth:`prepare` reads them: sigma not at all (the relaxation is at
         sigma = 0 and the descent sets its own stresses), Delta only through the neighbor
         allocation, as max(|Delta|, DELTA_ALLOCATION)."""
-        d = max(float(np.max(np.abs(np.asarray(params.delta)))), DELTA_ALLOCATION)
+        d = self._allocation_delta(params)
         return params._replace(
             sigma=jnp.zeros_like(params.sigma), delta=jnp.asarray(d, params.delta.dtype)
         )
+
+    @staticmethod
+    def _allocation_delta(params) -> float:
+        """The breathing amplitude the neighbor list is sized for: max(|Delta|) over the
+        points, at least DELTA_ALLOCATION."""
+        return max(float(np.max(np.abs(np.asarray(params.delta)))), DELTA_ALLOCATION)
 
     def neighbor_reach(self, packing):
         return disks.pair_reach(packing.radii, self.skin)
@@ -576,7 +582,7 @@ class Homogeneous(Scene):
         largest tilt between remaps), so the box never outgrows it.
         """
         lengths = packing.lengths
-        d = max(float(np.max(np.abs(np.asarray(params.delta)))), DELTA_ALLOCATION)
+        d = self._allocation_delta(params)
         flow = float(np.max(np.asarray(params.flow_strain)))
         worst = jnp.array(
             [[lengths[0], 0.5 * lengths[0] + flow * lengths[1]], [0.0, lengths[1]]]
