@@ -381,6 +381,8 @@ def figure(a) -> None:
         x = [p[0] * 1.1 ** (i - (len(locked) - 1) / 2) for p in pts]  # apart, not on top
         ax_l.errorbar(x, frac, err, marker="o", capsize=3, label=f"{solver}, Delta {d:g}")
         for xi, (_, lk, held), f in zip(x, pts, frac, strict=True):
+            if lk == held:  # at 1, side by side: the counts are in the report's table
+                continue
             ax_l.annotate(
                 f"{lk}/{held}", (xi, f), textcoords="offset points", xytext=(3, -10), fontsize=6
             )
@@ -389,7 +391,7 @@ def figure(a) -> None:
         xlabel="N",
         ylabel="locked / held (every k of the sweeps)",
         ylim=(-0.1, 1.15),
-        title="periodic locking, 100 cycles",
+        title="periodic locking of the held points",
     )
     for (solver, ratio, d), pts in sorted(rates.items()):
         if not pts:  # no size with two held seeds
