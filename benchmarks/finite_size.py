@@ -249,8 +249,9 @@ def _descent_of(crit: dict) -> tuple:
 
 
 def _point_rows(attrs, data, tail, zero) -> list:
-    """One dict per point: status, locked, lock cycle, creep before it, repeat found, and
-    delta eps over the cycles after the file's transient."""
+    """One dict per point: status, locked, lock cycle, creep before it, repeat found,
+    delta eps over the cycles after the file's transient and, for a point that held, its
+    mean FIRE steps per cycle (a repeating point's copied cycles count as recorded)."""
     done = int(attrs["completed_cycles"])
     transient = int(attrs["transient"])
     strain = data["cycles/strain"][:, : done + 1]
@@ -274,6 +275,7 @@ def _point_rows(attrs, data, tail, zero) -> list:
                 crept=float(strain[i, end] - strain[i, 0]),
                 repeat=int(repeat[i]),
                 deps=float(np.diff(strain[i])[transient:].mean()) if held else np.nan,
+                steps=float(data["cycles/steps"][i, 1 : done + 1].mean()) if held else np.nan,
             )
         )
     return rows
@@ -459,15 +461,15 @@ def report(a) -> None:
         print(f"\n## {path}: N = {n}, solver {solver}, {attrs['completed_cycles']} cycles")
         print(
             "| seed | sigma | k | Delta | status | locked | lock cycle | creep before | repeat "
-            "found | deps (after transient) |"
+            "found | deps (after transient) | FIRE steps / cycle |"
         )
-        print("|---|---|---|---|---|---|---|---|---|---|")
+        print("|---|---|---|---|---|---|---|---|---|---|---|")
         for r in rows:
             print(
                 f"| {r['seed']} | {r['sigma']:.5f} | {r['k']} | {r['delta']:g} | {r['status']} "
                 f"({r['failed']}) "
                 f"| {'yes' if r['locked'] else 'no'} | {r['cycle'] if r['locked'] else '-'} | "
-                f"{r['crept']:.4g} | {r['repeat']} | {r['deps']:.4g} |"
+                f"{r['crept']:.4g} | {r['repeat']} | {r['deps']:.4g} | {r['steps']:.0f} |"
             )
         if attrs["transient"] == 0:  # a locking sweep: fractions per (Delta, k)
             _locking_table(rows)
