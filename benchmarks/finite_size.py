@@ -408,6 +408,7 @@ def figure(a) -> None:
         )
     ax_r.set(
         xscale="log",
+        yscale="log",  # the rates at 0.9 sigma_c, Delta 0.15 are ten times the others
         xlabel="N",
         ylabel="delta eps per cycle (mean +- s.e. over seeds)",
         title="creep rate at fixed sigma / sigma_c",
