@@ -2,8 +2,9 @@
 rate against the system size N (docs/finite-size.md).
 
 Usage:
-  python benchmarks/finite_size.py critical --n N --seeds K [--step 0.0002] [--start 0.02]
-      [--solver fire|slow-shift] --csv critical.csv [--preparations DIR]
+  python benchmarks/finite_size.py critical --n N (--seeds K | --seed-list a,b)
+      [--step 0.0002] [--start 0.02] [--solver fire|slow-shift] --csv critical.csv
+      [--preparations DIR]
   python benchmarks/finite_size.py locking --n N --critical critical.csv --out sweep.h5
       [--solver S] [--deltas 0.01,0.02,0.03] [--below 1,2,4,8] [--cycles 100] [--chunk 5]
       [--seeds K | --seed-list a,b] [--preparations DIR]
@@ -15,7 +16,7 @@ Usage:
   python benchmarks/finite_size.py figure sweep.h5 [sweep.h5 ...] --critical critical.csv
       --png finite_size.png
 
-``critical`` measures sigma_c of seeds 0 .. K-1 by the descending-stress protocol (the
+``critical`` measures sigma_c of seeds 0 .. K-1 (or ``--seed-list``) by the descending-stress protocol (the
 paper's, :func:`jaxcreep.scenes.homogeneous_measurements.critical_stress`) in steps of
 ``--step``, one CSV row per seed appended as it is done (a rerun skips the seeds in the
 file: resumable). ``locking`` sweeps, for every seed in the CSV at this N and solver, the
@@ -84,7 +85,8 @@ def critical(a) -> None:
         from_above=True, critical_start=a.start, critical_step=a.step, critical_solver=a.solver
     )
     print(header(), flush=True)
-    for seed in range(a.seeds):
+    seeds = range(a.seeds) if a.seed_list is None else [int(v) for v in a.seed_list.split(",")]
+    for seed in seeds:
         if (a.n, seed, a.solver, a.step, a.start) in done:
             continue
         params, store = scene.make_params(), a.preparations
@@ -510,7 +512,9 @@ def main():
     sub = p.add_subparsers(dest="cmd", required=True)
     c = sub.add_parser("critical")
     c.add_argument("--n", type=int, required=True)
-    c.add_argument("--seeds", type=int, required=True)
+    which = c.add_mutually_exclusive_group(required=True)
+    which.add_argument("--seeds", type=int, help="seeds 0 .. K-1")
+    which.add_argument("--seed-list", help="these seeds (a,b,c) instead")
     c.add_argument("--step", type=float, default=0.0002)
     c.add_argument("--start", type=float, default=0.02)
     c.add_argument("--solver", choices=DESCENT_SOLVERS, default="fire")
