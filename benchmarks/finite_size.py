@@ -16,9 +16,10 @@ Usage:
   python benchmarks/finite_size.py figure sweep.h5 [sweep.h5 ...] --critical critical.csv
       --png finite_size.png
 
-``critical`` measures sigma_c of seeds 0 .. K-1 (or ``--seed-list``) by the descending-stress protocol (the
-paper's, :func:`jaxcreep.scenes.homogeneous_measurements.critical_stress`) in steps of
-``--step``, one CSV row per seed appended as it is done (a rerun skips the seeds in the
+``critical`` measures sigma_c of seeds 0 .. K-1 (or ``--seed-list``) by the
+descending-stress protocol (the paper's,
+:func:`jaxcreep.scenes.homogeneous_measurements.critical_stress`) in steps of ``--step``,
+one CSV row per seed appended as it is done (a rerun skips the seeds in the
 file: resumable). ``locking`` sweeps, for every seed in the CSV at this N and solver, the
 stresses sigma_c - k * step (k in ``--below``) at each Delta, every point from the seed's
 packing, and ``creep`` the points (sigma / sigma_c, Delta); both are ordinary checkpointed
