@@ -7,10 +7,10 @@ Usage:
       [--preparations DIR]
   python benchmarks/finite_size.py locking --n N --critical critical.csv --out sweep.h5
       [--solver S] [--deltas 0.01,0.02,0.03] [--below 1,2,4,8] [--cycles 100] [--chunk 5]
-      [--seeds K | --seed-list a,b] [--preparations DIR]
+      [--seeds K | --seed-list a,b] [--critical-start S] [--preparations DIR]
   python benchmarks/finite_size.py creep --n N --critical critical.csv --out sweep.h5
       [--solver S] [--points 0.45:0.1,0.65:0.06,0.9:0.15] [--cycles 40] [--transient 10]
-      [--seeds K | --seed-list a,b] [--preparations DIR]
+      [--seeds K | --seed-list a,b] [--critical-start S] [--preparations DIR]
   python benchmarks/finite_size.py time --n N [--sigma 0.004] [--delta 0.02] [--cycles 3]
   python benchmarks/finite_size.py report sweep.h5 [sweep.h5 ...] [--tail 10] [--zero 1e-9]
   python benchmarks/finite_size.py figure sweep.h5 [sweep.h5 ...] --critical critical.csv
@@ -25,8 +25,10 @@ stresses sigma_c - k * step (k in ``--below``) at each Delta, every point from t
 packing, and ``creep`` the points (sigma / sigma_c, Delta); both are ordinary checkpointed
 sweeps (the same command resumes) in which every point starts from its seed's state arrested
 at sigma_c by the same descent (the paper's preparation, ``Setup.from_above`` with
-``Setup.critical_solver`` the CSV rows' solver, ``--critical-solver`` or else ``--solver``;
-the sweep records its own descents' sigma_c, which must equal the CSV's), with repeating
+``Setup.critical_solver`` the CSV rows' solver, ``--critical-solver`` or else ``--solver``,
+from the rows' start, ``--critical-start`` where the CSV holds descents of a size from
+several starts; the sweep records its own descents' sigma_c, which must equal the CSV's),
+with repeating
 points not integrated (:class:`jaxcreep.RunSettings` ``stop_repeats``). With
 ``--preparations DIR`` (a store, :mod:`jaxcreep.preparations`) ``critical`` keeps each seed's
 arrested state there and the sweeps given the same store start from it instead of descending
@@ -37,7 +39,8 @@ cycle from which its state repeated, and the fraction of locked points per (N, D
 with its binomial standard error; for creep sweeps the mean delta eps per (N, sigma /
 sigma_c, Delta) over the seeds.
 ``time`` times a few cycles of each solver at N (seed 0, after compilation); ``figure`` draws
-sigma_c, the locked fraction of held points per Delta and delta eps against N, per solver.
+sigma_c, the locked fraction of held points per Delta and delta eps against N, per solver
+and start of the descent.
 """
 
 import argparse
@@ -155,17 +158,27 @@ def _rows(path: Path) -> list:
     return list(csv.DictReader(path.open(newline=""))) if path.exists() else []
 
 
-def _critical_of(path, n, solver) -> dict:
-    """{seed: (sigma_c, step, start)} at this N by this solver's protocol."""
-    out = {}
+def _critical_of(path, n, solver, start=None) -> dict:
+    """{seed: (sigma_c, step, start)} at this N by this solver's descent from ``start`` (None:
+    the one start the CSV has at this N and solver)."""
+    out: dict = {}
     for r in _rows(Path(path)):
         if int(r["n"]) == n and r["solver"] == solver:
-            if int(r["seed"]) in out:
-                raise SystemExit(f"seed {r['seed']} at N = {n} by {solver} twice in {path}")
-            out[int(r["seed"])] = (float(r["sigma_c"]), float(r["step"]), float(r["start"]))
-    if not out:
-        raise SystemExit(f"no sigma_c at N = {n} by {solver} in {path}")
-    return out
+            out.setdefault(float(r["start"]), []).append(r)
+    if start is None and len(out) > 1:
+        raise SystemExit(
+            f"sigma_c at N = {n} by {solver} from the starts {sorted(out)} in {path}: "
+            "choose one (--critical-start)"
+        )
+    rows = out.get(start, []) if start is not None else next(iter(out.values()), [])
+    if not rows:
+        raise SystemExit(f"no sigma_c at N = {n} by {solver} from {start or 'any start'} in {path}")
+    crit = {}
+    for r in rows:
+        if int(r["seed"]) in crit:
+            raise SystemExit(f"seed {r['seed']} at N = {n} by {solver} twice in {path}")
+        crit[int(r["seed"])] = (float(r["sigma_c"]), float(r["step"]), float(r["start"]))
+    return crit
 
 
 def _sweep(a, crit, seeds, sigmas, deltas, **extra) -> None:
@@ -217,7 +230,7 @@ def _chosen(a, crit: dict) -> list:
 
 def locking(a) -> None:
     """Stresses k fine steps below each seed's sigma_c at each Delta."""
-    crit = _critical_of(a.critical, a.n, _descent(a))
+    crit = _critical_of(a.critical, a.n, _descent(a), a.critical_start)
     below = [int(k) for k in a.below.split(",")]
     deltas = [float(d) for d in a.deltas.split(",")]
     seeds, sigmas, ds = [], [], []
@@ -232,7 +245,7 @@ def locking(a) -> None:
 
 def creep(a) -> None:
     """The points (sigma / sigma_c, Delta) of the creep-rate figure, per seed's sigma_c."""
-    crit = _critical_of(a.critical, a.n, _descent(a))
+    crit = _critical_of(a.critical, a.n, _descent(a), a.critical_start)
     pts = [tuple(float(v) for v in p.split(":")) for p in a.points.split(",")]
     seeds, sigmas, ds = [], [], []
     for seed, (sc, _, _) in _chosen(a, crit):
@@ -298,19 +311,27 @@ def _fraction(k: int, n: int) -> str:
 def _sweeps(a):
     """Each file of ``a.files`` as (path, attrs, rows): its points (:func:`_point_rows`) with
     ``k`` (fine steps below the seed's sigma_c, -1 unknown) and ``ratio`` (sigma / sigma_c)
-    from the CSV ``a.critical``, by ``a.critical_solver`` or else the file's descent."""
+    from the CSV ``a.critical``, by ``a.critical_solver`` or else the file's descent, from the
+    file's descent's start."""
     crit = {}
     for r in _rows(Path(a.critical)) if a.critical else []:
-        crit[(int(r["n"]), r["solver"], int(r["seed"]))] = (float(r["sigma_c"]), float(r["step"]))
+        key = (int(r["n"]), r["solver"], float(r["start"]), int(r["seed"]))
+        crit[key] = (float(r["sigma_c"]), float(r["step"]))
     for path in a.files:
         attrs, data = io.read(path)
         whose = a.critical_solver or attrs.get("critical_solver", io.IMPLIED["critical_solver"])
+        start = _start(attrs)
         rows = _point_rows(attrs, data, a.tail, a.zero)
         for r in rows:
-            sc, step = crit.get((int(attrs["n"]), whose, r["seed"]), (np.nan, np.nan))
+            sc, step = crit.get((int(attrs["n"]), whose, start, r["seed"]), (np.nan, np.nan))
             r["k"] = int(round((sc - r["sigma"]) / step)) if np.isfinite(sc) else -1
             r["ratio"] = round(r["sigma"] / sc, 2) if np.isfinite(sc) else np.nan
         yield path, attrs, rows
+
+
+def _start(attrs) -> float:
+    """The start of the descent that prepared a sweep file's points."""
+    return float(attrs.get("critical_start", io.IMPLIED["critical_start"]))
 
 
 def _locked_by_delta(rows) -> list:
@@ -330,20 +351,22 @@ def _mean_err(v) -> tuple:
 
 def _pooled(sweeps) -> tuple:
     """The sweeps' points pooled per size, over files (a size's seeds may be split):
-    locking {(solver, Delta): {N: [locked, held]}} and creep
-    {(solver, sigma / sigma_c, Delta): {N: [delta eps of each held point]}}."""
+    locking {(solver, start, Delta): {N: [locked, held]}} and creep
+    {(solver, start, sigma / sigma_c, Delta): {N: [delta eps of each held point]}}, start
+    the descent's that prepared the points."""
     locked: dict = {}
     rates: dict = {}
     for _, attrs, rows in sweeps:
-        n, solver = int(attrs["n"]), attrs["solver"]
+        n, solver, start = int(attrs["n"]), attrs["solver"], _start(attrs)
         if attrs["transient"] == 0:
             for d, held, lk in _locked_by_delta(rows):
-                pair = locked.setdefault((solver, d), {}).setdefault(n, [0, 0])
+                pair = locked.setdefault((solver, start, d), {}).setdefault(n, [0, 0])
                 pair[0] += lk
                 pair[1] += held
             continue
         for r in rows:
-            v = rates.setdefault((solver, r["ratio"], r["delta"]), {}).setdefault(n, [])
+            key = (solver, start, r["ratio"], r["delta"])
+            v = rates.setdefault(key, {}).setdefault(n, [])
             if r["status"] == 0:
                 v.append(r["deps"])
     return locked, rates
@@ -359,19 +382,21 @@ def figure(a) -> None:
     fig, (ax_c, ax_l, ax_r) = plt.subplots(1, 3, figsize=(14, 4.2))
     by = {}
     for r in _rows(Path(a.critical)):
-        by.setdefault(r["solver"], {}).setdefault(int(r["n"]), []).append(float(r["sigma_c"]))
-    for solver, sizes in sorted(by.items()):
+        key = (r["solver"], float(r["start"]))
+        by.setdefault(key, {}).setdefault(int(r["n"]), []).append(float(r["sigma_c"]))
+    for (solver, start), sizes in sorted(by.items()):
         ns = sorted(sizes)
         stats = [_mean_err(sizes[n]) for n in ns]
+        label = f"{solver}, from {start:g}"
         line = ax_c.errorbar(
-            ns, [m for m, _ in stats], [e for _, e in stats], marker="o", capsize=3, label=solver
+            ns, [m for m, _ in stats], [e for _, e in stats], marker="o", capsize=3, label=label
         )
         for n in ns:
             ax_c.plot([n] * len(sizes[n]), sizes[n], ".", color=line[0].get_color(), alpha=0.4)
     ax_c.set(
         xscale="log",
         xlabel="N",
-        ylabel="sigma_c (descent from 0.02)",
+        ylabel="sigma_c (descent from above)",
         title="sigma_c: seeds (dots), mean +- s.e.",
     )
     locked, rates = _pooled(_sweeps(a))
@@ -380,11 +405,12 @@ def figure(a) -> None:
         key: sorted((n, *_mean_err(v)) for n, v in by_n.items() if len(v) > 1)
         for key, by_n in rates.items()
     }
-    for i, ((solver, d), pts) in enumerate(sorted(locked.items())):
+    for i, ((solver, start, d), pts) in enumerate(sorted(locked.items())):
         pts.sort()
         frac, err = zip(*(_binomial(lk, held) for _, lk, held in pts), strict=True)
         x = [p[0] * 1.1 ** (i - (len(locked) - 1) / 2) for p in pts]  # apart, not on top
-        ax_l.errorbar(x, frac, err, marker="o", capsize=3, label=f"{solver}, Delta {d:g}")
+        label = f"{solver} from {start:g}, Delta {d:g}"
+        ax_l.errorbar(x, frac, err, marker="o", capsize=3, label=label)
         for xi, (_, lk, held), f in zip(x, pts, frac, strict=True):
             if lk == held:  # at 1, side by side: the counts are in the report's table
                 continue
@@ -398,7 +424,7 @@ def figure(a) -> None:
         ylim=(-0.1, 1.15),
         title="periodic locking of the held points",
     )
-    for (solver, ratio, d), pts in sorted(rates.items()):
+    for (solver, start, ratio, d), pts in sorted(rates.items()):
         if not pts:  # no size with two held seeds
             continue
         ax_r.errorbar(
@@ -407,7 +433,7 @@ def figure(a) -> None:
             [p[2] for p in pts],
             marker="o",
             capsize=3,
-            label=f"{solver}, {ratio:g} sigma_c, Delta {d:g}",
+            label=f"{solver} from {start:g}, {ratio:g} sigma_c, Delta {d:g}",
         )
     ax_r.set(
         xscale="log",
@@ -462,7 +488,10 @@ def report(a) -> None:
     sweeps = list(_sweeps(a))
     for path, attrs, rows in sweeps:
         n, solver = int(attrs["n"]), attrs["solver"]
-        print(f"\n## {path}: N = {n}, solver {solver}, {attrs['completed_cycles']} cycles")
+        print(
+            f"\n## {path}: N = {n}, solver {solver}, descent from {_start(attrs):g}, "
+            f"{attrs['completed_cycles']} cycles"
+        )
         print(
             "| seed | sigma | k | Delta | status | locked | lock cycle | creep before | repeat "
             "found | deps (after transient) | FIRE steps / cycle |"
@@ -493,19 +522,21 @@ def _pooled_tables(sweeps) -> None:
     """The locked fraction and delta eps against N, pooled over the files of a size."""
     locked, rates = _pooled(sweeps)
     if locked:
-        print("\n## Pooled per size: locked of held\n\n| solver | Delta | N | locked |")
-        print("|---|---|---|---|")
-        for (solver, d), by_n in sorted(locked.items()):
+        print("\n## Pooled per size: locked of held\n")
+        print("| solver | descent from | Delta | N | locked |\n|---|---|---|---|---|")
+        for (solver, start, d), by_n in sorted(locked.items()):
             for n, (lk, held) in sorted(by_n.items()):
-                print(f"| {solver} | {d:g} | {n} | {_fraction(lk, held) if held else '-'} |")
+                frac = _fraction(lk, held) if held else "-"
+                print(f"| {solver} | {start:g} | {d:g} | {n} | {frac} |")
     if rates:
-        print("\n## Pooled per size: delta eps\n\n| solver | sigma/sigma_c | Delta | N | deps |")
-        print("|---|---|---|---|---|")
-        for (solver, ratio, d), by_n in sorted(rates.items()):
+        print("\n## Pooled per size: delta eps\n")
+        print("| solver | descent from | sigma/sigma_c | Delta | N | deps |")
+        print("|---|---|---|---|---|---|")
+        for (solver, start, ratio, d), by_n in sorted(rates.items()):
             for n, v in sorted(by_n.items()):
                 m, e = _mean_err(v) if v else (np.nan, np.nan)
                 text = f"{m:.4g} +- {e:.2g} ({len(v)} held)" if v else "every point flowed"
-                print(f"| {solver} | {ratio:g} | {d:g} | {n} | {text} |")
+                print(f"| {solver} | {start:g} | {ratio:g} | {d:g} | {n} | {text} |")
 
 
 def main():
@@ -527,6 +558,9 @@ def main():
         s.add_argument("--n", type=int, required=True)
         s.add_argument("--critical", required=True, help="the critical command's CSV")
         s.add_argument("--critical-solver", help="whose sigma_c and descent (default: --solver's)")
+        s.add_argument(
+            "--critical-start", type=float, help="the descent's start, where the CSV has several"
+        )
         s.add_argument("--seeds", type=int, default=1000, help="the first K seeds of the CSV")
         s.add_argument("--seed-list", help="these seeds of the CSV (a,b,c) instead")
         s.add_argument("--solver", choices=("fire", "slow-shift"), default="slow-shift")
