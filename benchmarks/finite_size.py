@@ -13,6 +13,7 @@ Usage:
       [--seeds K | --seed-list a,b] [--critical-start S] [--preparations DIR]
   python benchmarks/finite_size.py time --n N [--sigma 0.004] [--delta 0.02] [--cycles 3]
   python benchmarks/finite_size.py report sweep.h5 [sweep.h5 ...] [--tail 10] [--zero 1e-9]
+  python benchmarks/finite_size.py starts --critical critical.csv
   python benchmarks/finite_size.py figure sweep.h5 [sweep.h5 ...] --critical critical.csv
       --png finite_size.png
 
@@ -38,6 +39,7 @@ per point, whether it locks (its strain within ``--zero`` of its final value ove
 cycle from which its state repeated, and the fraction of locked points per (N, Delta, k)
 with its binomial standard error; for creep sweeps the mean delta eps per (N, sigma /
 sigma_c, Delta) over the seeds.
+``starts`` compares, seed by seed, sigma_c of the descents of one N from two starts.
 ``time`` times a few cycles of each solver at N (seed 0, after compilation); ``figure`` draws
 sigma_c, the locked fraction of held points per Delta and delta eps against N, per solver
 and start of the descent.
@@ -452,6 +454,39 @@ def figure(a) -> None:
     print(f"wrote {a.png}")
 
 
+def starts(a) -> None:
+    """The descent's start against sigma_c: per N and solver, the seeds measured from two
+    starts, their paired differences (sigma_c from the lower start minus from the higher)
+    and the mean difference with its standard error."""
+    print(header())
+    by: dict = {}
+    for r in _rows(Path(a.critical)):
+        key = (int(r["n"]), r["solver"])
+        by.setdefault(key, {}).setdefault(float(r["start"]), {})[int(r["seed"])] = float(
+            r["sigma_c"]
+        )
+    print("\n| N | solver | starts | seeds | sigma_c per seed (first start; second) "
+          "| paired differences | mean +- s.e. | higher from the lower start |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|")
+    for (n, solver), by_start in sorted(by.items()):
+        if len(by_start) < 2:
+            continue
+        hi, lo = sorted(by_start, reverse=True)[:2]  # from the higher start, then the lower
+        seeds = sorted(set(by_start[hi]) & set(by_start[lo]))
+        if not seeds:
+            continue
+        first = [by_start[hi][k] for k in seeds]
+        second = [by_start[lo][k] for k in seeds]
+        diff = np.subtract(second, first)
+        m, e = _mean_err(diff)
+        print(
+            f"| {n} | {solver} | {hi:g}, {lo:g} | {len(seeds)} | "
+            f"{', '.join(f'{v:g}' for v in first)}; {', '.join(f'{v:g}' for v in second)} | "
+            f"{', '.join(f'{v:+.4f}' for v in diff)} | {m:+.5f} +- {e:.5f} | "
+            f"{int((diff > 0).sum())} of {len(seeds)} |"
+        )
+
+
 def _locking_table(rows) -> None:
     """Per (Delta, k): locked of held, flowed, the lock cycle, the creep before locking, the
     distance below sigma_c relative to it, and the rate of held points that did not lock."""
@@ -591,6 +626,9 @@ def main():
     r.add_argument("--critical", help="the critical CSV (k and sigma / sigma_c per point)")
     r.add_argument("--critical-solver", help="whose sigma_c (default: each file's descent)")
     r.set_defaults(func=report)
+    st = sub.add_parser("starts")
+    st.add_argument("--critical", required=True, help="the critical CSV")
+    st.set_defaults(func=starts)
     f = sub.add_parser("figure")
     f.add_argument("files", nargs="*", help="locking and creep sweeps")
     f.add_argument("--critical", required=True, help="the critical CSV")
