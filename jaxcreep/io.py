@@ -83,6 +83,27 @@ def write_atomic(path: str | os.PathLike[str], attrs: dict, datasets: dict) -> N
         os.close(fd)
 
 
+def fields_datasets(group: str, fields) -> dict:
+    """``{"group/<field>": array}`` of a NamedTuple's fields (the layout of ``state/`` and
+    ``packing/`` in our files)."""
+    return {f"{group}/{k}": np.asarray(v) for k, v in fields._asdict().items()}
+
+
+def fields_names(group: str, cls) -> list:
+    """The datasets ``group/<field>`` that hold a NamedTuple class ``cls``."""
+    return [f"{group}/{k}" for k in cls._fields]
+
+
+def fields_read(group: str, cls, data: dict, convert=np.asarray):
+    """The NamedTuple ``cls`` rebuilt from the ``group/<field>`` datasets of ``data`` (as
+    :func:`read` returns them), each through ``convert``.
+
+    Raises:
+      KeyError: a field's dataset is missing.
+    """
+    return cls(*(convert(data[name]) for name in fields_names(group, cls)))
+
+
 def _opened(path: Path) -> h5py.File:
     """The open h5py file, or a FileProblem that says why it cannot be opened."""
     if not path.exists():

@@ -115,8 +115,8 @@ def prepare(scene, seed: int, params, setup, store=None) -> Prepared:
     t0 = time.perf_counter()
     prep = scene.prepare(seed, params, setup)
     if jax.process_index() == 0:
-        datasets = {f"packing/{k}": np.asarray(v) for k, v in prep.packing._asdict().items()}
-        datasets.update({f"state/{k}": np.asarray(v) for k, v in prep.state._asdict().items()})
+        datasets = io.fields_datasets("packing", prep.packing)
+        datasets.update(io.fields_datasets("state", prep.state))
         datasets.update({_SEED_DATA + k: np.asarray(v) for k, v in prep.seed_data.items()})
         attrs = dict(inputs=text, seed=int(seed), seconds=time.perf_counter() - t0)
         try:
@@ -138,8 +138,8 @@ def _read(path: Path, text: str, scene, params) -> Prepared:
             "delete it to prepare again"
         )
     try:
-        packing = scene.Packing(*(jnp.asarray(data[f"packing/{k}"]) for k in scene.Packing._fields))
-        state = scene.State(*(jnp.asarray(data[f"state/{k}"]) for k in scene.State._fields))
+        packing = io.fields_read("packing", scene.Packing, data, jnp.asarray)
+        state = io.fields_read("state", scene.State, data, jnp.asarray)
     except KeyError as e:
         raise io.FileProblem(f"{str(path)!r} is damaged: it lacks {e}; delete it") from e
     seed_data = {

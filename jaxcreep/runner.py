@@ -318,8 +318,7 @@ def _resume(fixed: dict, attrs: dict) -> _Run | None:
     """The run read back from its file's last checkpoint, or None where there is no file.
     A changed ``cycles`` or ``transient`` is saved at once."""
     scene, single, out = fixed["scene"], fixed["single"], fixed["out"]
-    required = [f"state/{k}" for k in scene.State._fields]
-    required += [f"packing/{k}" for k in scene.Packing._fields]
+    required = io.fields_names("state", scene.State) + io.fields_names("packing", scene.Packing)
     required += [f"cycles/{k}" for k in _kept(scene, single)] + [f"points/{k}" for k in _BOOK]
     required += ["neighbors/max_occupancy", "neighbors/cell_capacity"]
     ignore = ("kernel", "kernel_sources", "kernel_changes", "cycles", "cycles_changes")
@@ -332,10 +331,8 @@ def _resume(fixed: dict, attrs: dict) -> _Run | None:
     attrs = _kernel_checked(out, attrs, file_attrs, done, allow)
     attrs = _cycles_checked(out, attrs, file_attrs, done)
     lift = (lambda a: np.asarray(a)[None]) if single else np.asarray
-    state = scene.State(*(jnp.asarray(lift(data[f"state/{k}"])) for k in scene.State._fields))
-    packing = scene.Packing(
-        *(jnp.asarray(lift(data[f"packing/{k}"])) for k in scene.Packing._fields)
-    )
+    state = io.fields_read("state", scene.State, data, lambda a: jnp.asarray(lift(a)))
+    packing = io.fields_read("packing", scene.Packing, data, lambda a: jnp.asarray(lift(a)))
     cell = int(data["neighbors/cell_capacity"])
     seed_data = {k[6:]: np.atleast_1d(v) for k, v in data.items() if k.startswith("seeds/")}
     seed_data.pop("seed", None)
@@ -590,11 +587,11 @@ def _checkpoint(run: _Run) -> dict:
     per_point, shared = run.summary()
     data = {f"cycles/{k}": v for k, v in run.rows.items()}
     data.update({f"points/{k}": v for k, v in run.book.items()})
-    data.update({f"state/{k}": getattr(run.state, k)[:points] for k in scene.State._fields})
+    data.update(io.fields_datasets("state", jax.tree.map(lambda v: v[:points], run.state)))
     data["state/positions"] = np.asarray(
         jax.vmap(scene.positions)(_take(run.state, np.arange(points)), packing)
     )
-    data.update({f"packing/{k}": np.asarray(v) for k, v in packing._asdict().items()})
+    data.update(io.fields_datasets("packing", packing))
     data.update({f"summary/{k}": v for k, v in per_point.items()})
     per_seed = {f"seeds/{k}": v for k, v in run.seed_data.items()}
     if run.single:
