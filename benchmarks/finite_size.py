@@ -275,6 +275,7 @@ def _point_rows(attrs, data, tail, zero) -> list:
     strain = data["cycles/strain"][:, : done + 1]
     repeat = data.get("points/repeat_cycle", np.full(strain.shape[0], -1))
     rows = []
+    measured = done > transient  # cycles after the transient (a sweep still running may lack them)
     for i in range(strain.shape[0]):
         off = np.abs(strain[i] - strain[i, -1]) >= zero
         held = int(data["points/status"][i]) == 0
@@ -292,8 +293,10 @@ def _point_rows(attrs, data, tail, zero) -> list:
                 cycle=cycle,
                 crept=float(strain[i, end] - strain[i, 0]),
                 repeat=int(repeat[i]),
-                deps=float(np.diff(strain[i])[transient:].mean()) if held else np.nan,
-                steps=float(data["cycles/steps"][i, 1 : done + 1].mean()) if held else np.nan,
+                deps=float(np.diff(strain[i])[transient:].mean()) if held and measured else np.nan,
+                steps=float(data["cycles/steps"][i, 1 : done + 1].mean())
+                if held and done
+                else np.nan,
             )
         )
     return rows
@@ -351,7 +354,15 @@ def _mean_err(v) -> tuple:
     return float(np.mean(v)), float(err)
 
 
-def _pooled(sweeps) -> tuple:
+def _decided(attrs, tail: int) -> bool:
+    """Whether a sweep file has cycles enough for its numbers: a locking sweep more than
+    ``tail`` (a lock is the last ``tail`` cycles unchanged), a creep sweep more than its
+    transient (a sweep still running may have fewer)."""
+    done = int(attrs["completed_cycles"])
+    return done > (tail if attrs["transient"] == 0 else int(attrs["transient"]))
+
+
+def _pooled(sweeps, tail: int) -> tuple:
     """The sweeps' points pooled per size, over files (a size's seeds may be split):
     locking {(solver, start, Delta): {N: [locked, held]}} and creep
     {(solver, start, sigma / sigma_c, Delta): {N: [delta eps of each held point]}}, start
@@ -360,6 +371,8 @@ def _pooled(sweeps) -> tuple:
     rates: dict = {}
     for _, attrs, rows in sweeps:
         n, solver, start = int(attrs["n"]), attrs["solver"], _start(attrs)
+        if not _decided(attrs, tail):
+            continue
         if attrs["transient"] == 0:
             for d, held, lk in _locked_by_delta(rows):
                 pair = locked.setdefault((solver, start, d), {}).setdefault(n, [0, 0])
@@ -401,7 +414,7 @@ def figure(a) -> None:
         ylabel="sigma_c (descent from above)",
         title="sigma_c: seeds (dots), mean +- s.e.",
     )
-    locked, rates = _pooled(_sweeps(a))
+    locked, rates = _pooled(_sweeps(a), a.tail)
     locked = {key: sorted((n, *v) for n, v in by_n.items()) for key, by_n in locked.items()}
     rates = {
         key: sorted((n, *_mean_err(v)) for n, v in by_n.items() if len(v) > 1)
@@ -532,14 +545,21 @@ def report(a) -> None:
             "found | deps (after transient) | FIRE steps / cycle |"
         )
         print("|---|---|---|---|---|---|---|---|---|---|---|")
+        decided = _decided(attrs, a.tail)
         for r in rows:
+            locked = ("yes" if r["locked"] else "no") if decided else "-"
             print(
                 f"| {r['seed']} | {r['sigma']:.5f} | {r['k']} | {r['delta']:g} | {r['status']} "
                 f"({r['failed']}) "
-                f"| {'yes' if r['locked'] else 'no'} | {r['cycle'] if r['locked'] else '-'} | "
+                f"| {locked} | {r['cycle'] if r['locked'] and decided else '-'} | "
                 f"{r['crept']:.4g} | {r['repeat']} | {r['deps']:.4g} | {r['steps']:.0f} |"
             )
-        if attrs["transient"] == 0:  # a locking sweep: fractions per (Delta, k)
+        if not _decided(attrs, a.tail):
+            print(
+                f"\ntoo few cycles yet for its numbers (a lock needs more than --tail {a.tail}, "
+                f"a creep rate more than the transient {attrs['transient']}); left out below"
+            )
+        elif attrs["transient"] == 0:  # a locking sweep: fractions per (Delta, k)
             _locking_table(rows)
         else:  # a creep sweep: delta eps per (sigma / sigma_c, Delta) over the seeds
             print("\n| sigma/sigma_c | Delta | deps (mean +- s.e. over held seeds) | held |")
@@ -550,12 +570,12 @@ def report(a) -> None:
                 mean = f"{np.mean(v):.4g} +- {err:.2g}" if v else "flows"
                 g = [r for r in rows if (r["ratio"], r["delta"]) == key]
                 print(f"| {key[0]:g} | {key[1]:g} | {mean} | {len(v)}/{len(g)} |")
-    _pooled_tables(sweeps)
+    _pooled_tables(sweeps, a.tail)
 
 
-def _pooled_tables(sweeps) -> None:
+def _pooled_tables(sweeps, tail: int) -> None:
     """The locked fraction and delta eps against N, pooled over the files of a size."""
-    locked, rates = _pooled(sweeps)
+    locked, rates = _pooled(sweeps, tail)
     if locked:
         print("\n## Pooled per size: locked of held\n")
         print("| solver | descent from | Delta | N | locked |\n|---|---|---|---|---|")
