@@ -91,7 +91,7 @@ def critical(a) -> None:
         from_above=True, critical_start=a.start, critical_step=a.step, critical_solver=a.solver
     )
     print(header(), flush=True)
-    seeds = range(a.seeds) if a.seed_list is None else [int(v) for v in a.seed_list.split(",")]
+    seeds = range(a.seeds) if a.seed_list is None else _ints(a.seed_list)
     for seed in seeds:
         if (a.n, seed, a.solver, a.step, a.start) in done:
             continue
@@ -154,6 +154,11 @@ def timing(a) -> None:
                 f"{int(rec.steps[0])} | {int(status)} |",
                 flush=True,
             )
+
+
+def _ints(text: str) -> list:
+    """The integers of a comma-separated option ("1,2,4")."""
+    return [int(v) for v in text.split(",")]
 
 
 def _rows(path: Path) -> list:
@@ -223,7 +228,7 @@ def _chosen(a, crit: dict) -> list:
     ``--seeds``; a listed seed without a row is an error."""
     if a.seed_list is None:
         return sorted(crit.items())[: a.seeds]
-    seeds = [int(v) for v in a.seed_list.split(",")]
+    seeds = _ints(a.seed_list)
     missing = [v for v in seeds if v not in crit]
     if missing:
         raise SystemExit(f"--seed-list: no sigma_c for seed(s) {missing} at N = {a.n}")
@@ -233,7 +238,7 @@ def _chosen(a, crit: dict) -> list:
 def locking(a) -> None:
     """Stresses k fine steps below each seed's sigma_c at each Delta."""
     crit = _critical_of(a.critical, a.n, _descent(a), a.critical_start)
-    below = [int(k) for k in a.below.split(",")]
+    below = _ints(a.below)
     deltas = [float(d) for d in a.deltas.split(",")]
     seeds, sigmas, ds = [], [], []
     for seed, (sc, step, _) in _chosen(a, crit):
@@ -554,7 +559,7 @@ def report(a) -> None:
                 f"| {locked} | {r['cycle'] if r['locked'] and decided else '-'} | "
                 f"{r['crept']:.4g} | {r['repeat']} | {r['deps']:.4g} | {r['steps']:.0f} |"
             )
-        if not _decided(attrs, a.tail):
+        if not decided:
             print(
                 f"\ntoo few cycles yet for its numbers (a lock needs more than --tail {a.tail}, "
                 f"a creep rate more than the transient {attrs['transient']}); left out below"

@@ -587,10 +587,9 @@ def _checkpoint(run: _Run) -> dict:
     per_point, shared = run.summary()
     data = {f"cycles/{k}": v for k, v in run.rows.items()}
     data.update({f"points/{k}": v for k, v in run.book.items()})
-    data.update(io.fields_datasets("state", jax.tree.map(lambda v: v[:points], run.state)))
-    data["state/positions"] = np.asarray(
-        jax.vmap(scene.positions)(_take(run.state, np.arange(points)), packing)
-    )
+    state = _take(run.state, slice(points))  # the points, not the padding
+    data.update(io.fields_datasets("state", state))
+    data["state/positions"] = np.asarray(jax.vmap(scene.positions)(state, packing))
     data.update(io.fields_datasets("packing", packing))
     data.update({f"summary/{k}": v for k, v in per_point.items()})
     per_seed = {f"seeds/{k}": v for k, v in run.seed_data.items()}
