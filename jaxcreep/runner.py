@@ -331,8 +331,12 @@ def _resume(fixed: dict, attrs: dict) -> _Run | None:
     attrs = _kernel_checked(out, attrs, file_attrs, done, allow)
     attrs = _cycles_checked(out, attrs, file_attrs, done)
     lift = (lambda a: np.asarray(a)[None]) if single else np.asarray
-    state = io.fields_read("state", scene.State, data, lambda a: jnp.asarray(lift(a)))
-    packing = io.fields_read("packing", scene.Packing, data, lambda a: jnp.asarray(lift(a)))
+
+    def on_device(a):
+        return jnp.asarray(lift(a))
+
+    state = io.fields_read("state", scene.State, data, on_device)
+    packing = io.fields_read("packing", scene.Packing, data, on_device)
     cell = int(data["neighbors/cell_capacity"])
     seed_data = {k[6:]: np.atleast_1d(v) for k, v in data.items() if k.startswith("seeds/")}
     seed_data.pop("seed", None)
