@@ -308,14 +308,19 @@ def _point_rows(attrs, data, tail, zero) -> list:
 
 
 def _binomial(k: int, n: int) -> tuple:
-    """k / n and its binomial standard error, at least the 1/n floor's."""
+    """k / n and its Wilson score interval at one standard deviation (z = 1, 68 %): inside
+    [0, 1] and not of zero width at k = 0 or n, where the standard error sqrt(p (1 - p) / n)
+    is zero."""
     p = k / n
-    return p, float(np.sqrt(max(p * (1 - p), 1 / n) / n))
+    centre = (p + 1 / (2 * n)) / (1 + 1 / n)
+    half = np.sqrt(p * (1 - p) / n + 1 / (4 * n**2)) / (1 + 1 / n)
+    # the bounds hold p and stay in [0, 1] through round-off (at k = 0 or n one is p)
+    return p, float(np.clip(centre - half, 0.0, p)), float(np.clip(centre + half, p, 1.0))
 
 
 def _fraction(k: int, n: int) -> str:
-    p, err = _binomial(k, n)
-    return f"{k}/{n} = {p:.2f} +- {err:.2f}"
+    p, lo, hi = _binomial(k, n)
+    return f"{k}/{n} = {p:.2f} ({lo:.2f}-{hi:.2f})"
 
 
 def _sweeps(a):
@@ -427,10 +432,10 @@ def figure(a) -> None:
     }
     for i, ((solver, start, d), pts) in enumerate(sorted(locked.items())):
         pts.sort()
-        frac, err = zip(*(_binomial(lk, held) for _, lk, held in pts), strict=True)
+        frac, lo, hi = np.array([_binomial(lk, held) for _, lk, held in pts]).T
         x = [p[0] * 1.1 ** (i - (len(locked) - 1) / 2) for p in pts]  # apart, not on top
         label = f"{solver} from {start:g}, Delta {d:g}"
-        ax_l.errorbar(x, frac, err, marker="o", capsize=3, label=label)
+        ax_l.errorbar(x, frac, (frac - lo, hi - frac), marker="o", capsize=3, label=label)
         for xi, (_, lk, held), f in zip(x, pts, frac, strict=True):
             if lk == held:  # at 1, side by side: the counts are in the report's table
                 continue
@@ -440,8 +445,8 @@ def figure(a) -> None:
     ax_l.set(
         xscale="log",
         xlabel="N",
-        ylabel="locked / held (every k of the sweeps)",
-        ylim=(-0.1, 1.15),
+        ylabel="locked / held (every k; Wilson 68 % interval)",
+        ylim=(-0.05, 1.05),
         title="periodic locking of the held points",
     )
     for (solver, start, ratio, d), pts in sorted(rates.items()):
@@ -463,12 +468,12 @@ def figure(a) -> None:
         title="creep rate at fixed sigma / sigma_c",
     )
     sizes = sorted({n for solver in by.values() for n in solver})
-    for ax in (ax_c, ax_l, ax_r):
-        ax.legend(fontsize=7)
+    for ax in (ax_c, ax_l, ax_r):  # the legends under the panels, off the points
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2))
         ax.set_xticks(sizes, [str(n) for n in sizes])
         ax.minorticks_off()
     fig.tight_layout()
-    fig.savefig(a.png, dpi=120)
+    fig.savefig(a.png, dpi=120, bbox_inches="tight")
     print(f"wrote {a.png}")
 
 
@@ -509,7 +514,7 @@ def _locking_table(rows) -> None:
     """Per (Delta, k): locked of held, flowed, the lock cycle, the creep before locking, the
     distance below sigma_c relative to it, and the rate of held points that did not lock."""
     print(
-        "\n| Delta | k | (sigma_c - sigma)/sigma_c | locked (of held, binomial s.e.) "
+        "\n| Delta | k | (sigma_c - sigma)/sigma_c | locked (of held, Wilson 68 % interval) "
         "| flowed (in cycle 1) | median lock cycle | mean creep before locking "
         "| not locked: mean deps per cycle |"
     )
