@@ -37,7 +37,7 @@ again. ``report`` prints,
 per point, whether it locks (its strain within ``--zero`` of its final value over the last
 ``--tail`` cycles), the cycle from which it stays there, the strain it crept before, the
 cycle from which its state repeated, and the fraction of locked points per (N, Delta, k)
-with its binomial standard error; for creep sweeps the mean delta eps per (N, sigma /
+with its Wilson score interval (68 %); for creep sweeps the mean delta eps per (N, sigma /
 sigma_c, Delta) over the seeds.
 ``starts`` compares, seed by seed, sigma_c of the descents of one N from two starts.
 ``time`` times a few cycles of each solver at N (seed 0, after compilation); ``figure`` draws
