@@ -274,7 +274,10 @@ def _descent_of(crit: dict) -> tuple:
 def _point_rows(attrs, data, tail, zero) -> list:
     """One dict per point: status, locked, lock cycle, creep before it, repeat found,
     delta eps over the cycles after the file's transient and, for a point that held, its
-    mean FIRE steps per cycle (a repeating point's copied cycles count as recorded)."""
+    mean FIRE steps per cycle (a repeating point's copied cycles count as recorded); also
+    ``gains`` and ``cycle_steps`` (its strain gain and FIRE steps in each cycle done) and,
+    for a point that flowed, ``before``: the strain it gained in the cycles before the one in
+    which it flowed."""
     done = int(attrs["completed_cycles"])
     transient = int(attrs["transient"])
     strain = data["cycles/strain"][:, : done + 1]
@@ -287,13 +290,14 @@ def _point_rows(attrs, data, tail, zero) -> list:
         locked = held and not off[-tail - 1 :].any()
         cycle = int(np.nonzero(off)[0].max() + 1) if off.any() else 0
         end = cycle if locked else done
+        failed = int(data["points/failed_cycle"][i])
         rows.append(
             dict(
                 seed=int(data["points/seed"][i]),
                 sigma=float(data["points/sigma"][i]),
                 delta=float(data["points/delta"][i]),
                 status=int(data["points/status"][i]),
-                failed=int(data["points/failed_cycle"][i]),
+                failed=failed,
                 locked=locked,
                 cycle=cycle,
                 crept=float(strain[i, end] - strain[i, 0]),
@@ -302,9 +306,43 @@ def _point_rows(attrs, data, tail, zero) -> list:
                 steps=float(data["cycles/steps"][i, 1 : done + 1].mean())
                 if held and done
                 else np.nan,
+                gains=np.diff(strain[i]),
+                cycle_steps=data["cycles/steps"][i, 1 : done + 1],
+                before=float(strain[i, failed - 1] - strain[i, 0])
+                if not held and 1 <= failed <= done + 1
+                else np.nan,
             )
         )
     return rows
+
+
+def _histories(rows, locked_known: bool, window: int) -> None:
+    """Per held point that did not lock: delta eps per cycle over consecutive windows of
+    ``window`` cycles, its smallest and largest single cycle and FIRE steps per cycle; per
+    point that flowed after its first cycle: the strain it crept before."""
+    out = []
+    for r in rows:
+        head = f"| {r['seed']} | {r['sigma']:.5f} | {r['k']} | {r['delta']:g} |"
+        g = r["gains"]
+        if r["status"] == 0 and not (locked_known and r["locked"]) and len(g):
+            spans = [(a, min(a + window, len(g))) for a in range(0, len(g), window)]
+            rates = ", ".join(f"{a + 1}-{b}: {g[a:b].mean():.3g}" for a, b in spans)
+            st = r["cycle_steps"]
+            state = "held, not locked" if locked_known else "held (too few cycles for a lock)"
+            out.append(
+                f"{head} {state}: per cycle over cycles {rates}; single cycles "
+                f"{g.min():.3g} to {g.max():.3g}; FIRE steps per cycle {st.min():.0f} to "
+                f"{st.max():.0f} |"
+            )
+        elif r["status"] != 0 and r["failed"] > 1:
+            out.append(
+                f"{head} crept {r['before']:.3g} over cycles 1-{r['failed'] - 1}, flowed in "
+                f"cycle {r['failed']} |"
+            )
+    if out:
+        print(f"\n| seed | sigma | k | Delta | history (windows of {window} cycles) |")
+        print("|---|---|---|---|---|")
+        print("\n".join(out))
 
 
 def _binomial(k: int, n: int) -> tuple:
@@ -571,6 +609,8 @@ def report(a) -> None:
             )
         elif attrs["transient"] == 0:  # a locking sweep: fractions per (Delta, k)
             _locking_table(rows)
+        if attrs["transient"] == 0:
+            _histories(rows, decided, a.window)
         else:  # a creep sweep: delta eps per (sigma / sigma_c, Delta) over the seeds
             print("\n| sigma/sigma_c | Delta | deps (mean +- s.e. over held seeds) | held |")
             print("|---|---|---|---|")
@@ -655,6 +695,7 @@ def main():
     r.add_argument("--zero", type=float, default=1e-9)
     r.add_argument("--critical", help="the critical CSV (k and sigma / sigma_c per point)")
     r.add_argument("--critical-solver", help="whose sigma_c (default: each file's descent)")
+    r.add_argument("--window", type=int, default=20, help="cycles per window of the histories")
     r.set_defaults(func=report)
     st = sub.add_parser("starts")
     st.add_argument("--critical", required=True, help="the critical CSV")
