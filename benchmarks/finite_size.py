@@ -63,6 +63,7 @@ from _results import append_row, commit  # noqa: E402
 from jaxcreep import io, preparations, protocol, slow_shift, sweep  # noqa: E402
 from jaxcreep.scenes.homogeneous import Homogeneous, Setup  # noqa: E402
 from jaxcreep.scenes.homogeneous_measurements import DESCENT_SOLVERS  # noqa: E402
+from jaxcreep.status import Status  # noqa: E402
 
 CRITICAL_FIELDS = ("n", "seed", "solver", "step", "start", "sigma_c", "levels", "seconds", "commit")
 
@@ -335,14 +336,20 @@ def _histories(rows, locked_known: bool, window: int) -> None:
                 f"{st.max():.0f} |"
             )
         elif r["status"] != 0 and r["failed"] > 1:
+            ended = "flowed" if r["status"] == Status.FLOWING else f"stopped ({_bits(r['status'])})"
             out.append(
-                f"{head} crept {r['before']:.3g} over cycles 1-{r['failed'] - 1}, flowed in "
+                f"{head} crept {r['before']:.3g} over cycles 1-{r['failed'] - 1}, {ended} in "
                 f"cycle {r['failed']} |"
             )
     if out:
         print(f"\n| seed | sigma | k | Delta | history (windows of {window} cycles) |")
         print("|---|---|---|---|---|")
         print("\n".join(out))
+
+
+def _bits(code: int) -> str:
+    """A status code's flag names, joined by '+' (jaxcreep.status.Status)."""
+    return "+".join(f.name for f in Status if f and f & code)
 
 
 def _binomial(k: int, n: int) -> tuple:
@@ -569,8 +576,14 @@ def _locking_table(rows) -> None:
             frac = _fraction(len(lk), len(held)) if held else "-"
             med = f"{np.median([r['cycle'] for r in lk]):g}" if lk else "-"
             mean = f"{np.mean([r['crept'] for r in lk]):.3g}" if lk else "-"
-            first = sum(r["status"] != 0 and r["failed"] == 1 for r in g)
-            flowed = f"{len(g) - len(held)} ({first})"
+            flowing = [r for r in g if r["status"] == Status.FLOWING]
+            first = sum(r["failed"] == 1 for r in flowing)
+            flowed = f"{len(flowing)} ({first})"
+            other = [r for r in g if r["status"] not in (0, Status.FLOWING)]
+            if other:  # a failure other than flowing: the point neither held nor flowed
+                flowed += "; " + ", ".join(
+                    f"{_bits(r['status'])} in cycle {r['failed']}" for r in other
+                )
             rate = f"{np.mean(creeping):.3g} ({len(creeping)})" if creeping else "-"
             print(f"| {d:g} | {k} | {below} | {frac} | {flowed} | {med} | {mean} | {rate} |")
     for d, held, lk in _locked_by_delta(rows):
