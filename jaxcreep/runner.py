@@ -473,13 +473,17 @@ def _chunks(run: _Run) -> None:
     t_start, done_before = time.perf_counter(), run.done  # the rate of this process's cycles
     try:
         while run.done < run.settings.cycles:
+            t_chunk = time.perf_counter()
             last = _chunk(run)
             if bar is not None:
                 bar.update(last)
+                now = time.perf_counter()
                 failed = int(np.count_nonzero(run.book["status"]))
-                rate = (time.perf_counter() - t_start) / (run.done - done_before)
+                mean = (now - t_start) / (run.done - done_before)
                 head = "" if run.single else f"failed {failed}/{run.points}, "
-                bar.set_postfix_str(f"{head}{rate:.1f} s/cycle")
+                bar.set_postfix_str(
+                    f"{head}chunk {now - t_chunk:.1f} s, {mean:.1f} s/cycle over this process"
+                )
     finally:
         if bar is not None:
             bar.close()
