@@ -35,10 +35,12 @@ points not integrated (:class:`jaxcreep.RunSettings` ``stop_repeats``). With
 arrested state there and the sweeps given the same store start from it instead of descending
 again. ``report`` prints,
 per point, whether it locks (its strain within ``--zero`` of its final value over the last
-``--tail`` cycles), the cycle from which it stays there, the strain it crept before, the
-cycle from which its state repeated, and the fraction of locked points per (N, Delta, k)
-with its Wilson score interval (68 %); for creep sweeps the mean delta eps per (N, sigma /
-sigma_c, Delta) over the seeds.
+``--tail`` cycles), the cycle from which it stays there, the strain it crept before (before
+its lock or the cycle in which it failed), the cycle from which its state repeated, and the
+fraction of locked points per (N, Delta, k) with its Wilson score interval (68 %); then each
+locking sweep's histories (a held point that did not lock: its rate over windows of
+``--window`` cycles; a point that failed later: the strain it crept before, and how it
+failed); for creep sweeps the mean delta eps per (N, sigma / sigma_c, Delta) over the seeds.
 ``starts`` compares, seed by seed, sigma_c of the descents of one N from two starts.
 ``time`` times a few cycles of each solver at N (seed 0, after compilation); ``figure`` draws
 sigma_c, the locked fraction of held points per Delta and delta eps against N, per solver
@@ -273,12 +275,12 @@ def _descent_of(crit: dict) -> tuple:
 
 
 def _point_rows(attrs, data, tail, zero) -> list:
-    """One dict per point: status, locked, lock cycle, creep before it, repeat found,
-    delta eps over the cycles after the file's transient and, for a point that held, its
-    mean FIRE steps per cycle (a repeating point's copied cycles count as recorded); also
-    ``gains`` and ``cycle_steps`` (its strain gain and FIRE steps in each cycle done) and,
-    for a point that flowed, ``before``: the strain it gained in the cycles before the one in
-    which it flowed."""
+    """One dict per point: status, locked, lock cycle, ``crept`` (the strain gained before
+    its lock; for a point that failed, before the cycle in which it failed, 0 for a failure
+    in the loading or the first cycle; else over every cycle done), repeat found, delta eps
+    over the cycles after the file's transient and, for a point that held, its mean FIRE
+    steps per cycle (a repeating point's copied cycles count as recorded); also ``gains`` and
+    ``cycle_steps``: its strain gain and FIRE steps in each cycle done."""
     done = int(attrs["completed_cycles"])
     transient = int(attrs["transient"])
     strain = data["cycles/strain"][:, : done + 1]
@@ -290,8 +292,9 @@ def _point_rows(attrs, data, tail, zero) -> list:
         held = int(data["points/status"][i]) == 0
         locked = held and not off[-tail - 1 :].any()
         cycle = int(np.nonzero(off)[0].max() + 1) if off.any() else 0
-        end = cycle if locked else done
         failed = int(data["points/failed_cycle"][i])
+        # a failed point's records after its failure hold the failing relaxation's strain
+        end = max(failed - 1, 0) if not held else cycle if locked else done
         rows.append(
             dict(
                 seed=int(data["points/seed"][i]),
@@ -309,9 +312,6 @@ def _point_rows(attrs, data, tail, zero) -> list:
                 else np.nan,
                 gains=np.diff(strain[i]),
                 cycle_steps=data["cycles/steps"][i, 1 : done + 1],
-                before=float(strain[i, failed - 1] - strain[i, 0])
-                if not held and 1 <= failed <= done + 1
-                else np.nan,
             )
         )
     return rows
@@ -320,7 +320,8 @@ def _point_rows(attrs, data, tail, zero) -> list:
 def _histories(rows, locked_known: bool, window: int) -> None:
     """Per held point that did not lock: delta eps per cycle over consecutive windows of
     ``window`` cycles, its smallest and largest single cycle and FIRE steps per cycle; per
-    point that flowed after its first cycle: the strain it crept before."""
+    point that failed (flowed, or another failure, named) after its first cycle: the strain
+    it crept before."""
     out = []
     for r in rows:
         head = f"| {r['seed']} | {r['sigma']:.5f} | {r['k']} | {r['delta']:g} |"
@@ -336,11 +337,11 @@ def _histories(rows, locked_known: bool, window: int) -> None:
                 f"{st.max():.0f} |"
             )
         elif r["status"] != 0 and r["failed"] > 1:
-            ended = "flowed" if r["status"] == Status.FLOWING else f"stopped ({_bits(r['status'])})"
-            out.append(
-                f"{head} crept {r['before']:.3g} over cycles 1-{r['failed'] - 1}, {ended} in "
-                f"cycle {r['failed']} |"
-            )
+            ended = "flowed" if r["status"] & Status.FLOWING else "stopped"
+            if r["status"] != Status.FLOWING:
+                ended += f" ({_bits(r['status'])})"
+            before = "in cycle 1" if r["failed"] == 2 else f"over cycles 1-{r['failed'] - 1}"
+            out.append(f"{head} crept {r['crept']:.3g} {before}, {ended} in cycle {r['failed']} |")
     if out:
         print(f"\n| seed | sigma | k | Delta | history (windows of {window} cycles) |")
         print("|---|---|---|---|---|")
@@ -349,7 +350,7 @@ def _histories(rows, locked_known: bool, window: int) -> None:
 
 def _bits(code: int) -> str:
     """A status code's flag names, joined by '+' (jaxcreep.status.Status)."""
-    return "+".join(f.name for f in Status if f and f & code)
+    return "+".join(f.name for f in Status if f and f & code) or str(code)
 
 
 def _binomial(k: int, n: int) -> tuple:
@@ -470,7 +471,11 @@ def figure(a) -> None:
         title="sigma_c: seeds (dots), mean +- s.e.",
     )
     locked, rates = _pooled(_sweeps(a), a.tail)
-    locked = {key: sorted((n, *v) for n, v in by_n.items()) for key, by_n in locked.items()}
+    locked = {  # the sizes with a held point
+        key: sorted((n, *v) for n, v in by_n.items() if v[1])
+        for key, by_n in locked.items()
+        if any(v[1] for v in by_n.values())
+    }
     rates = {
         key: sorted((n, *_mean_err(v)) for n, v in by_n.items() if len(v) > 1)
         for key, by_n in rates.items()
@@ -576,10 +581,10 @@ def _locking_table(rows) -> None:
             frac = _fraction(len(lk), len(held)) if held else "-"
             med = f"{np.median([r['cycle'] for r in lk]):g}" if lk else "-"
             mean = f"{np.mean([r['crept'] for r in lk]):.3g}" if lk else "-"
-            flowing = [r for r in g if r["status"] == Status.FLOWING]
+            flowing = [r for r in g if r["status"] & Status.FLOWING]
             first = sum(r["failed"] == 1 for r in flowing)
             flowed = f"{len(flowing)} ({first})"
-            other = [r for r in g if r["status"] not in (0, Status.FLOWING)]
+            other = [r for r in g if r["status"] and not r["status"] & Status.FLOWING]
             if other:  # a failure other than flowing: the point neither held nor flowed
                 flowed += "; " + ", ".join(
                     f"{_bits(r['status'])} in cycle {r['failed']}" for r in other
@@ -618,13 +623,14 @@ def report(a) -> None:
         if not decided:
             print(
                 f"\ntoo few cycles yet for its numbers (a lock needs more than --tail {a.tail}, "
-                f"a creep rate more than the transient {attrs['transient']}); left out below"
+                f"a creep rate more than the transient {attrs['transient']}); left out of the "
+                "tables and the pooled numbers"
             )
         elif attrs["transient"] == 0:  # a locking sweep: fractions per (Delta, k)
             _locking_table(rows)
-        if attrs["transient"] == 0:
+        if attrs["transient"] == 0:  # the histories, as far as the sweep ran
             _histories(rows, decided, a.window)
-        else:  # a creep sweep: delta eps per (sigma / sigma_c, Delta) over the seeds
+        elif decided:  # a creep sweep: delta eps per (sigma / sigma_c, Delta) over the seeds
             print("\n| sigma/sigma_c | Delta | deps (mean +- s.e. over held seeds) | held |")
             print("|---|---|---|---|")
             for key in sorted({(r["ratio"], r["delta"]) for r in rows}):
@@ -722,6 +728,8 @@ def main():
     f.add_argument("--png", required=True)
     f.set_defaults(func=figure)
     a = p.parse_args()
+    if getattr(a, "window", 1) < 1:
+        p.error(f"--window: a window of at least 1 cycle, not {a.window}")
     a.func(a)
 
 

@@ -482,7 +482,8 @@ def _chunks(run: _Run) -> None:
                 mean = (now - t_start) / (run.done - done_before)
                 head = "" if run.single else f"failed {failed}/{run.points}, "
                 bar.set_postfix_str(
-                    f"{head}chunk {now - t_chunk:.1f} s, {mean:.1f} s/cycle over this process"
+                    f"{head}chunk of {last} cycles {now - t_chunk:.1f} s, "
+                    f"{mean:.1f} s/cycle over this process"
                 )
     finally:
         if bar is not None:
