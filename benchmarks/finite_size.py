@@ -471,11 +471,8 @@ def figure(a) -> None:
         title="sigma_c: seeds (dots), mean +- s.e.",
     )
     locked, rates = _pooled(_sweeps(a), a.tail)
-    locked = {  # the sizes with a held point
-        key: sorted((n, *v) for n, v in by_n.items() if v[1])
-        for key, by_n in locked.items()
-        if any(v[1] for v in by_n.values())
-    }
+    locked = {key: sorted((n, *v) for n, v in by_n.items() if v[1]) for key, by_n in locked.items()}
+    locked = {key: pts for key, pts in locked.items() if pts}  # the sizes with a held point
     rates = {
         key: sorted((n, *_mean_err(v)) for n, v in by_n.items() if len(v) > 1)
         for key, by_n in rates.items()
@@ -635,8 +632,7 @@ def report(a) -> None:
             print("|---|---|---|---|")
             for key in sorted({(r["ratio"], r["delta"]) for r in rows}):
                 v = [r["deps"] for r in rows if (r["ratio"], r["delta"]) == key and not r["status"]]
-                err = np.std(v, ddof=1) / np.sqrt(len(v)) if len(v) > 1 else np.nan
-                mean = f"{np.mean(v):.4g} +- {err:.2g}" if v else "flows"
+                mean = "flows" if not v else "{:.4g} +- {:.2g}".format(*_mean_err(v))
                 g = [r for r in rows if (r["ratio"], r["delta"]) == key]
                 print(f"| {key[0]:g} | {key[1]:g} | {mean} | {len(v)}/{len(g)} |")
     _pooled_tables(sweeps, a.tail)
