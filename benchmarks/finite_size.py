@@ -8,9 +8,11 @@ Usage:
   python benchmarks/finite_size.py locking --n N --critical critical.csv --out sweep.h5
       [--solver S] [--deltas 0.01,0.02,0.03] [--below 1,2,4,8] [--cycles 100] [--chunk 5]
       [--seeds K | --seed-list a,b] [--critical-start S] [--preparations DIR]
+      [--max-steps 100000]
   python benchmarks/finite_size.py creep --n N --critical critical.csv --out sweep.h5
       [--solver S] [--points 0.45:0.1,0.65:0.06,0.9:0.15] [--cycles 40] [--transient 10]
       [--seeds K | --seed-list a,b] [--critical-start S] [--preparations DIR]
+      [--max-steps 100000]
   python benchmarks/finite_size.py time --n N [--sigma 0.004] [--delta 0.02] [--cycles 3]
   python benchmarks/finite_size.py report sweep.h5 [sweep.h5 ...] [--tail 10] [--zero 1e-9]
   python benchmarks/finite_size.py starts --critical critical.csv
@@ -30,7 +32,9 @@ at sigma_c by the same descent (the paper's preparation, ``Setup.from_above`` wi
 from the rows' start, ``--critical-start`` where the CSV holds descents of a size from
 several starts; the sweep records its own descents' sigma_c, which must equal the CSV's),
 with repeating
-points not integrated (:class:`jaxcreep.RunSettings` ``stop_repeats``). With
+points not integrated (:class:`jaxcreep.RunSettings` ``stop_repeats``) and ``--max-steps``
+FIRE steps allowed per relaxation (the scene's ``max_steps``, its default 100 000; a
+relaxation that hits it stops its point as NOT_CONVERGED). With
 ``--preparations DIR`` (a store, :mod:`jaxcreep.preparations`) ``critical`` keeps each seed's
 arrested state there and the sweeps given the same store start from it instead of descending
 again. ``report`` prints,
@@ -195,7 +199,7 @@ def _sweep(a, crit, seeds, sigmas, deltas, **extra) -> None:
     """The points as one sweep, each from its seed's state arrested at sigma_c (the
     paper's preparation: ``Setup.from_above``, the descent of the CSV rows ``crit``)."""
     step, start = _descent_of(crit)
-    scene = Homogeneous(n=a.n)
+    scene = Homogeneous(n=a.n, max_steps=a.max_steps)
     grid = sweep.points_grid(scene, seeds, sigma=sigmas, delta=deltas)
     print(header(), flush=True)
     print(f"{len(grid.seed)} points, solver {a.solver}, {a.cycles} cycles, chunk {a.chunk}")
@@ -601,7 +605,8 @@ def report(a) -> None:
         n, solver = int(attrs["n"]), attrs["solver"]
         print(
             f"\n## {path}: N = {n}, solver {solver}, descent from {_start(attrs):g}, "
-            f"{attrs['completed_cycles']} cycles"
+            f"{attrs['completed_cycles']} cycles, at most {attrs['max_steps']} FIRE steps a "
+            "relaxation"
         )
         print(
             "| seed | sigma | k | Delta | status | locked | lock cycle | creep before | repeat "
@@ -688,6 +693,12 @@ def main():
         s.add_argument("--out", required=True)
         s.add_argument("--preparations", help="store of the seeds' descents (a folder)")
         s.add_argument("--quiet", action="store_true")
+        s.add_argument(
+            "--max-steps",
+            type=int,
+            default=Homogeneous.max_steps,
+            help="FIRE steps allowed per relaxation (default: the scene's, %(default)s)",
+        )
         s.set_defaults(func=func)
     lk = sub.choices["locking"]
     lk.add_argument("--deltas", default="0.01,0.02,0.03")
