@@ -2,6 +2,9 @@
 the rows it finished)."""
 
 import csv
+import datetime
+import os
+import platform
 import subprocess
 from pathlib import Path
 
@@ -25,3 +28,18 @@ def commit() -> str:
         ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
         cwd=Path(__file__).parent,
     ).stdout.strip()  # fmt: skip
+
+
+def append_block(path, script: str, args, lines, machine_extra: str = "") -> None:
+    """Print ``lines`` headed by the command (``python benchmarks/<script> args``), date,
+    commit and machine, and append them to ``path`` as one block."""
+    head = [
+        f"# python benchmarks/{script} " + " ".join(args),
+        f"# {datetime.date.today()}, commit {commit()}, "
+        f"{platform.processor() or platform.machine()} {os.cpu_count()} cores, float64"
+        + machine_extra,
+    ]
+    block = "\n".join(head + list(lines)) + "\n\n"
+    print(block)
+    with open(path, "a") as f:
+        f.write(block)

@@ -15,7 +15,7 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
-from jaxcreep import slow_shift  # noqa: E402
+from jaxcreep import solvers  # noqa: E402
 from jaxcreep.scenes import homogeneous as hom  # noqa: E402
 from jaxcreep.scenes import homogeneous_measurements as hom_m  # noqa: E402
 
@@ -28,14 +28,14 @@ def main():
     p.add_argument("--sigma-step", type=float, default=0.0005)
     p.add_argument("--solver", choices=("fire", "slow-shift"), default="fire")
     a = p.parse_args()
-    slow = slow_shift.make_slow_shift() if a.solver == "slow-shift" else None
+    solver = solvers.SOLVERS[a.solver].make()
     values = []
     for seed in a.seeds:
         t0 = time.perf_counter()
         scene = hom.Homogeneous(n=a.n)
         packing, state, nb, _ = scene.prepare(seed)
         res = hom_m.critical_stress(
-            scene, packing, state, nb, a.sigma_start, a.sigma_step, slow=slow
+            scene, packing, state, nb, a.sigma_start, a.sigma_step, solver=solver
         )
         values.append(res.sigma_c)
         print(

@@ -47,6 +47,7 @@ the cycles, all seeds, one process), compile time apart.
 
 import argparse
 import csv
+import functools
 import sys
 import time
 from pathlib import Path
@@ -59,10 +60,11 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 from _results import append_row  # noqa: E402
 
-from jaxcreep import boxes, overdamped, protocol  # noqa: E402
+from jaxcreep import boxes, protocol  # noqa: E402
 from jaxcreep.scenes import homogeneous as hom  # noqa: E402
 from jaxcreep.scenes import homogeneous_measurements as hom_m  # noqa: E402
 from jaxcreep.scenes import layered as lay  # noqa: E402
+from jaxcreep.solvers import Overdamped  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
 FIELDS = (
@@ -169,22 +171,17 @@ def _homogeneous_work(increments=20, tol=1e-8, dtype=jnp.float64, dynamics=None)
             params = scene.make_params(
                 dtype, sigma=SIGMA, delta=DELTA, force_tol=tol, stress_tol=tol
             )
-            if dynamics is None:
-                args = (packing, params, CYCLES)
-                run = protocol.run_cycles
-            else:
-                args = (packing, params, dynamics, CYCLES)
-                run = protocol.run_overdamped
+            solver = protocol.FIRE if dynamics is None else dynamics
+            args = (packing, params, CYCLES)
             t0 = time.perf_counter()
+            run = functools.partial(protocol.run_cycles, solver=solver)
             run(scene, state, nb, *args, active=0)[3].strain.block_until_ready()  # compile only
             compile_s += time.perf_counter() - t0
             t0 = time.perf_counter()
             st, nb_s, info, steps, status = protocol.relax_state(scene, state, packing, params, nb)
             if status:
                 raise RuntimeError(f"seed {seed}: relaxation at sigma failed ({status})")
-            if dynamics is not None:
-                bound = scene.euler_bound(st, nb_s, packing, params)
-                overdamped.check_time_step(dynamics.dt, bound)
+            solver.check(scene, [(st, nb_s, packing, params)])
             _, _, status, rec = run(scene, st, nb_s, *args)
             strain = np.asarray(rec.strain)
             seconds += time.perf_counter() - t0
@@ -221,7 +218,7 @@ def part_overdamped(table):
         return lambda: f"{fixed}; mean sigma_m at cycle ends {work.sigma_m:.4g}"
 
     def period_row(period):
-        work = _homogeneous_work(dynamics=overdamped.make_dynamics(period=period, hold=0.0))
+        work = _homogeneous_work(dynamics=Overdamped.make(period=period, hold=0.0))
         _measure(table, "overdamped", "period", period, work, ref=ref, note=note(work, "dt=0.1"))
 
     for period in (1e3, 3e3, 1e4, 3e4):
@@ -229,13 +226,13 @@ def part_overdamped(table):
     # Not an accuracy knob of the paper's model (eta = 0.03 is), but the test of why the
     # rate lags: with a faster feedback the stress is held through the cycle.
     for eta in (0.3, 3.0):
-        dynamics = overdamped.make_dynamics(eta=eta, period=1e4, hold=0.0)
+        dynamics = Overdamped.make(eta=eta, period=1e4, hold=0.0)
         work = _homogeneous_work(dynamics=dynamics)
         _measure(
             table, "overdamped", "eta", eta, work, ref=ref, note=note(work, "dt=0.1 period=1e4")
         )
     for dt in (0.05, 0.025):
-        work = _homogeneous_work(dynamics=overdamped.make_dynamics(dt=dt, period=1e4, hold=0.0))
+        work = _homogeneous_work(dynamics=Overdamped.make(dt=dt, period=1e4, hold=0.0))
         _measure(table, "overdamped", "dt", dt, work, ref=ref, note=note(work, "period=1e4"))
     # The paper's protocol: each extreme held until nothing moves: every disk slower than
     # 1e-5 and |sigma_m - sigma| < 1e-5 (force_tol = stress_tol = 1e-5; the quasistatic
@@ -244,7 +241,7 @@ def part_overdamped(table):
     # eta G vanishes near a plastic instability: at hold = 1e5 seed 1 stops NOT_CONVERGED in
     # its sixth cycle (|sigma_m - sigma| = 1.8e-5 at the bound), so the bound here is 1e6.
     for period in (1e4, 3e4):
-        dynamics = overdamped.make_dynamics(period=period, hold=1e6)
+        dynamics = Overdamped.make(period=period, hold=1e6)
         work = _homogeneous_work(tol=1e-5, dynamics=dynamics)
         fixed = "dt=0.1 hold=1e6 force_tol=stress_tol=1e-5"
         _measure(table, "overdamped-hold", "period", period, work, ref=ref, note=note(work, fixed))
@@ -295,17 +292,14 @@ def _layered_work(increments=20, tol=1e-8, dynamics=None):
             state, nb = loaded.x, loaded.aux
             if int(loaded.status):
                 raise RuntimeError(f"seed {seed}: the slope flowed while tilting")
-            if dynamics is None:
-                run, args = protocol.run_cycles, (packing, params, L_CYCLES)
-            else:
-                run, args = protocol.run_overdamped, (packing, params, dynamics, L_CYCLES)
+            solver = protocol.FIRE if dynamics is None else dynamics
+            run = functools.partial(protocol.run_cycles, solver=solver)
+            args = (packing, params, L_CYCLES)
             t0 = time.perf_counter()
             run(scene, state, nb, *args, active=0)[3].x.block_until_ready()
             compile_s += time.perf_counter() - t0
             t0 = time.perf_counter()
-            if dynamics is not None:
-                bound = scene.euler_bound(state, nb, packing, params)
-                overdamped.check_time_step(dynamics.dt, bound)
+            solver.check(scene, [(state, nb, packing, params)])
             _, _, status, rec = run(scene, state, nb, *args)
             x = np.asarray(rec.x)
             seconds += time.perf_counter() - t0
@@ -329,7 +323,7 @@ def part_layered(table):
     for inc in (5, 10, 20, 40):
         _measure(table, "fire", "increments", inc, _layered_work(inc, REF_TOL), ref=ref)
     for period in (1e3, 3e3, 1e4, 3e4):
-        work = _layered_work(dynamics=overdamped.make_dynamics(period=period))
+        work = _layered_work(dynamics=Overdamped.make(period=period))
         _measure(table, "overdamped", "period", period, work, ref=ref, note="dt=0.1")
 
 

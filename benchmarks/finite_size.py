@@ -66,7 +66,7 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 from _results import append_row, commit  # noqa: E402
 
-from jaxcreep import io, preparations, protocol, slow_shift, sweep  # noqa: E402
+from jaxcreep import io, preparations, protocol, solvers, sweep  # noqa: E402
 from jaxcreep.scenes.homogeneous import Homogeneous, Setup  # noqa: E402
 from jaxcreep.scenes.homogeneous_measurements import DESCENT_SOLVERS  # noqa: E402
 from jaxcreep.status import Status  # noqa: E402
@@ -146,7 +146,7 @@ def timing(a) -> None:
     print("| N | solver | Delta | cycle | wall s | FIRE steps | status |")
     print("|---|---|---|---|---|---|---|")
     for solver in a.solvers.split(","):
-        slow = slow_shift.make_slow_shift() if solver == "slow-shift" else None
+        slow = solvers.make(solver, scene)
         st, nb = loaded.x, loaded.aux
         args = (scene, st, nb, prep.packing, params, 1, None, 0, slow)
         fn = protocol.run_cycles.lower(*args).compile()

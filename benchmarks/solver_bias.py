@@ -29,10 +29,7 @@ benchmarks/results/solver_bias.txt), headed by the command, date, commit and mac
 """
 
 import argparse
-import datetime
 import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -42,7 +39,7 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
-from _results import commit  # noqa: E402
+from _results import append_block  # noqa: E402
 
 import jaxcreep  # noqa: E402
 
@@ -174,16 +171,9 @@ def main(argv=None):
     runs.mkdir(parents=True, exist_ok=True)
     results = [run_one(spec, args, runs) for spec in args.solver]
     lines = report(results, args.reference or args.solver[0], args)
-    head = [
-        "# python benchmarks/solver_bias.py " + " ".join(sys.argv[1:] if argv is None else argv),
-        f"# {datetime.date.today()}, commit {commit()}, "
-        f"{platform.processor() or platform.machine()} {os.cpu_count()} cores, float64, "
-        f"kernel {'native' if jaxcreep.native.available('float64', 'int32') else 'xla'}",
-    ]
-    block = "\n".join(head + lines) + "\n\n"
-    print(block)
-    with open(args.out, "a") as f:
-        f.write(block)
+    kernel = "native" if jaxcreep.native.available("float64", "int32") else "xla"
+    args_text = sys.argv[1:] if argv is None else argv
+    append_block(args.out, "solver_bias.py", args_text, lines, f", kernel {kernel}")
 
 
 if __name__ == "__main__":

@@ -476,7 +476,7 @@ def solver_costs(n, steps, overdamped_cycle):
     (sigma = 0.004, Delta = 0.1, the defaults otherwise) by FIRE, by the slow-shift solver
     and (where ``overdamped_cycle``) by the paper's dynamics, its ramps' and holds' steps
     apart. Returns a dict."""
-    from jaxcreep import overdamped, slow_shift
+    from jaxcreep import overdamped, solvers
 
     scene, packing, state, nb, values, phase, _ = _homogeneous(n, steps)
     forced = scene.make_params(**values, force_tol=1e-30)._replace(stress_tol=jnp.asarray(1e-30))
@@ -484,8 +484,8 @@ def solver_costs(n, steps, overdamped_cycle):
     fire = protocol.relax_at.lower(scene, state, nb, packing, forced, ph).compile()
     row = dict(n=n)
     row["fire_us"], _ = _per_step_us(fire, (state, nb, packing, forced, ph))
-    dyn = overdamped.make_dynamics(hold=steps * overdamped.DEFAULTS["dt"])
-    euler = protocol.settle_at.lower(scene, state, nb, packing, forced, dyn, ph).compile()
+    dyn = solvers.Overdamped.make(hold=steps * solvers.Overdamped.DEFAULTS["dt"])
+    euler = protocol.equilibrate_at.lower(scene, state, nb, packing, forced, dyn, ph).compile()
     row["euler_us"], row["euler_steps"] = _per_step_us(euler, (state, nb, packing, forced, dyn, ph))
     if n > 2000:
         return row
@@ -496,14 +496,14 @@ def solver_costs(n, steps, overdamped_cycle):
     args = (st, nb_s, packing, params, 1)
     fn = protocol.run_cycles.lower(scene, *args).compile()
     row["fire_cycle"] = _one_cycle(fn, args[:-1])
-    slow = slow_shift.make_slow_shift()
+    slow = solvers.SlowShift.make()
     fn = protocol.run_cycles.lower(scene, *args, None, 0, slow).compile()
     row["slow_cycle"] = _one_cycle(lambda *a: fn(*a, None, 0, slow), args[:-1])
     if overdamped_cycle:
-        dyn = overdamped.make_dynamics()
-        fn = protocol.run_overdamped.lower(scene, st, nb_s, packing, params, dyn, 1).compile()
+        dyn = solvers.Overdamped.make()
+        fn = protocol.run_cycles.lower(scene, *args, None, 0, dyn).compile()
         t0 = time.perf_counter()
-        out = jax.block_until_ready(fn(st, nb_s, packing, params, dyn))
+        out = jax.block_until_ready(fn(st, nb_s, packing, params, None, 0, dyn))
         ramps = int(overdamped.cycle_steps(dyn))
         row["overdamped_cycle"] = (time.perf_counter() - t0, int(out[3].steps[0]), int(out[2]))
         row["overdamped_ramps"] = ramps

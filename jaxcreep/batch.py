@@ -19,10 +19,11 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from . import disks, overdamped, protocol, relax, slow_shift
+from . import disks, protocol, relax
 
 if TYPE_CHECKING:
     from .scene import Scene
+    from .solver import Solver
 
 #: Name of the vmapped (and sharded) batch axis.
 AXIS = "points"
@@ -103,21 +104,19 @@ def run(
     nb: disks.Neighbors,
     packing: Any,
     params: Any,
-    dynamics: overdamped.Dynamics | slow_shift.SlowShift | None,
+    solver: Solver,
     status: jax.Array,
     active: jax.Array,
     cycles: int,
     mesh: Mesh,
 ) -> tuple[Any, disks.Neighbors, jax.Array, Any]:
-    """``cycles`` breathing cycles of every point (:func:`jaxcreep.protocol.run_cycles`, or
-    :func:`~jaxcreep.protocol.run_overdamped` when ``dynamics`` is the overdamped solver's).
+    """``cycles`` breathing cycles of every point by ``solver``
+    (:func:`jaxcreep.protocol.run_cycles`).
 
     Args:
       scene: the scene (static).
       state, nb, packing, params: batched (leading axis P, sharded on ``mesh``).
-      dynamics: batched :class:`jaxcreep.overdamped.Dynamics`, or
-        :class:`jaxcreep.slow_shift.SlowShift` (the slow-shift solver), or None
-        (quasistatic FIRE).
+      solver: the :class:`jaxcreep.solver.Solver`, its options batched (leading axis P).
       status: incoming status per point, shape (P,); a nonzero entry skips it.
       active: traced number of cycles actually run per point, shape (P,) (0 for a point
         that repeats: it takes no step).
@@ -128,9 +127,7 @@ def run(
       (state, nb, status, records) with records of shape (P, cycles, ...).
     """
 
-    def one(st, nb, pk, pr, dyn, code, act):
-        if isinstance(dyn, overdamped.Dynamics):
-            return protocol.run_overdamped(scene, st, nb, pk, pr, dyn, cycles, act, code)
-        return protocol.run_cycles(scene, st, nb, pk, pr, cycles, act, code, dyn)
+    def one(st, nb, pk, pr, sol, code, act):
+        return protocol.run_cycles(scene, st, nb, pk, pr, cycles, act, code, sol)
 
-    return _per_device(one, mesh)(state, nb, packing, params, dynamics, status, active)
+    return _per_device(one, mesh)(state, nb, packing, params, solver, status, active)

@@ -93,35 +93,43 @@ def _scene_options(p, cls, defaults: dict, lists=()):
             p.add_argument(_flag(f.name), type=type(f.default), default=default, help=help_[f.name])
 
 
-DYNAMICS_HELP = dict(
-    eta="shift feedback rate",
-    dt="Euler time step",
-    period="duration of the two ramps of a cycle",
-    hold="longest hold at each extreme, until nothing moves (0: no hold)",
-)
+def solver_options(p, cls, names=None, default=None, only=None, solver_help=None) -> tuple:
+    """``--solver`` (one of ``names``, default the solvers scene class ``cls`` offers) and
+    each option of those solvers that acts in the scene (``only``: just these), once, with
+    the solvers it belongs to and each one's default in its help line.
+
+    Returns:
+      the option names added (what :func:`solver_of` reads).
+    """
+    from . import solvers
+
+    names = tuple(names or solvers.offered(cls))
+    default = cls.default_solver if default is None else default
+    text = "; ".join(f"{n}: {solvers.SOLVERS[n].summary}" for n in names)
+    p.add_argument("--solver", choices=names, default=default, help=solver_help or text)
+    owners: dict[str, list] = {}
+    for n in names:
+        for opt in solvers.SOLVERS[n].options_for(cls):
+            if only is None or opt in only:
+                owners.setdefault(opt, []).append(n)
+    for opt, who in owners.items():
+        first = solvers.SOLVERS[who[0]]
+        values = {solvers.SOLVERS[n].DEFAULTS[opt] for n in who}
+        shown = values.pop() if len(values) == 1 else "the solver's"
+        help_ = f"{', '.join(who)}: {first.HELP[opt]} (default {shown})"
+        p.add_argument(_flag(opt), type=float, default=None, help=help_)
+    return tuple(owners)
 
 
-_SLOW_SHIFT_HELP = dict(shift_step="largest strain step of one move of the shift")
+def solver_of(cls, a, options: tuple):
+    """The solver of a command line: ``--solver`` with the ``options`` given.
 
+    Raises:
+      ValueError: an option the solver does not have, or a bad value.
+    """
+    from . import solvers
 
-def solver_options(
-    p, solver_help: str, fields: dict, solvers=("fire", "overdamped"), default="fire"
-):
-    """``--solver`` (one of ``solvers``), the overdamped fields named in ``fields`` (name ->
-    help line) with the overdamped solver's defaults, and the slow-shift solver's options
-    where it is offered."""
-    from . import slow_shift
-    from .overdamped import DEFAULTS
-
-    p.add_argument("--solver", choices=solvers, default=default, help=solver_help)
-    shared = "slow-shift" in solvers and {"eta", "period"}
-    for name, text in fields.items():
-        who = "overdamped and slow-shift" if shared and name in shared else "overdamped"
-        p.add_argument(_flag(name), type=float, default=DEFAULTS[name], help=f"{who}: {text}")
-    if "slow-shift" in solvers:
-        for name, text in _SLOW_SHIFT_HELP.items():
-            default = slow_shift.DEFAULTS[name]
-            p.add_argument(_flag(name), type=float, default=default, help=f"slow-shift: {text}")
+    return solvers.make(a.solver, cls, **{k: getattr(a, k) for k in options})
 
 
 def _run_options(p, cls, defaults: dict):
@@ -134,15 +142,7 @@ def _run_options(p, cls, defaults: dict):
         else:
             p.add_argument(_flag(name), type=kind, default=defaults[name], help=text)
     p.add_argument("--out", required=True, help="HDF5 file (resumed if it exists)")
-    solver_options(
-        p,
-        "fire: quasistatic increments relaxed by FIRE; overdamped: the paper's dynamics; "
-        "slow-shift: quasistatic increments, the paper's dynamics in the limit of a slow "
-        "shift (docs/how-it-works.md)",
-        {name: DYNAMICS_HELP[name] for name in cls.dynamics_fields},
-        cls.solvers,
-        cls.default_solver,
-    )
+    p.set_defaults(solver_options=solver_options(p, cls))
     p.add_argument(
         "--allow-kernel-change",
         action="store_true",
@@ -190,9 +190,6 @@ def _settings_of(cls, a, kind: str):
     preparations."""
     from .settings import RunSettings
 
-    options = {k: getattr(a, k) for k in cls.dynamics_fields}
-    if "slow-shift" in cls.solvers:
-        options.update({k: getattr(a, k) for k in _SLOW_SHIFT_HELP})
     transient = a.transient
     if transient is None:
         transient = max(0, min(_views(cls).CLI_DEFAULTS[kind]["transient"], a.cycles - 1))
@@ -200,13 +197,12 @@ def _settings_of(cls, a, kind: str):
         cycles=a.cycles,
         chunk=a.chunk,
         transient=transient,
-        solver=a.solver,
+        solver=solver_of(cls, a, a.solver_options),
         progress=not a.quiet,
         allow_kernel_change=a.allow_kernel_change,
         stop_repeats=not a.integrate_repeats,
         repeat_tol=a.repeat_tol,
         preparations=a.preparations,
-        **options,
     )
 
 

@@ -18,12 +18,12 @@ iteration and :func:`check_time_step` refuses a larger step.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import jax
 import jax.numpy as jnp
 
-from . import _checks, hessian, relax
+from . import hessian, relax
 from .status import Status
 
 if TYPE_CHECKING:
@@ -33,61 +33,13 @@ if TYPE_CHECKING:
 #: (lambda_max grows with compression during a cycle; the estimate is at its start).
 STABILITY_MARGIN = 0.8
 
+#: The longest hold at an extreme by default (time units): far past any settling measured.
+LONGEST_HOLD = 1e6
+
 #: Consecutive growing overshoots (see :func:`_overshoots`) after which a cycle
 #: stops as UNSTABLE. A growing period-2 mode overshoots at every step; a
 #: stable flow only at isolated steps (reversal of the breathing, plastic events).
 UNSTABLE_RUN = 20
-
-
-class Dynamics(NamedTuple):
-    """Traced parameters of the overdamped solver.
-
-    Attributes:
-      eta: feedback rate of the shift (the paper: 0.03; unused in the layered scene).
-      dt: Euler time step (time units at V0 = 1 and unit mobility).
-      period: duration of the two ramps of one breathing cycle; they take
-        round(period / dt) steps.
-      hold: the longest hold at each extreme of the cycle (time units): as in the
-        paper, the deformation is held until nothing moves any more (the scene's
-        convergence test: max |F| below force_tol and, in the box, |sigma_m - sigma|
-        below stress_tol); a hold that reaches ``hold`` sets NOT_CONVERGED. 0: no hold.
-      hold_shift_step: None (the default): the holds integrate the Euler flow; a strain
-        step: each hold is its adiabatic limit instead, the slow-shift solver's relaxation
-        to sigma_m = sigma (the disks relaxed at fixed shift, the shift moved in moves of
-        at most this strain, :func:`jaxcreep.slow_shift.settle`), in scenes that offer it.
-        The ramps stay the Euler flow. Whether it is None is static.
-    """
-
-    eta: jax.Array
-    dt: jax.Array
-    period: jax.Array
-    hold: jax.Array
-    hold_shift_step: jax.Array | None = None
-
-
-DEFAULTS = dict(eta=0.03, dt=0.1, period=1e4, hold=1e6)
-
-
-def make_dynamics(dtype=jnp.float64, **values) -> Dynamics:
-    """Validated :class:`Dynamics`; unspecified fields take DEFAULTS (``hold_shift_step``:
-    None).
-
-    Raises:
-      ValueError: naming the parameter and its allowed range.
-    """
-    values = dict(values)
-    hold_shift_step = values.pop("hold_shift_step", None)
-    v = _checks.with_defaults(DEFAULTS, values)
-    _checks.positive("eta", v["eta"])
-    _checks.positive("dt", v["dt"])
-    _checks.in_range("period", v["period"], 2.0 * float(v["dt"]), lo_open=True)
-    _checks.in_range("hold", v["hold"], 0.0)
-    if hold_shift_step is not None:
-        _checks.in_range("hold_shift_step", hold_shift_step, 0.0, 0.1, lo_open=True)
-        hold_shift_step = jnp.asarray(hold_shift_step, dtype)
-    return Dynamics(
-        **{k: jnp.asarray(v[k], dtype) for k in DEFAULTS}, hold_shift_step=hold_shift_step
-    )
 
 
 @jax.jit
@@ -139,7 +91,22 @@ def check_time_step(dt: float | jax.Array, bound: float) -> None:
         )
 
 
-def cycle_steps(dynamics: Dynamics) -> jax.Array:
+class Timing(Protocol):
+    """What the integrator reads of its solver (:class:`jaxcreep.solvers.Overdamped`): the
+    Euler time step ``dt``, the ``period`` of the two ramps of a cycle and the longest
+    ``hold`` at an extreme (time units at V0 = 1, unit mobility)."""
+
+    @property
+    def dt(self) -> jax.Array: ...
+
+    @property
+    def period(self) -> jax.Array: ...
+
+    @property
+    def hold(self) -> jax.Array: ...
+
+
+def cycle_steps(dynamics: Timing) -> jax.Array:
     """Euler steps of one cycle, round(period / dt), an even int32 (two equal halves)."""
     half = jnp.maximum(jnp.round(0.5 * dynamics.period / dynamics.dt), 1.0)
     return 2 * half.astype(jnp.int32)
@@ -235,7 +202,7 @@ def settle(
     rate: Callable[..., Any],
     x0: Any,
     aux0: Any,
-    dynamics: Dynamics,
+    dynamics: Timing,
     status: int | jax.Array = 0,
 ) -> Euler:
     """Overdamped motion on a fixed ``system`` (one phase, one load) until nothing moves.
@@ -264,7 +231,7 @@ def cycle(
     rate: Callable[..., Any],
     x0: Any,
     aux0: Any,
-    dynamics: Dynamics,
+    dynamics: Timing,
     status: int | jax.Array,
     settle_at: Callable[..., relax.Relaxed] | None = None,
 ) -> Euler:

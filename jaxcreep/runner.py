@@ -39,9 +39,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _checks, batch, disks, io, native, overdamped, preparations, slow_shift
+from . import _checks, batch, disks, io, native, preparations
 from .scene import plain_attrs
-from .settings import RunSettings, solver_name, split
+from .settings import RunSettings, split
 from .status import STATUS_CODES, SimulationError
 
 if TYPE_CHECKING:
@@ -60,27 +60,21 @@ class Grid(NamedTuple):
     seed: np.ndarray
 
 
-def run_attrs(scene, params, dynamics, setup, **extra) -> dict:
+def run_attrs(scene, params, solver, setup, **extra) -> dict:
     """Root attributes of a run file: the scene, every traced parameter and static setting.
 
     Args:
       scene: the scene (its structure becomes attributes).
       params: the Params shared by every point (varying ones are left out by the caller).
-      dynamics: the solver's settings (:meth:`RunSettings.dynamics`), None for FIRE.
+      solver: the run's :class:`jaxcreep.solver.Solver` (its name and options become
+        attributes, :meth:`~jaxcreep.solver.Solver.attrs`).
       setup: the scene's Setup.
       **extra: the run's settings (seed, cycles, chunk, ...).
     """
-    attrs = dict(scene=scene.name, solver=solver_name(dynamics))
+    attrs = dict(scene=scene.name, solver=solver.name)
     attrs["dtype"] = str(jnp.result_type(params[0]))
     attrs.update({k: float(v) for k, v in params._asdict().items()})
-    if isinstance(dynamics, slow_shift.SlowShift):
-        attrs.update({k: float(v) for k, v in dynamics._asdict().items() if v is not None})
-    elif dynamics is not None:
-        attrs.update({k: float(getattr(dynamics, k)) for k in scene.dynamics_fields})
-        if dynamics.hold_shift_step is not None:
-            attrs["hold_shift_step"] = float(dynamics.hold_shift_step)
-        # The cycle takes an even number of Euler steps: the period actually run.
-        attrs["period_used"] = float(overdamped.cycle_steps(dynamics)) * float(dynamics.dt)
+    attrs.update(solver.attrs(scene))
     attrs.update(scene.attrs())
     attrs.update(plain_attrs(setup))
     attrs.update(extra)
@@ -184,32 +178,31 @@ def execute(
       SimulationError: a single run's numerical failure (after writing everything
         done before it), or a neighbor list that keeps overflowing.
     """
-    dynamics = settings.dynamics(scene)
+    solver = settings.solver_for(scene)
     params = [
         scene.make_params(**base, **{k: v[i] for k, v in grid.params.items()})
         for i in range(len(grid.seed))
     ]
     for p in params:
         scene.validate(p, setup)
-    attrs = _file_attrs(scene, grid, params[0], dynamics, setup, settings, single, extra_attrs)
+    attrs = _file_attrs(scene, grid, params[0], solver, setup, settings, single, extra_attrs)
     out = Path(out)
     with io.exclusive(out, jax.process_index() == 0):
-        run = _open(scene, out, grid, params, setup, settings, dynamics, single, attrs)
+        run = _open(scene, out, grid, params, setup, settings, solver, single, attrs)
         if not run.rows:
             _load(run)
-        if isinstance(dynamics, overdamped.Dynamics):
-            _check_time_step(run)
+        run.solver.check(scene, _held_points(run))
         _chunks(run)
         return _result(run)
 
 
-def _file_attrs(scene, grid, common, dynamics, setup, settings, single, extra) -> dict:
+def _file_attrs(scene, grid, common, solver, setup, settings, single, extra) -> dict:
     """The root attributes of the run's file: the physics, the settings, the points and the
     kernels."""
     attrs = run_attrs(
         scene,
         common,
-        dynamics,
+        solver,
         setup,
         cycles=settings.cycles,
         chunk=settings.chunk,
@@ -240,14 +233,14 @@ class _Run:
     params: list
     setup: Any
     settings: RunSettings
-    dynamics: Any
+    solver: Any
     single: bool
     attrs: dict
     mesh: Any
     pad: np.ndarray
     params_b: Any
     params_d: Any
-    dyn_d: Any
+    solver_d: Any
     seeds: list
     template: disks.Neighbors
     packing: Any
@@ -279,16 +272,14 @@ class _Run:
         return self.summarized[1]
 
 
-def _open(scene, out, grid, params, setup, settings, dynamics, single, attrs) -> _Run:
+def _open(scene, out, grid, params, setup, settings, solver, single, attrs) -> _Run:
     """The run resumed from ``out`` (checked against ``attrs``) or prepared from the seeds,
     its batch placed on the device mesh."""
     mesh = batch.make_mesh(len(grid.seed))
     size = batch.padded(len(grid.seed), mesh)
     pad = np.concatenate([np.arange(len(grid.seed)), np.zeros(size - len(grid.seed), np.int64)])
     params_b = _stack(params)
-    dyn_d = None
-    if dynamics is not None:
-        dyn_d = batch.shard(jax.tree.map(lambda a: np.full(size, np.asarray(a)), dynamics), mesh)
+    solver_d = batch.shard(jax.tree.map(lambda a: np.full(size, np.asarray(a)), solver), mesh)
     fixed: dict[str, Any] = dict(
         scene=scene,
         out=out,
@@ -296,13 +287,13 @@ def _open(scene, out, grid, params, setup, settings, dynamics, single, attrs) ->
         params=params,
         setup=setup,
         settings=settings,
-        dynamics=dynamics,
+        solver=solver,
         single=single,
         mesh=mesh,
         pad=pad,
         params_b=params_b,
         params_d=batch.shard(_take(params_b, pad), mesh),
-        dyn_d=dyn_d,
+        solver_d=solver_d,
         seeds=list(dict.fromkeys(int(k) for k in grid.seed)),
     )
     run = _resume(fixed, attrs)
@@ -449,16 +440,15 @@ def _load(run: _Run) -> None:
         raise SimulationError(int(status[0]), failure)
 
 
-def _check_time_step(run: _Run) -> None:
-    """The overdamped time step checked against every held point's Euler bound."""
+def _held_points(run: _Run):
+    """Each held point's (state, nb, packing, params), made as it is read (for
+    :meth:`jaxcreep.solver.Solver.check`)."""
     for i in np.flatnonzero(run.book["status"] == 0):
         # device arrays: the host state of a new run is numpy, and a scene's context may
         # update arrays functionally (jax's .at)
         st = jax.tree.map(jnp.asarray, _take(run.state, int(i)))
         pk = jax.tree.map(jnp.asarray, _take(run.packing, int(i)))
-        nb = run.scene.allocate(st, pk, run.params[i])
-        bound = run.scene.euler_bound(st, nb, pk, run.params[i])
-        overdamped.check_time_step(run.dynamics.dt, bound)
+        yield st, run.scene.allocate(st, pk, run.params[i]), pk, run.params[i]
 
 
 def _chunks(run: _Run) -> None:
@@ -510,7 +500,7 @@ def _chunk(run: _Run) -> int:
             nb,
             run.packing_d,
             run.params_d,
-            run.dyn_d,
+            run.solver_d,
             status_d,
             active_d,
             settings.chunk,
@@ -775,6 +765,6 @@ def run(
       SimulationError: a numerical failure, with where it happened.
     """
     seed = _checks.integer("seed", seed, lo=0)
-    settings, param_values = split(values, settings)
+    settings, param_values = split(values, settings, scene)
     grid = Grid({}, np.array([seed]))
     return execute(scene, out, grid, param_values, setup or scene.Setup(), settings, single=True)

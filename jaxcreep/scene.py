@@ -56,6 +56,25 @@ class Prepared(NamedTuple):
     seed_data: dict
 
 
+class ShiftFeedback(NamedTuple):
+    """What the shift-feedback solvers (:mod:`jaxcreep.solvers.slow_shift`) read of a scene
+    with a Lees-Edwards shift (:meth:`Scene.shift_feedback`).
+
+    Attributes:
+      sigma: the shear stress the feedback holds (V0 / r_min^2).
+      stress_tol: |sigma_m - sigma| below which it is held.
+      length: l_y, the shift per unit strain (r_min).
+      flow_strain: the strain change of one relaxation past which it is FLOWING.
+      v0: the energy scale.
+    """
+
+    sigma: Any
+    stress_tol: Any
+    length: Any
+    flow_strain: Any
+    v0: Any
+
+
 #: The fields the shared code (protocols, driver, solvers) reads by name in each of a
 #: scene's NamedTuple classes; checked when a scene is defined.
 REQUIRED_FIELDS = dict(
@@ -111,8 +130,6 @@ class Scene(abc.ABC):
       sweep_records: the Record fields a sweep keeps per point and cycle (every field
         :meth:`summarize` reads: a sweep's summary sees only these).
       dynamics_fields: the overdamped solver's parameters the scene uses.
-      solvers: the solvers the scene offers (``"slow-shift"`` needs
-        :meth:`relax_slow_shift`, a Lees-Edwards shift).
       default_solver: the one a run or sweep uses unless told otherwise: the solver that
         gives the paper's dynamics at an affordable cost (docs/solvers.md).
       gradients: the gradient estimators (:mod:`jaxcreep.sensitivity`) the scene serves,
@@ -145,7 +162,6 @@ class Scene(abc.ABC):
     grid_names: ClassVar[tuple]
     sweep_records: ClassVar[tuple]
     dynamics_fields: ClassVar[tuple]
-    solvers: ClassVar[tuple] = ("fire", "overdamped")
     gradients: ClassVar[dict] = {}
     commands: ClassVar[str | None] = None
     default_solver: ClassVar[str] = "fire"
@@ -358,6 +374,30 @@ class Scene(abc.ABC):
     @abc.abstractmethod
     def euler_bound(self, state, nb, packing, params) -> float:
         """2 / lambda_max of the pair Hessian for the coming cycle (host side)."""
+
+    # ------------------------------------------------------------------ optional: a shift
+    # The solvers' ``needs`` (jaxcreep.solver): a scene offers a solver whose needs it
+    # overrides. These two are the shift-feedback solvers' (slow-shift, quasistatic).
+
+    def fixed_shift_system(
+        self, packing, params, context, phase, x_start, compiled
+    ) -> relax.System:
+        """The System at ``phase`` with the Lees-Edwards shift held where it is (zero force
+        on it): the disks relax alone, converged on max |F| alone. State has a ``shift``
+        field, the info a ``sigma_m`` field (the measured shear stress).
+
+        Raises:
+          NotImplementedError: in a scene without a shift.
+        """
+        raise NotImplementedError(f"the {self.name} scene has no Lees-Edwards shift")
+
+    def shift_feedback(self, packing, params) -> ShiftFeedback:
+        """The stress the shift's feedback holds, and the lengths it moves on.
+
+        Raises:
+          NotImplementedError: in a scene without a shift.
+        """
+        raise NotImplementedError(f"the {self.name} scene has no Lees-Edwards shift")
 
     def force_floor(self, packing, params) -> float:
         """Smallest force tolerance the dtype can resolve in this box: 4 V0 l eps.

@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import dataclasses
 
-from . import _checks, overdamped, slow_shift
+from . import _checks, solver, solvers
 
-SOLVERS = ("fire", "overdamped", "slow-shift")
 
-#: The solver options of :class:`RunSettings` (None: the solver's default).
-SOLVER_OPTIONS = ("eta", "dt", "period", "hold", "shift_step", "hold_shift_step")
+def solver_options() -> set:
+    """The names of every registered solver's options (what :func:`split` takes loose)."""
+    return {k for cls in solvers.SOLVERS.values() for k in cls.DEFAULTS}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -28,14 +28,10 @@ class RunSettings:
       cycles: breathing cycles to run, >= 1.
       chunk: cycles per compiled chunk, which is also the checkpoint interval, >= 1.
       transient: first cycles left out of the summary, in [0, cycles - 1].
-      solver: ``"fire"`` (quasistatic increments relaxed by FIRE), ``"overdamped"`` (the
-        paper's dynamics, explicit Euler) or ``"slow-shift"`` (quasistatic increments, the
-        paper's shift feedback with the disks adiabatic; homogeneous scene only); None: the
-        scene's ``default_solver``.
-      eta, dt, period, hold, hold_shift_step: overdamped options
-        (:func:`jaxcreep.overdamped.make_dynamics`); ``eta`` and ``period`` also the
-        slow-shift solver's. None: the solver's default.
-      shift_step: slow-shift option (:func:`jaxcreep.slow_shift.make_slow_shift`).
+      solver: the :class:`jaxcreep.solver.Solver` (``jaxcreep.solvers.SlowShift.make(
+        period=1e5)``, ...), or a solver's name (``"fire"``, ``"overdamped"``,
+        ``"slow-shift"``, ``"quasistatic"``, any of :data:`jaxcreep.solver.SOLVERS`): that
+        solver at its defaults; None: the scene's ``default_solver`` at its defaults.
       progress: show a tqdm bar.
       allow_kernel_change: resume a file written with the other kernels (compiled or XLA).
       stop_repeats: a point whose state at the end of a whole chunk is its state at the
@@ -60,13 +56,7 @@ class RunSettings:
     cycles: int = 10
     chunk: int = 5
     transient: int = 0
-    solver: str | None = None
-    eta: float | None = None
-    dt: float | None = None
-    period: float | None = None
-    hold: float | None = None
-    shift_step: float | None = None
-    hold_shift_step: float | None = None
+    solver: solvers.Solver | None = None
     progress: bool = True
     allow_kernel_change: bool = False
     stop_repeats: bool = True
@@ -79,80 +69,40 @@ class RunSettings:
         object.__setattr__(self, "chunk", _checks.integer("chunk", self.chunk, lo=1))
         transient = _checks.integer("transient", self.transient, lo=0, hi=cycles - 1)
         object.__setattr__(self, "transient", transient)
-        if self.solver is not None:
-            _checks.choice("solver", self.solver, SOLVERS)
+        if isinstance(self.solver, str):
+            _checks.choice("solver", self.solver, tuple(solvers.SOLVERS))
+            object.__setattr__(self, "solver", solvers.SOLVERS[self.solver].make())
         object.__setattr__(self, "repeat_tol", _checks.positive("repeat_tol", self.repeat_tol))
 
-    def solver_for(self, scene) -> str:
-        """The solver's name in ``scene``: the one given or the scene's default."""
-        return scene.default_solver if self.solver is None else self.solver
-
-    def dynamics(self, scene):
-        """The solver's settings in ``scene``: None for FIRE, a validated
-        :class:`jaxcreep.overdamped.Dynamics` or :class:`jaxcreep.slow_shift.SlowShift`.
+    def solver_for(self, scene) -> solvers.Solver:
+        """The run's solver in ``scene``: the one given, checked against what the scene
+        offers, or the scene's default.
 
         Raises:
-          ValueError: a solver the scene does not offer, or a bad option value.
+          ValueError: a solver the scene does not offer (or one needing what it lacks).
         """
-        options = {k: getattr(self, k) for k in SOLVER_OPTIONS}
-        return dynamics_for(self.solver_for(scene), scene, **options)
+        if self.solver is None:
+            return solvers.make(scene.default_solver, scene)
+        return solver.for_scene(self.solver, scene)
 
 
-def split(values: dict, settings: RunSettings | None = None) -> tuple[RunSettings, dict]:
+def split(
+    values: dict, settings: RunSettings | None = None, scene=None
+) -> tuple[RunSettings, dict]:
     """``settings`` (default: :class:`RunSettings`'s defaults) with the entries of ``values``
-    that name its fields, and the other entries (the scene's parameters).
+    that name its fields, the solver built from a name and loose solver options
+    (``solver="slow-shift", period=1e5``; options alone: the settings' solver, else the
+    scene's default), and the other entries (the scene's parameters).
 
     Raises:
-      ValueError: for a field value out of range.
+      ValueError: for a field value out of range, or an option the solver does not have.
     """
     names = {f.name for f in dataclasses.fields(RunSettings)}
     given = {k: v for k, v in values.items() if k in names}
+    options = {k: v for k, v in values.items() if k in solver_options() and k not in names}
     settings = dataclasses.replace(settings or RunSettings(), **given)
-    return settings, {k: v for k, v in values.items() if k not in names}
-
-
-def solver_name(dynamics) -> str:
-    """The ``--solver`` name of a solver's settings (None: quasistatic FIRE)."""
-    if dynamics is None:
-        return "fire"
-    return "overdamped" if isinstance(dynamics, overdamped.Dynamics) else "slow-shift"
-
-
-def dynamics_for(
-    solver: str,
-    scene,
-    eta: float | None = None,
-    dt: float | None = None,
-    period: float | None = None,
-    hold: float | None = None,
-    shift_step: float | None = None,
-    hold_shift_step: float | None = None,
-):
-    """The settings of a solver: None for ``"fire"`` (quasistatic FIRE), a validated
-    :class:`jaxcreep.overdamped.Dynamics` for ``"overdamped"``, a
-    :class:`jaxcreep.slow_shift.SlowShift` for ``"slow-shift"``. Unset values take
-    the defaults.
-
-    Raises:
-      ValueError: an unknown solver, one the scene does not offer, or a bad value.
-    """
-    _checks.choice("solver", solver, SOLVERS)
-    if solver not in scene.solvers:
-        raise ValueError(
-            f"solver must be one of {', '.join(scene.solvers)} in the {scene.name} scene; got "
-            f"{solver!r} (the slow-shift solver needs a Lees-Edwards shift)"
-        )
-    if solver == "fire":
-        return None
-    if solver == "slow-shift":
-        given = dict(shift_step=shift_step, eta=eta, period=period)
-        return slow_shift.make_slow_shift(**{k: v for k, v in given.items() if v is not None})
-    given = dict(eta=eta, dt=dt, period=period, hold=hold)
-    values = {k: v for k, v in given.items() if v is not None and k in scene.dynamics_fields}
-    if hold_shift_step is not None:
-        if "slow-shift" not in scene.solvers:
-            raise ValueError(
-                f"hold_shift_step needs a Lees-Edwards shift: the {scene.name} scene has none"
-            )
-        values["hold_shift_step"] = hold_shift_step
-    return overdamped.make_dynamics(**values)
+    if options:
+        base = settings.solver_for(scene)
+        settings = dataclasses.replace(settings, solver=solver.replace(base, scene, **options))
+    rest = {k: v for k, v in values.items() if k not in names and k not in options}
+    return settings, rest

@@ -1,4 +1,6 @@
-"""The slow-shift solver: the paper's dynamics with the disks relaxed adiabatically.
+"""The slow-shift relaxation: the paper's shift feedback with the disks relaxed adiabatically
+(the algorithm of the solvers :class:`jaxcreep.solvers.SlowShift` and
+:class:`jaxcreep.solvers.Quasistatic`).
 
 The paper moves the Lees-Edwards shift by ``d(shift)/dt = eta (sigma - sigma_m)``
 while the disks relax by gradient flow with unit mobility. The shift relaxes on
@@ -28,21 +30,26 @@ infinitely fast, on the quasistatic increments of the breathing schedule:
   < stress_tol`` with ``max |F| < force_tol``.
 
 Its two limits: ``period = inf``, the feedback to equilibrium at every increment
-(the limit of the paper's protocol as its period grows, at any eta), and
-``period = 0``, the strain held through the ramps and the stress restored at the
-extremes only. The paper's own parameters (eta = 0.03, period = 1e4) sit between
-the two (tau against the half period 5e3), closer to the second the larger the box.
+(the limit of the paper's protocol as its period grows, at any eta: the quasistatic
+solver), and ``period = 0``, the strain held through the ramps and the stress restored
+at the extremes only. The paper gives eta = 0.03 and no period; at eta = 0.03 and the
+period 1e4 (this package's choice) tau is comparable to the half period 5e3, so the
+result sits between the two limits, closer to the second the larger the box.
 """
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import jax
 import jax.numpy as jnp
 
-from . import _checks, overdamped, relax
+from . import relax
 from .status import Status
+
+if TYPE_CHECKING:
+    from .scene import ShiftFeedback
 
 #: The secant's first slope d sigma_m / d strain, this model's shear modulus at the paper's
 #: packing fraction (0.25 to 0.44, benchmarks/results/shear_modulus.txt); only the first
@@ -58,65 +65,10 @@ SLOPE_RANGE = 8.0
 EXTRA_MOVES = 200
 
 
-class SlowShift(NamedTuple):
-    """Traced parameters of the slow-shift solver.
-
-    Attributes:
-      shift_step: the largest strain change of one move of the shift (strain units).
-      eta: the shift's feedback rate (the paper: 0.03).
-      period: the duration of the two ramps of a cycle (time units at V0 = 1); each
-        increment lasts ``period / (2 increments)``. ``inf``: the feedback to equilibrium
-        at every increment; 0: the strain held through the ramps.
-      time_tol: an increment of a ramp ends when the feedback's time left is below this
-        fraction of the increment's time (an error of that order in how far the shift
-        follows the feedback in one increment; the holds end on stress_tol alone).
-      gradient_dt: None (the default): the disks relax at fixed shift by FIRE; a time step:
-        by the paper's gradient flow instead (explicit Euler, unit mobility, until max |F|
-        < force_tol, :func:`jaxcreep.overdamped.settle`; the XLA loop, for measuring what
-        FIRE's inertia changes). Whether it is None is static.
-    """
-
-    shift_step: jax.Array
-    eta: jax.Array
-    period: jax.Array
-    time_tol: jax.Array
-    gradient_dt: jax.Array | None = None
-
-
-#: The paper's eta and period, shared with the overdamped solver.
-DEFAULTS = dict(
-    shift_step=1e-3,
-    eta=overdamped.DEFAULTS["eta"],
-    period=overdamped.DEFAULTS["period"],
-    time_tol=0.05,
-)
-
-
-def make_slow_shift(dtype=jnp.float64, **values) -> SlowShift:
-    """Validated :class:`SlowShift`; unspecified fields take DEFAULTS (``gradient_dt``:
-    None).
-
-    Raises:
-      ValueError: naming the parameter and its allowed range.
-    """
-    values = dict(values)
-    gradient_dt = values.pop("gradient_dt", None)
-    v = _checks.with_defaults(DEFAULTS, values)
-    _checks.in_range("shift_step", v["shift_step"], 0.0, 0.1, lo_open=True)
-    _checks.positive("eta", v["eta"])
-    if not float(v["period"]) >= 0.0:  # inf is allowed; in_range names a negative or NaN
-        _checks.in_range("period", v["period"], 0.0)
-    if gradient_dt is not None:
-        _checks.positive("gradient_dt", gradient_dt)
-        gradient_dt = jnp.asarray(gradient_dt, dtype)
-    _checks.in_range("time_tol", v["time_tol"], 0.0, 1.0, hi_open=True)
-    return SlowShift(**{k: jnp.asarray(v[k], dtype) for k in DEFAULTS}, gradient_dt=gradient_dt)
-
-
-def increment_time(slow: SlowShift, increments: int, hold):
+def increment_time(period, increments: int, hold):
     """The feedback's time in an increment: ``period / (2 increments)``, unbounded where
     ``hold`` (traced bool: an extreme of the cycle, held until nothing moves)."""
-    return jnp.where(hold, jnp.inf, slow.period / (2 * increments))
+    return jnp.where(hold, jnp.inf, period / (2 * increments))
 
 
 def max_moves(flow_strain, shift_step):
@@ -165,22 +117,31 @@ def _time_spent(d, slope, residual, time_left, rate):
     return jnp.where(jnp.isinf(time_left), 0.0, jnp.minimum(spent / (rate * slope), time_left))
 
 
+class Moves(Protocol):
+    """What :func:`settle` reads of its solver (:class:`jaxcreep.solvers.SlowShift`): the
+    largest strain ``shift_step`` of one move, the feedback rate ``eta`` and ``time_tol``,
+    the fraction of a finite time that may be left at the end."""
+
+    @property
+    def shift_step(self) -> jax.Array: ...
+
+    @property
+    def eta(self) -> jax.Array: ...
+
+    @property
+    def time_tol(self) -> jax.Array: ...
+
+
 def settle(
-    relax_fixed,
-    x0,
-    aux0,
-    sigma,
-    stress_tol,
-    step,
-    rate,
-    time,
-    time_tol,
-    moves,
-    slope,
-    guess,
-    flow,
-    status0,
-):
+    relax_fixed: Callable[..., relax.Relaxed],
+    x0: Any,
+    aux0: Any,
+    feedback: ShiftFeedback,
+    moves: Moves,
+    time: jax.Array,
+    slope: Slope,
+    status0: int | jax.Array = 0,
+) -> tuple[relax.Relaxed, Slope]:
     """Relax the disks at the shift of ``x0``, then move the shift along its feedback for
     ``time``.
 
@@ -188,26 +149,33 @@ def settle(
       relax_fixed: ``(x, aux, status) -> relax.Relaxed``: the disks relaxed at the shift
         of ``x`` (held there).
       x0, aux0: the start (a state with a ``shift`` field) and its neighbors.
-      sigma, stress_tol: the stress to hold and the tolerance on it.
-      step: the largest |change of the shift| of one move (length units).
-      rate: eta, d(shift)/dt per unit of sigma - sigma_m.
+      feedback: the scene's :class:`jaxcreep.scene.ShiftFeedback` (the stress to hold, its
+        tolerance, l_y, the flow limit).
+      moves: the solver's move settings (:class:`Moves`).
       time: the feedback's time (``inf``: until |sigma_m - sigma| < stress_tol).
-      time_tol: the fraction of a finite ``time`` that may be left at the end.
-      moves: the moves allowed (traced int32).
-      slope: the :class:`Slope` to start from (the last increment's, or the guess).
-      guess: :func:`guessed_slope`: a measured slope is taken only within
-        :data:`SLOPE_RANGE` of it.
-      flow: the largest total |change of the shift| (length units); past it FLOWING.
+      slope: the :class:`Slope` to start from (the last increment's, or the guess); a
+        measured slope is taken only within :data:`SLOPE_RANGE` of :func:`guessed_slope`.
       status0: incoming status; nonzero does nothing.
 
     Returns:
       (:class:`jaxcreep.relax.Relaxed`, the :class:`Slope` at the end): ``steps`` the FIRE
-      steps of every relaxation; ``NOT_CONVERGED`` if the moves ran out first.
+      steps of every relaxation; ``NOT_CONVERGED`` if the moves (:func:`max_moves`) ran
+      out first, FLOWING past the flow limit.
     """
+    sigma, stress_tol, rate, time_tol = (
+        feedback.sigma,
+        feedback.stress_tol,
+        moves.eta,
+        moves.time_tol,
+    )
+    step = moves.shift_step * feedback.length
+    most = max_moves(feedback.flow_strain, moves.shift_step)
+    guess = guessed_slope(feedback.length, feedback.v0)
+    flow = feedback.flow_strain * feedback.length
     first = relax_fixed(x0, aux0, status0)
     time = jnp.asarray(time, step.dtype)
     value = jnp.asarray(slope.value, step.dtype)
-    c = _Carry(first, sigma - first.info.sigma_m, value, time, 0 * moves, slope.measured)
+    c = _Carry(first, sigma - first.info.sigma_m, value, time, 0 * most, slope.measured)
 
     def reach(c):
         """The part of the way to sigma_m = sigma the time left covers on the branch."""
@@ -223,7 +191,7 @@ def settle(
         return (jnp.abs(c.residual) * reach(c) >= stress_tol) & enough
 
     def cond(c):
-        return (c.out.status == 0) & left(c) & (c.moves < moves)
+        return (c.out.status == 0) & left(c) & (c.moves < most)
 
     def body(c):
         d = jnp.clip(c.residual / c.slope * aim(c), -step, step)

@@ -149,7 +149,7 @@ def run(
       SimulationError: if the neighbor list keeps overflowing (points that flow
         or fail are reported in ``status``, never raised).
     """
-    settings, values = split(values, settings)
+    settings, values = split(values, settings, scene)
     lists = {k: v for k, v in values.items() if k in scene.grid_names}
     base = {k: v for k, v in values.items() if k not in scene.grid_names}
     if points is None:

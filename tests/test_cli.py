@@ -49,6 +49,10 @@ def test_layered_sweep_has_its_own_grid_options(capsys):
             ["homogeneous", "--n", "100", "--solver", "slow-shift", "--shift-step", "0"],
             "shift_step must be in",
         ),
+        (
+            ["homogeneous", "--n", "100", "--solver", "fire", "--eta", "0.3"],
+            "eta: no option of solver 'fire'",
+        ),
         (["layered", "--n", "120", "--lx", "5"], "lx must be at least"),
         (["sweep", "--sigma", "0.1:0.2", "--n", "100"], "start:stop:count"),
         (["rest-angle", "--n", "120", "--lx", "14", "--step", "0"], "step must be in"),

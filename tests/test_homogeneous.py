@@ -7,7 +7,7 @@ import pytest
 
 from jaxcreep import boxes, io, protocol, runner, schedules
 from jaxcreep.scenes.homogeneous import Homogeneous
-from jaxcreep.slow_shift import make_slow_shift
+from jaxcreep.solvers import SlowShift
 from jaxcreep.status import SimulationError, Status
 
 
@@ -307,7 +307,7 @@ def test_from_above_by_the_slow_shift_descent(run_kwargs):
     prepared = scene.prepare(seed, setup=setup)
     plain = scene.prepare(seed)
     slow = critical_stress(
-        scene, plain.packing, plain.state, plain.nb, start, step, slow=make_slow_shift()
+        scene, plain.packing, plain.state, plain.nb, start, step, solver=SlowShift.make()
     )
     fire = critical_stress(scene, plain.packing, plain.state, plain.nb, start, step)
     assert prepared.seed_data["sigma_c"] == pytest.approx(slow.sigma_c, abs=1e-12)

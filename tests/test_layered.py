@@ -354,12 +354,12 @@ def test_overdamped_rest_angle_settles_each_ratio_to_equilibrium(slope):
     """The paper's progressive tilt: each ratio held under explicit Euler until nothing moves.
     The last stable state is an equilibrium of the all-pairs numpy forces at that ratio; the
     next ratio flowed downslope; a hold too short to settle is unstable (NOT_CONVERGED)."""
-    from jaxcreep import overdamped
+    from jaxcreep.solvers import Overdamped
     from jaxcreep.status import Status
 
     scene, packing, state, nb = slope
-    dyn = overdamped.make_dynamics(dt=0.1, hold=1e5)
-    res = lay_m.rest_angle(scene, packing, state, nb, gy=0.01, step=0.05, dynamics=dyn)
+    dyn = Overdamped.make(dt=0.1, hold=1e5)
+    res = lay_m.rest_angle(scene, packing, state, nb, gy=0.01, step=0.05, solver=dyn)
     assert res.flowed and res.gx_over_gy > 0
     params = scene.make_params()
     r = np.asarray(lay.unwrapped(res.state, packing))
@@ -372,9 +372,9 @@ def test_overdamped_rest_angle_settles_each_ratio_to_equilibrium(slope):
     dx = np.asarray(lay.unwrapped(res.failed, packing))[~frozen, 0] - r[~frozen, 0]
     assert dx.mean() > float(params.flow_distance)
     seen = []
-    short = dyn._replace(hold=jnp.asarray(5.0))  # 50 Euler steps: not enough to settle
+    short = dataclasses.replace(dyn, hold=jnp.asarray(5.0))  # 50 Euler steps: not enough to settle
     lay_m.rest_angle(
-        scene, packing, state, nb, gy=0.01, step=0.05, dynamics=short,
+        scene, packing, state, nb, gy=0.01, step=0.05, solver=short,
         progress=lambda ratio, status, steps: seen.append((ratio, status)),
     )  # fmt: skip
     assert seen[-1][1] & Status.NOT_CONVERGED and len(seen) >= 2

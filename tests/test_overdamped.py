@@ -9,6 +9,7 @@ import reference
 
 from jaxcreep import boxes, io, overdamped, protocol, runner
 from jaxcreep.scenes import layered as lay
+from jaxcreep.solvers import Overdamped
 from jaxcreep.status import Status
 
 
@@ -29,14 +30,14 @@ def test_time_step_above_the_euler_bound_is_refused(held):
     with pytest.raises(ValueError, match="dt must be <="):
         overdamped.check_time_step(bound, bound)
     with pytest.raises(ValueError, match="period must be in"):
-        overdamped.make_dynamics(dt=0.1, period=0.1)
+        Overdamped.make(dt=0.1, period=0.1)
 
 
 def test_equilibrium_at_held_stress_stays_put(held):
     """Delta = 0 at the stress it was relaxed at: a fixed point of both equations."""
     scene, packing, state, nb, params = held
-    dyn = overdamped.make_dynamics(dt=0.1, period=300.0)
-    st, _, status, rec = protocol.run_overdamped(scene, state, nb, packing, params, dyn, 2)
+    dyn = Overdamped.make(dt=0.1, period=300.0)
+    st, _, status, rec = protocol.run_cycles(scene, state, nb, packing, params, 2, solver=dyn)
     assert int(status) == 0 and np.all(np.asarray(rec.steps) == 3000)
     strain0 = float(boxes.strain(state.shift, state.wraps, packing.lengths))
     np.testing.assert_allclose(np.asarray(rec.strain), strain0, rtol=0, atol=1e-9)
@@ -46,8 +47,8 @@ def test_equilibrium_at_held_stress_stays_put(held):
 def test_nan_is_located_at_its_step(held):
     scene, packing, state, nb, params = held
     bad = packing._replace(radii=packing.radii.at[7].set(jnp.nan))
-    dyn = overdamped.make_dynamics(dt=0.1, period=100.0)
-    _, _, status, rec = protocol.run_overdamped(scene, state, nb, bad, params, dyn, 2)
+    dyn = Overdamped.make(dt=0.1, period=100.0)
+    _, _, status, rec = protocol.run_cycles(scene, state, nb, bad, params, 2, solver=dyn)
     assert int(status) & Status.NAN
     assert int(rec.failed_increment[0]) == 1  # the first Euler step sees it
     assert int(rec.steps[1]) == 0  # and nothing runs after it
@@ -56,14 +57,14 @@ def test_nan_is_located_at_its_step(held):
 def test_other_parameter_values_compile_nothing(held):
     scene, packing, state, nb, params = held
     args = (scene, state, nb, packing)
-    protocol.run_overdamped(*args, params, overdamped.make_dynamics(dt=0.1, period=50.0), 1)
+    protocol.run_cycles(*args, params, 1, solver=Overdamped.make(dt=0.1, period=50.0))
     # (hold = 0 below: the ramps only, whose step count is known)
-    before = protocol.run_overdamped._cache_size()
+    before = protocol.run_cycles._cache_size()
     p = scene.make_params(sigma=0.002, delta=0.01)
-    dyn = overdamped.make_dynamics(eta=0.05, dt=0.08, period=80.0, hold=0.0)
-    _, _, status, rec = protocol.run_overdamped(*args, p, dyn, 1)
+    dyn = Overdamped.make(eta=0.05, dt=0.08, period=80.0, hold=0.0)
+    _, _, status, rec = protocol.run_cycles(*args, p, 1, solver=dyn)
     assert int(status) == 0 and int(rec.steps[0]) == 1000
-    assert protocol.run_overdamped._cache_size() == before
+    assert protocol.run_cycles._cache_size() == before
 
 
 def test_small_breathing_stays_in_its_basin(held):
@@ -71,8 +72,8 @@ def test_small_breathing_stays_in_its_basin(held):
     the box along slow modes), but a relaxation brings it back to the very start; no event."""
     scene, packing, state, nb, params = held
     p = scene.make_params(sigma=0.003, delta=0.002)
-    dyn = overdamped.make_dynamics(dt=0.1, period=2000.0, hold=0.0)  # no hold: the lag
-    st, _, status, rec = protocol.run_overdamped(scene, state, nb, packing, p, dyn, 1)
+    dyn = Overdamped.make(dt=0.1, period=2000.0, hold=0.0)  # no hold: the lag
+    st, _, status, rec = protocol.run_cycles(scene, state, nb, packing, p, 1, solver=dyn)
     assert int(status) == 0
     strain0 = float(boxes.strain(state.shift, state.wraps, packing.lengths))
     assert abs(float(rec.strain[0]) - strain0) > 1e-4  # the lag is real and visible
@@ -91,8 +92,8 @@ def test_unstable_time_step_is_detected_not_returned(held, factor, unstable):
     scene, packing, state, nb, params = held
     bound = scene.euler_bound(state, nb, packing, params)
     p = scene.make_params(sigma=0.003, delta=0.02)
-    dyn = overdamped.make_dynamics(dt=factor * bound, period=2000 * bound, hold=0.0)
-    _, _, status, rec = protocol.run_overdamped(scene, state, nb, packing, p, dyn, 1)
+    dyn = Overdamped.make(dt=factor * bound, period=2000 * bound, hold=0.0)
+    _, _, status, rec = protocol.run_cycles(scene, state, nb, packing, p, 1, solver=dyn)
     if unstable:
         assert int(status) & Status.UNSTABLE
         assert 0 < int(rec.failed_increment[0]) < int(overdamped.cycle_steps(dyn))
@@ -143,11 +144,11 @@ def test_overdamped_run_file_names_its_solver(tmp_path, run_kwargs):
     assert attrs["period_used"] == pytest.approx(500.0, rel=1e-14)  # 5000 even steps of 0.1
     assert int(data["cycles/steps"][1]) == 5000 and int(res["cycles"]["status"][1]) == 0
     scene = kw["scene"]
-    fire = runner.run_attrs(scene, scene.make_params(), None, scene.Setup())
+    fire = runner.run_attrs(scene, scene.make_params(), protocol.FIRE, scene.Setup())
     assert fire["solver"] == "fire" and "period" not in fire
     # A period that is no even number of steps is run as the nearest one, and recorded so.
     odd = runner.run_attrs(
-        scene, scene.make_params(), overdamped.make_dynamics(period=500.55), scene.Setup()
+        scene, scene.make_params(), Overdamped.make(period=500.55), scene.Setup()
     )
     assert odd["period"] == 500.55 and odd["period_used"] == pytest.approx(500.6, rel=1e-14)
 
@@ -170,10 +171,10 @@ def test_layered_overdamped_converges_to_quasistatic_with_the_period(slope):
     frozen = np.asarray(packing.frozen)
     top = r0[:, 1] > np.percentile(r0[~frozen, 1], 80)
 
-    def run(delta0, period, solver=protocol.run_overdamped):
+    def run(delta0, period, where=scene):
         p = params._replace(delta0=jnp.asarray(delta0))
-        extra = () if period is None else (overdamped.make_dynamics(period=period, hold=0.0),)
-        _, _, status, rec = solver(scene, state, nb, packing, p, *extra, 1)
+        solver = protocol.FIRE if period is None else Overdamped.make(period=period, hold=0.0)
+        _, _, status, rec = protocol.run_cycles(where, state, nb, packing, p, 1, solver=solver)
         assert int(status) == 0
         dx = np.asarray(rec.x[0]) - r0[:, 0]
         np.testing.assert_array_equal(dx[frozen], 0.0)
@@ -183,7 +184,7 @@ def test_layered_overdamped_converges_to_quasistatic_with_the_period(slope):
     # unit mobility no disk can drift more than 2e-5 (measured: about 1e-6).
     assert abs(run(0.0, 2000.0)) < 1e-8 * 2000
     fine = dataclasses.replace(scene, increments=40)
-    quasistatic = run(0.01, None, lambda _, *a: protocol.run_cycles(fine, *a))
+    quasistatic = run(0.01, None, fine)
     short, long_ = run(0.01, 2000.0), run(0.01, 20000.0)
     assert abs(short - quasistatic) > 1e-4  # the lag is real at the short period
     assert abs(long_ - quasistatic) < abs(short - quasistatic) / 5
@@ -196,8 +197,8 @@ def test_hold_ends_at_equilibrium(held):
     without holds it is not. A hold bound too short to converge says NOT_CONVERGED."""
     scene, packing, state, nb, params = held
     p = scene.make_params(sigma=0.003, delta=0.002)
-    dyn = overdamped.make_dynamics(dt=0.1, period=2000.0, hold=2e5)
-    st, _, status, rec = protocol.run_overdamped(scene, state, nb, packing, p, dyn, 1)
+    dyn = Overdamped.make(dt=0.1, period=2000.0, hold=2e5)
+    st, _, status, rec = protocol.run_cycles(scene, state, nb, packing, p, 1, solver=dyn)
     assert int(status) == 0 and int(rec.steps[0]) > 20000  # the holds took steps
     box = np.asarray(boxes.box_matrix(packing.lengths, st.shift, jnp.ones(2)))
     r = np.asarray(boxes.cartesian(st.s, box))
@@ -208,6 +209,6 @@ def test_hold_ends_at_equilibrium(held):
     assert abs(sxy - 0.003) < 2 * float(p.stress_tol)
     strain0 = float(boxes.strain(state.shift, state.wraps, packing.lengths))
     assert abs(float(rec.strain[0]) - strain0) < 1e-6
-    short = dyn._replace(hold=jnp.asarray(5.0))  # 50 steps of hold: not enough
-    _, _, status, _ = protocol.run_overdamped(scene, state, nb, packing, p, short, 1)
+    short = dataclasses.replace(dyn, hold=jnp.asarray(5.0))  # 50 steps of hold: not enough
+    _, _, status, _ = protocol.run_cycles(scene, state, nb, packing, p, 1, solver=short)
     assert int(status) == Status.NOT_CONVERGED

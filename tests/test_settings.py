@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 from jaxcreep import runner
+from jaxcreep.scenes.homogeneous import Homogeneous
 from jaxcreep.settings import RunSettings, split
+from jaxcreep.solvers import SlowShift
 
 
 @pytest.mark.parametrize(
@@ -30,12 +32,18 @@ def test_settings_are_frozen():
 
 
 def test_split_takes_the_settings_fields_and_leaves_the_parameters():
-    base = RunSettings(cycles=4, solver="fire")
-    settings, rest = split(dict(sigma=0.004, chunk=2, eta=0.3), base)
-    assert settings == RunSettings(cycles=4, chunk=2, solver="fire", eta=0.3)
+    """Loose solver options change the settings' solver (else the scene's default); an
+    option of another solver is refused, naming it."""
+    scene = Homogeneous(n=100)
+    base = RunSettings(cycles=4, solver="slow-shift")
+    settings, rest = split(dict(sigma=0.004, chunk=2, eta=0.3), base, scene)
+    assert settings == RunSettings(cycles=4, chunk=2, solver=SlowShift.make(eta=0.3))
     assert rest == dict(sigma=0.004)
+    assert split(dict(period=1e5), None, scene)[0].solver == SlowShift.make(period=1e5)
+    with pytest.raises(ValueError, match="^eta: no option of solver 'fire'"):
+        split(dict(eta=0.3), RunSettings(solver="fire"), scene)
     with pytest.raises(ValueError, match="^transient must be"):
-        split(dict(transient=4), base)
+        split(dict(transient=4), base, scene)
 
 
 def test_a_settings_object_runs_what_its_fields_run(tmp_path, run_kwargs):

@@ -12,15 +12,16 @@ import pytest
 import reference
 from conftest import requires_native
 
-from jaxcreep import boxes, protocol, relax, runner, settings, slow_shift
+from jaxcreep import boxes, protocol, relax, runner, slow_shift, solvers
+from jaxcreep.solvers import Overdamped, SlowShift
 from jaxcreep.status import Status
 
 
 @functools.partial(jax.jit, static_argnames=("scene", "compiled"))
 def _slow(scene, state, nb, packing, params, slow, phase, time, compiled):
     context = scene.context(state, packing, params)
-    args = (packing, params, context, phase, state, nb, compiled, slow, time)
-    return scene.relax_slow_shift(*args)[0]
+    args = (scene, packing, params, context, phase, state, nb, compiled, time, None, 0)
+    return slow.increment(*args)[0]
 
 
 @functools.partial(jax.jit, static_argnames=("scene", "compiled"))
@@ -53,7 +54,7 @@ def test_moves_the_shift_until_the_reference_stress_is_sigma(held):
     forward."""
     scene, packing, state, nb, params = held
     p = params._replace(sigma=jnp.asarray(0.0035))
-    slow = slow_shift.make_slow_shift(shift_step=1e-3)
+    slow = SlowShift.make(shift_step=1e-3)
     out = _slow(scene, state, nb, packing, p, slow, 0.0, np.inf, _compiled(nb))
     assert int(out.status) == 0
     assert float(out.x.shift) > float(state.shift)
@@ -75,7 +76,7 @@ def test_an_elastic_step_reaches_fires_minimum(held):
     p = params._replace(sigma=jnp.asarray(0.00201))
     fire, *_ = protocol.relax_state(scene, state, packing, p, nb)
     for inner in (None, 0.1):  # the disks relaxed by FIRE, or by the gradient flow
-        slow = slow_shift.make_slow_shift(shift_step=1e-3, gradient_dt=inner)
+        slow = SlowShift.make(shift_step=1e-3, gradient_dt=inner)
         out = _slow(scene, state, nb, packing, p, slow, 0.0, np.inf, _compiled(nb))
         assert int(out.status) == 0
         assert abs(float(out.x.shift) - float(fire.shift)) < 1e-4
@@ -91,8 +92,8 @@ def test_an_increment_moves_the_shift_as_the_feedback_does_in_its_time(held):
     time land there to the secant's accuracy on a nearly linear branch (1 per cent) with
     time_tol 0, and within the time the default time_tol may leave otherwise."""
     scene, packing, state, nb, params = held
-    ramp = slow_shift.make_slow_shift(period=0.0)
-    time = slow_shift.increment_time(ramp, scene.increments, False)
+    ramp = SlowShift.make(period=0.0)
+    time = slow_shift.increment_time(ramp.period, scene.increments, False)
     fixed = _slow(scene, state, nb, packing, params, ramp, 0.5, time, _compiled(nb))
     assert int(fixed.status) == 0 and int(fixed.steps) > 0
     assert float(fixed.x.shift) == float(state.shift)
@@ -100,7 +101,7 @@ def test_an_increment_moves_the_shift_as_the_feedback_does_in_its_time(held):
     assert abs(0.002 - float(fixed.info.sigma_m)) > 1e-6
 
     p = params._replace(sigma=jnp.asarray(0.00201))
-    slow = slow_shift.make_slow_shift(time_tol=0.0)
+    slow = SlowShift.make(time_tol=0.0)
     r0 = 1e-5  # held was relaxed at 0.002 to stress_tol 1e-8: r0 to 0.1 per cent
     there = _slow(scene, state, nb, packing, p, slow, 0.0, np.inf, _compiled(nb))
     k = r0 / (float(there.x.shift) - float(state.shift))  # d sigma_m / d shift
@@ -110,7 +111,7 @@ def test_an_increment_moves_the_shift_as_the_feedback_does_in_its_time(held):
     r = 0.00201 - float(part.info.sigma_m)
     assert r / r0 == pytest.approx(np.exp(-0.5), rel=0.01)
     # The default time_tol may leave that fraction of the time: ln(r / r0) within it.
-    default = slow_shift.make_slow_shift()
+    default = SlowShift.make()
     part = _slow(scene, state, nb, packing, p, default, 0.0, t, _compiled(nb))
     r = 0.00201 - float(part.info.sigma_m)
     assert abs(np.log(r / r0) + 0.5) <= 0.5 * float(default.time_tol) + 0.01
@@ -119,7 +120,7 @@ def test_an_increment_moves_the_shift_as_the_feedback_does_in_its_time(held):
 def test_above_the_yield_stress_it_flows_and_says_so(held):
     scene, packing, state, nb, params = held
     p = params._replace(sigma=jnp.asarray(0.05), flow_strain=jnp.asarray(0.05))
-    slow = slow_shift.make_slow_shift(shift_step=1e-2)
+    slow = SlowShift.make(shift_step=1e-2)
     out = _slow(scene, state, nb, packing, p, slow, 0.0, np.inf, _compiled(nb))
     assert int(out.status) == Status.FLOWING
     strain = (float(out.x.shift) - float(state.shift)) / float(packing.lengths[1])
@@ -145,11 +146,11 @@ def test_fixed_shift_engine_takes_the_xla_loops_steps(held):
 def test_scenes_without_a_shift_refuse_it(slope):
     scene = slope[0]
     with pytest.raises(ValueError, match="solver must be one of fire, overdamped"):
-        settings.dynamics_for("slow-shift", scene)
+        solvers.make("slow-shift", scene)
     with pytest.raises(ValueError, match="shift_step must be in"):
-        slow_shift.make_slow_shift(shift_step=0.0)
+        SlowShift.make(shift_step=0.0)
     with pytest.raises(ValueError, match="period must be in"):
-        slow_shift.make_slow_shift(period=-1.0)
+        SlowShift.make(period=-1.0)
 
 
 def test_run_file_names_the_solver(tmp_path, run_kwargs):
@@ -170,23 +171,21 @@ def test_adiabatic_holds_end_where_the_euler_holds_do(held):
     solver's relaxation at the extremes, the ramps still the Euler flow) against the Euler
     holds, over one small cycle (Delta = 0.02, period 300, eta = 0.3) whose holds cross no
     plastic event: the same end state, to the distance the tolerances allow."""
-    from jaxcreep import overdamped
-
     scene, packing, state, nb, params = held
     p = params._replace(delta=jnp.asarray(0.02))
-    euler = overdamped.make_dynamics(eta=0.3, period=300.0)
-    fast = overdamped.make_dynamics(eta=0.3, period=300.0, hold_shift_step=1e-3)
-    a = protocol.run_overdamped(scene, state, nb, packing, p, euler, 1)
-    b = protocol.run_overdamped(scene, state, nb, packing, p, fast, 1)
+    euler = Overdamped.make(eta=0.3, period=300.0)
+    fast = Overdamped.make(eta=0.3, period=300.0, hold_shift_step=1e-3)
+    a = protocol.run_cycles(scene, state, nb, packing, p, 1, solver=euler)
+    b = protocol.run_cycles(scene, state, nb, packing, p, 1, solver=fast)
     assert int(a[2]) == int(b[2]) == 0
     assert int(b[3].steps[0]) < int(a[3].steps[0]) / 5  # the holds' time is what goes
     assert abs(float(a[0].shift) - float(b[0].shift)) < 1e-5
     d = np.asarray(a[0].s - b[0].s)
     assert np.abs(d - np.round(d)).max() * float(packing.lengths[0]) < 1e-5
-    with pytest.raises(ValueError, match="hold_shift_step needs a Lees-Edwards shift"):
+    with pytest.raises(ValueError, match="hold_shift_step: no option of solver 'overdamped' in"):
         from jaxcreep.scenes.layered import Layered
 
-        settings.dynamics_for("overdamped", Layered(n=120), hold_shift_step=1e-3)
+        solvers.make("overdamped", Layered(n=120), hold_shift_step=1e-3)
 
 
 def test_relax_state_by_the_slow_shift_hold(held):
@@ -194,11 +193,29 @@ def test_relax_state_by_the_slow_shift_hold(held):
     equilibrium there; above the yield stress the moves run to the flow limit and the
     status says FLOWING."""
     scene, packing, state, nb, params = held
-    slow = slow_shift.make_slow_shift()
+    slow = SlowShift.make()
     p = params._replace(sigma=jnp.asarray(0.0025))
-    st, nb2, info, steps, status = protocol.relax_state(scene, state, packing, p, nb, dynamics=slow)
+    st, nb2, info, steps, status = protocol.relax_state(scene, state, packing, p, nb, solver=slow)
     assert status == 0 and steps > 0
     assert abs(float(info.sigma_m) - 0.0025) < 1e-8 and float(info.max_force) < 1e-8
     p = params._replace(sigma=jnp.asarray(0.1), flow_strain=jnp.asarray(0.05))
-    *_, status = protocol.relax_state(scene, state, packing, p, nb, dynamics=slow)
+    *_, status = protocol.relax_state(scene, state, packing, p, nb, solver=slow)
     assert status == Status.FLOWING
+
+
+def test_the_quasistatic_solver_is_the_slow_shift_solvers_infinite_period(held):
+    """The quasistatic solver (the period -> inf limit, no eta) repeats the slow-shift solver
+    at period = inf bit for bit over a cycle, at any eta (it drops out of the limit), and
+    differs from it at the default finite period."""
+    scene, packing, state, nb, params = held
+    p = params._replace(delta=jnp.asarray(0.06))
+
+    def strain_steps(solver):
+        st, _, status, rec = protocol.run_cycles(scene, state, nb, packing, p, 1, solver=solver)
+        assert int(status) == 0
+        return float(st.shift), int(rec.steps[0])
+
+    limit = strain_steps(solvers.Quasistatic.make())
+    assert limit == strain_steps(SlowShift.make(period=np.inf))
+    assert limit == strain_steps(SlowShift.make(period=np.inf, eta=3.0))
+    assert limit != strain_steps(SlowShift.make())

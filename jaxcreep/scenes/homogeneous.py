@@ -28,9 +28,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax_md import partition
 
-from .. import _checks, boxes, disks, overdamped, protocol, relax, slow_shift
+from .. import _checks, boxes, disks, overdamped, protocol, relax
 from ..native import terms
-from ..scene import Prepared, Scene
+from ..scene import Prepared, Scene, ShiftFeedback
 from ..status import SimulationError, Status
 from .homogeneous_measurements import DESCENT_SOLVERS, critical_stress, descent_hold
 
@@ -136,7 +136,7 @@ class Setup:
       critical_step: that protocol's stress step, in (0, critical_start].
       critical_solver: the solver of that descent, ``"fire"`` (FIRE relaxes positions
         and shift together) or ``"slow-shift"`` (the slow-shift solver's hold at its
-        default settings, :func:`jaxcreep.slow_shift.make_slow_shift`: the shift moved
+        default settings, :class:`jaxcreep.solvers.SlowShift`: the shift moved
         slowly through adiabatically relaxed disks, the paper's dynamics within error).
       from_above: start every point from the state in which the descent from above
         arrested (at its seed's sigma_c), loaded from there to the point's sigma: the
@@ -219,7 +219,6 @@ class Homogeneous(Scene):
     grid_names: ClassVar[tuple] = ("sigma", "delta")
     sweep_records: ClassVar[tuple] = ("strain", "stress", "pressure", "energy", "steps", "status")
     dynamics_fields: ClassVar[tuple] = ("eta", "dt", "period", "hold")
-    solvers: ClassVar[tuple] = ("fire", "overdamped", "slow-shift")
     default_solver: ClassVar[str] = "slow-shift"
     commands: ClassVar[str | None] = "jaxcreep.scenes.homogeneous_commands"
     views: ClassVar[str | None] = "jaxcreep.scenes.homogeneous_views"
@@ -285,7 +284,7 @@ class Homogeneous(Scene):
     ) -> relax.System:
         """The System at ``phase``; with ``fixed_shift`` (static) the shift is held where it
         is (zero force on it) and only the disks relax, converged on max |F| alone: the inner
-        relaxation of the slow-shift solver (:mod:`jaxcreep.slow_shift`)."""
+        relaxation of the shift-feedback solvers (:mod:`jaxcreep.solvers.slow_shift`)."""
         stretch = boxes.deformation(1.0 + params.delta * phase, self.direction)
         free = 0.0 if fixed_shift else 1.0
         lengths, radii = packing.lengths, packing.radii
@@ -378,65 +377,12 @@ class Homogeneous(Scene):
 
         return engine
 
-    def relax_slow_shift(
-        self,
-        packing,
-        params,
-        context,
-        phase,
-        state,
-        nb,
-        compiled,
-        slow,
-        time,
-        slope=None,
-        status0=0,
-    ):
-        """One increment of the slow-shift solver at ``phase`` from ``state``
-        (:func:`jaxcreep.slow_shift.settle`): the disks relaxed at fixed shift, then
-        the shift moved along its feedback for ``time`` (``inf``: until sigma_m = sigma).
+    def fixed_shift_system(self, packing, params, context, phase, x_start, compiled):
+        return self.system(packing, params, context, phase, x_start, compiled, True)
 
-        Args:
-          slope: the :class:`jaxcreep.slow_shift.Slope` of the last increment (None: the
-            guess).
-
-        Returns:
-          (:class:`jaxcreep.relax.Relaxed`, not finished (the shift not remapped), the
-          :class:`jaxcreep.slow_shift.Slope` at its end).
-        """
-        fire = relax.fire_params(params.dt_max, params.v0)
-
-        def relax_fixed(x, aux, status):
-            if slow.gradient_dt is None:
-                system = self.system(packing, params, context, phase, x, compiled, True)
-                return relax.relax(system, x, aux, fire, self.max_steps, status)
-            system = self.system(packing, params, context, phase, x, False, True)
-            # settle reads dt and hold only (no ramp, no feedback: the shift is held).
-            hold = jnp.asarray(overdamped.DEFAULTS["hold"], slow.gradient_dt.dtype)
-            flow = overdamped.Dynamics(0.0 * hold, slow.gradient_dt, jnp.inf * hold, hold)
-            out = overdamped.settle(
-                system, lambda f, info: (f[0], 0.0 * f[1]), x, aux, flow, status
-            )
-            failed = jnp.where(out.status != 0, 0, -1).astype(jnp.int32)
-            return relax.Relaxed(out.x, out.aux, out.info, out.steps, out.status, failed, out.x)
-
+    def shift_feedback(self, packing, params) -> ShiftFeedback:
         ly = packing.lengths[1]
-        return slow_shift.settle(
-            relax_fixed,
-            state,
-            nb,
-            params.sigma,
-            params.stress_tol,
-            slow.shift_step * ly,
-            slow.eta,
-            time,
-            slow.time_tol,
-            slow_shift.max_moves(params.flow_strain, slow.shift_step),
-            slow_shift.first_slope(ly, params.v0) if slope is None else slope,
-            slow_shift.guessed_slope(ly, params.v0),
-            params.flow_strain * ly,
-            status0,
-        )
+        return ShiftFeedback(params.sigma, params.stress_tol, ly, params.flow_strain, params.v0)
 
     def finish(self, packing, state, nb):
         """Remap the shift by multiples of l_x and relabel the list alike."""
@@ -546,7 +492,7 @@ class Homogeneous(Scene):
         slow = descent_hold(setup.critical_solver)
         start, step = setup.critical_start, setup.critical_step
         try:
-            return critical_stress(self, packing, state, nb, start, step, params, slow=slow)
+            return critical_stress(self, packing, state, nb, start, step, params, solver=slow)
         except RuntimeError as err:
             raise RuntimeError(
                 f"seed {seed}, the descent from above (critical_start = {start}, "

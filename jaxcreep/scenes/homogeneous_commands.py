@@ -19,24 +19,23 @@ def _options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the packing")
     p.add_argument("--sigma-start", type=float, default=0.02, help="first (flowing) stress")
     p.add_argument("--sigma-step", type=float, default=0.0005, help="stress decrement")
-    p.add_argument(
-        "--solver",
-        choices=("fire", "slow-shift"),
+    from .homogeneous import Homogeneous
+    from .homogeneous_measurements import DESCENT_SOLVERS
+
+    options = cli.solver_options(
+        p,
+        Homogeneous,
+        names=DESCENT_SOLVERS,
         default="fire",
-        help="fire: each stress relaxed by FIRE on disks and shift; slow-shift: by the "
-        "slow-shift solver's hold (the paper's dynamics with the disks adiabatic)",
+        only=("shift_step",),
+        solver_help="fire: each stress relaxed by FIRE on disks and shift; slow-shift: by the "
+        "slow-shift solver's hold (the shift moved to sigma_m = sigma through adiabatic disks)",
     )
-    p.add_argument(
-        "--shift-step",
-        type=float,
-        default=None,
-        help="slow-shift: largest strain step of one move of the shift (default: the solver's)",
-    )
+    p.set_defaults(solver_options=options)
 
 
 def _critical_stress(a: argparse.Namespace) -> None:
     """Prepare the seed's packing, descend in stress, print each level and sigma_c."""
-    from ..settings import dynamics_for
     from ..status import describe
     from .homogeneous import Homogeneous
     from .homogeneous_measurements import critical_stress
@@ -54,9 +53,6 @@ def _critical_stress(a: argparse.Namespace) -> None:
         state_txt = "arrested" if status == 0 else describe(status).split(" (")[0]
         print(f"  sigma={sigma:.5f}: {state_txt}, strain={strain:.4f}, steps={steps}", flush=True)
 
-    slow = None
-    if a.solver == "slow-shift":
-        slow = dynamics_for("slow-shift", scene, shift_step=a.shift_step)
     res = critical_stress(
         scene,
         prep.packing,
@@ -66,7 +62,7 @@ def _critical_stress(a: argparse.Namespace) -> None:
         a.sigma_step,
         params,
         progress=report,
-        slow=slow,
+        solver=cli.solver_of(Homogeneous, a, a.solver_options),
     )
     print(f"time {time.perf_counter() - t0:.1f} s")
     print(f"p = {res.pressure:.6g}")

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from .. import _checks, boxes, protocol, slow_shift
+from .. import _checks, boxes, protocol, solvers
 
 if TYPE_CHECKING:
     from .homogeneous import Homogeneous, Params
@@ -20,16 +20,16 @@ if TYPE_CHECKING:
 DESCENT_SOLVERS = ("fire", "slow-shift")
 
 
-def descent_hold(solver: str):
-    """The ``slow`` argument of :func:`critical_stress` for a descent by ``solver`` (one of
-    :data:`DESCENT_SOLVERS`): None for FIRE, the slow-shift solver's hold at its default
-    settings for ``"slow-shift"``.
+def descent_hold(solver: str) -> solvers.Solver:
+    """The ``solver`` argument of :func:`critical_stress` for a descent by ``solver`` (one
+    of :data:`DESCENT_SOLVERS`), at its default settings: FIRE, or the slow-shift solver's
+    hold (the shift moved to sigma_m = sigma through adiabatic disks).
 
     Raises:
       ValueError: another solver.
     """
     _checks.choice("solver", solver, DESCENT_SOLVERS)
-    return slow_shift.make_slow_shift() if solver == "slow-shift" else None
+    return solvers.SOLVERS[solver].make()
 
 
 class CriticalStress(NamedTuple):
@@ -53,7 +53,7 @@ class CriticalStress(NamedTuple):
     pressure: float
 
 
-def _stress_ramp(scene, packing, state, nb, sigmas, params, progress, until_flow: bool, slow=None):
+def _stress_ramp(scene, packing, state, nb, sigmas, params, progress, until_flow: bool, solver):
     """Relax at each stress of ``sigmas`` in turn, each from the previous relaxation's end,
     until one arrests (``until_flow`` False) or flows (True).
 
@@ -65,7 +65,7 @@ def _stress_ramp(scene, packing, state, nb, sigmas, params, progress, until_flow
     for sigma in sigmas:
         p = params._replace(sigma=jnp.asarray(sigma, params.sigma.dtype))
         state, nb, info, steps, status = protocol.relax_state(
-            scene, state, packing, p, nb, where=f"stress ramp at sigma={sigma}", dynamics=slow
+            scene, state, packing, p, nb, where=f"stress ramp at sigma={sigma}", solver=solver
         )
         tried.append(sigma)
         arrested.append(status == 0)
@@ -88,15 +88,15 @@ def critical_stress(
     sigma_step=0.0005,
     params: Params | None = None,
     progress=None,
-    slow=None,
+    solver: solvers.Solver = protocol.FIRE,
 ) -> CriticalStress:
     """sigma_c from above (the dynamic yield stress): flow at ``sigma_start``, lower in steps
     until the shift arrests.
 
-    At each stress FIRE relaxes (positions and shift) for up to
-    ``scene.max_steps`` steps (with ``slow``, a
-    :class:`jaxcreep.slow_shift.SlowShift`: the slow-shift solver's hold, the disks
-    relaxed at fixed shift and the shift moved until sigma_m = sigma); the system is
+    At each stress the solver's hold (:meth:`jaxcreep.solver.Solver.equilibrate`; FIRE
+    on positions and shift, for up to ``scene.max_steps`` steps; the slow-shift
+    solver's: the disks relaxed at fixed shift and the shift moved until sigma_m = sigma)
+    reaches equilibrium; the system is
     flowing if the strain moves by more than ``params.flow_strain`` or the cap is hit,
     arrested if it converges. Stresses are lowered by ``sigma_step`` from
     ``sigma_start``.
@@ -111,7 +111,7 @@ def critical_stress(
     count = int(np.floor(sigma_start / sigma_step + 1e-9))
     sigmas = [round(sigma_start - k * sigma_step, 12) for k in range(count)]
     tried, arrested, strains, held, stopped = _stress_ramp(
-        scene, packing, state, nb, [s for s in sigmas if s > 0], params, progress, False, slow
+        scene, packing, state, nb, [s for s in sigmas if s > 0], params, progress, False, solver
     )
     if not stopped:
         raise RuntimeError("the system flowed down to sigma = 0: it is not rigid (below jamming?)")
@@ -155,7 +155,7 @@ def static_yield(
     count = int(np.floor(sigma_max / sigma_step + 1e-9))
     sigmas = [round(k * sigma_step, 12) for k in range(1, count + 1)]
     tried, arrested, strains, held, stopped = _stress_ramp(
-        scene, packing, state, nb, sigmas, params, progress, True
+        scene, packing, state, nb, sigmas, params, progress, True, protocol.FIRE
     )
     if not stopped:
         raise RuntimeError(f"the packing held up to sigma_max = {sigma_max}; raise sigma_max")

@@ -18,20 +18,23 @@ def _options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the deposit")
     p.add_argument("--step", type=float, default=0.005, help="increment of gx/gy")
     p.add_argument("--max-ratio", type=float, default=0.5, help="largest gx/gy tried")
-    cli.solver_options(
+    from .layered import Layered
+
+    options = cli.solver_options(
         p,
-        "fire: FIRE relaxes each ratio; overdamped: each ratio held under the paper's "
-        "dynamics until nothing moves",
-        dict(
-            dt=cli.DYNAMICS_HELP["dt"],
-            hold="longest hold at one ratio (time units); reaching it is unstable",
-        ),
+        Layered,
+        names=("fire", "overdamped"),
+        default="fire",
+        only=("dt", "hold"),
+        solver_help="fire: FIRE relaxes each ratio; overdamped: each ratio held under the "
+        "paper's dynamics until nothing moves (at most --hold time units: reaching it is "
+        "unstable)",
     )
+    p.set_defaults(solver_options=options)
 
 
 def _rest_angle(a: argparse.Namespace) -> None:
     """Deposit the seed's slope, tilt it step by step, print each ratio and the rest angle."""
-    from .. import overdamped
     from ..status import describe
     from .layered import Layered
     from .layered_measurements import rest_angle
@@ -46,9 +49,7 @@ def _rest_angle(a: argparse.Namespace) -> None:
         text = "stable" if status == 0 else describe(status).split(" (")[0]
         print(f"  gx/gy={ratio:.4f}: {text}, steps={steps}", flush=True)
 
-    dynamics = None
-    if a.solver == "overdamped":
-        dynamics = overdamped.make_dynamics(dt=a.dt, hold=a.hold)
+    solver = cli.solver_of(Layered, a, a.solver_options)
     res = rest_angle(
         scene,
         prep.packing,
@@ -59,7 +60,7 @@ def _rest_angle(a: argparse.Namespace) -> None:
         a.max_ratio,
         params,
         report,
-        dynamics,
+        solver,
     )
     print(f"time {time.perf_counter() - t0:.1f} s")
     if res.flowed:

@@ -14,6 +14,7 @@ import numpy as np
 from .. import _checks, protocol
 
 if TYPE_CHECKING:
+    from ..solver import Solver
     from .layered import Layered, Params
 
 
@@ -166,16 +167,16 @@ def rest_angle(
     max_ratio=0.5,
     params: Params | None = None,
     progress=None,
-    dynamics=None,
+    solver: Solver = protocol.FIRE,
 ) -> RestAngle:
     """Raise g_x / g_y in steps of ``step`` until no stable configuration exists.
 
     At each ratio FIRE relaxes from the previous equilibrium; the slope is
     unstable when the mobile disks move more than ``flow_distance`` on average
-    or the relaxation does not converge within ``max_steps``. With ``dynamics``
-    (:class:`jaxcreep.overdamped.Dynamics`) each ratio is instead held under the
+    or the relaxation does not converge within ``max_steps``. With ``solver`` the
+    :class:`jaxcreep.solvers.Overdamped` each ratio is instead held under the
     overdamped dynamics until nothing moves (the paper's progressive tilt; no inertia),
-    at most ``dynamics.hold`` time units (then NOT_CONVERGED, counted as unstable).
+    at most ``solver.hold`` time units (then NOT_CONVERGED, counted as unstable).
 
     Returns:
       :class:`RestAngle`; ``gx_over_gy`` is the last stable ratio, and ``flowed`` says
@@ -192,7 +193,7 @@ def rest_angle(
     while ratio <= max_ratio + 1e-12:
         p = params._replace(gx=jnp.asarray(ratio * gy, params.gy.dtype))
         new_state, new_nb, info, steps, status = protocol.relax_state(
-            scene, state, packing, p, nb, where=f"rest angle at gx/gy={ratio}", dynamics=dynamics
+            scene, state, packing, p, nb, where=f"rest angle at gx/gy={ratio}", solver=solver
         )
         ratios.append(ratio)
         stable.append(status == 0)
