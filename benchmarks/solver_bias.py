@@ -8,8 +8,8 @@ Usage:
 Each ``--solver NAME[:key=value,...]`` is one sweep of the same points (every seed at
 (sigma, Delta)) into ``RUNS/<tag>.h5`` with :func:`jaxcreep.run_sweep` (resumed if the file
 is there, so an interrupted comparison goes on where it stopped); the keys are those of
-the solver (``eta``, ``dt``, ``period``, ``hold``, ``hold_shift_step``; ``shift_step``, ``eta``,
-``period``). Then, for
+the solver (any option of :data:`jaxcreep.solver.SOLVERS`, as a float: ``eta``, ``period``,
+``shift_step``, ``hold_shift_step``, ...). Then, for
 each solver:
 
 - the first cycle's delta eps per seed (from the common start: every solver loads by
@@ -43,8 +43,6 @@ from _results import append_block  # noqa: E402
 
 import jaxcreep  # noqa: E402
 
-_FLOAT_KEYS = ("eta", "dt", "period", "hold", "shift_step", "hold_shift_step")
-
 
 def parse_solver(text: str) -> tuple[str, dict]:
     """``NAME[:key=value,...]`` -> (name, {key: value})."""
@@ -52,7 +50,7 @@ def parse_solver(text: str) -> tuple[str, dict]:
     values = {}
     for item in filter(None, rest.split(",")):
         key, _, value = item.partition("=")
-        values[key] = float(value) if key in _FLOAT_KEYS else int(value)
+        values[key] = float(value)
     return name, values
 
 
