@@ -171,6 +171,17 @@ class Scene(abc.ABC):
     n: int
     increments: int
     max_steps: int
+    skin: float
+
+    @property
+    @abc.abstractmethod
+    def interaction_range(self) -> float:
+        """The largest contact distance the scene reaches (r_min)."""
+
+    @property
+    @abc.abstractmethod
+    def cutoff(self) -> float:
+        """The neighbor list's cutoff: the interaction range plus the skin (r_min)."""
 
     def __init_subclass__(cls, **kwargs):
         """Check, when a scene is defined, that it sets every class attribute listed above

@@ -44,9 +44,9 @@ def breathing_scales(delta: float | jax.Array, increments: int) -> jax.Array:
 
 def depth_profile(
     y: jax.Array | np.ndarray,
-    delta0: float | jax.Array,
-    y0: float | jax.Array,
-    surface: float | jax.Array,
+    delta0: float | jax.Array | np.ndarray,
+    y0: float | jax.Array | np.ndarray,
+    surface: float | jax.Array | np.ndarray,
 ) -> jax.Array:
     """Breathing amplitude Delta(y): Delta0 at the surface, linear to 0 at y0, 0 below.
 
@@ -59,4 +59,4 @@ def depth_profile(
     Returns:
       Delta(y), the shape of ``y``.
     """
-    return delta0 * jnp.clip((y - y0) / (surface - y0), 0.0, 1.0)
+    return jnp.multiply(delta0, jnp.clip((y - y0) / (surface - y0), 0.0, 1.0))

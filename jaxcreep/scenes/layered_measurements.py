@@ -64,7 +64,7 @@ def creep_profile(x, y, frozen, transient=0, bin_width=5.0):
             np.add.at(counts, idx[c], 1)
             with np.errstate(invalid="ignore", divide="ignore"):
                 per_cycle[p, c] = np.where(counts > 0, sums / counts, np.nan)
-    full = np.isfinite(per_cycle).all(axis=1)  # (P, B): the bin is populated in every cycle
+    full = np.asarray(np.isfinite(per_cycle).all(axis=1))  # (P, B): populated in every cycle
     keep = full.any(axis=0)
     per_cycle = np.where(full[:, None, :], per_cycle, np.nan)[:, :, keep]
     centers = 0.5 * (edges[:-1] + edges[1:])[keep]
