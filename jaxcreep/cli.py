@@ -18,19 +18,8 @@ import importlib
 import os
 import sys
 import time
-from collections.abc import Callable
-from typing import NamedTuple
 
-
-class Command(NamedTuple):
-    """A scene's measurement command: its help line, ``add_options(parser)`` (the options
-    beyond the scene's own) and ``run(args)`` (run in float64, the reference precision)."""
-
-    help: str
-    add_options: Callable[[argparse.ArgumentParser], None]
-    run: Callable[[argparse.Namespace], None]
-    scene_options: bool = True  # the scene's structure, Params and Setup options too
-
+from . import options
 
 # Options every run and sweep has: name -> (type, help).
 _RUN = dict(
@@ -62,10 +51,6 @@ def _x64():
     jax.config.update("jax_enable_x64", True)
 
 
-def _flag(name: str) -> str:
-    return "--" + name.replace("_", "-")
-
-
 def _scene_options(p, cls, defaults: dict, lists=()):
     """Options for the scene's plain structure, Params and Setup fields (``lists``: as value
     lists), with the help lines of its views."""
@@ -76,60 +61,25 @@ def _scene_options(p, cls, defaults: dict, lists=()):
     for name, kind in plain_fields(cls).items():
         default = defaults.get(name, fields[name].default)
         extra = {"choices": cls.CHOICES[name]} if name in cls.CHOICES else {}
-        p.add_argument(_flag(name), type=kind, default=default, help=help_[name], **extra)
+        p.add_argument(options.flag(name), type=kind, default=default, help=help_[name], **extra)
     for name, value in cls.DEFAULTS.items():
         default = defaults.get(name, value)
         if name in lists:
             p.add_argument(
-                _flag(name), default=str(default), help=help_[name] + ": a,b,c or start:stop:count"
+                options.flag(name),
+                default=str(default),
+                help=help_[name] + ": a,b,c or start:stop:count",
             )
         else:
-            p.add_argument(_flag(name), type=float, default=default, help=help_[name])
+            p.add_argument(options.flag(name), type=float, default=default, help=help_[name])
     for f in dataclasses.fields(cls.Setup):
         default = defaults.get(f.name, f.default)
         if f.type in ("bool", bool):
-            p.add_argument(_flag(f.name), action="store_true", help=help_[f.name])
+            p.add_argument(options.flag(f.name), action="store_true", help=help_[f.name])
         else:
-            p.add_argument(_flag(f.name), type=type(f.default), default=default, help=help_[f.name])
-
-
-def solver_options(p, cls, names=None, default=None, only=None, solver_help=None) -> tuple:
-    """``--solver`` (one of ``names``, default the solvers scene class ``cls`` offers) and
-    each option of those solvers that acts in the scene (``only``: just these), once, with
-    the solvers it belongs to and each one's default in its help line.
-
-    Returns:
-      the option names added (what :func:`solver_of` reads).
-    """
-    from . import solvers
-
-    names = tuple(names or solvers.offered(cls))
-    default = cls.default_solver if default is None else default
-    text = "; ".join(f"{n}: {solvers.SOLVERS[n].summary}" for n in names)
-    p.add_argument("--solver", choices=names, default=default, help=solver_help or text)
-    owners: dict[str, list] = {}
-    for n in names:
-        for opt in solvers.SOLVERS[n].options_for(cls):
-            if only is None or opt in only:
-                owners.setdefault(opt, []).append(n)
-    for opt, who in owners.items():
-        first = solvers.SOLVERS[who[0]]
-        values = {solvers.SOLVERS[n].DEFAULTS[opt] for n in who}
-        shown = values.pop() if len(values) == 1 else "the solver's"
-        help_ = f"{', '.join(who)}: {first.HELP[opt]} (default {shown})"
-        p.add_argument(_flag(opt), type=float, default=None, help=help_)
-    return tuple(owners)
-
-
-def solver_of(cls, a, options: tuple):
-    """The solver of a command line: ``--solver`` with the ``options`` given.
-
-    Raises:
-      ValueError: an option the solver does not have, or a bad value.
-    """
-    from . import solvers
-
-    return solvers.make(a.solver, cls, **{k: getattr(a, k) for k in options})
+            p.add_argument(
+                options.flag(f.name), type=type(f.default), default=default, help=help_[f.name]
+            )
 
 
 def _run_options(p, cls, defaults: dict):
@@ -138,11 +88,11 @@ def _run_options(p, cls, defaults: dict):
     for name, (kind, text) in _RUN.items():
         if name == "transient":
             text += f" (default: {defaults[name]}, or cycles - 1 if fewer)"
-            p.add_argument(_flag(name), type=kind, default=None, help=text)
+            p.add_argument(options.flag(name), type=kind, default=None, help=text)
         else:
-            p.add_argument(_flag(name), type=kind, default=defaults[name], help=text)
+            p.add_argument(options.flag(name), type=kind, default=defaults[name], help=text)
     p.add_argument("--out", required=True, help="HDF5 file (resumed if it exists)")
-    p.set_defaults(solver_options=solver_options(p, cls))
+    p.set_defaults(solver_options=options.solver_options(p, cls))
     p.add_argument(
         "--allow-kernel-change",
         action="store_true",
@@ -171,18 +121,6 @@ def _run_options(p, cls, defaults: dict):
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def scene_of(cls, a):
-    """The scene ``cls`` built from a command line's structure options."""
-    from .scene import plain_fields
-
-    return cls(**{name: getattr(a, name) for name in plain_fields(cls)})
-
-
-def setup_of(cls, a):
-    """The scene's Setup from a command line's options."""
-    return cls.Setup(**{f.name: getattr(a, f.name) for f in dataclasses.fields(cls.Setup)})
-
-
 def _settings_of(cls, a, kind: str):
     """The run settings of a ``run`` or ``sweep`` command line: cycles, chunk, the
     ``--transient`` given (or the scene's default capped at cycles - 1), the solver and its
@@ -197,7 +135,7 @@ def _settings_of(cls, a, kind: str):
         cycles=a.cycles,
         chunk=a.chunk,
         transient=transient,
-        solver=solver_of(cls, a, a.solver_options),
+        solver=options.solver_of(cls, a, a.solver_options),
         progress=not a.quiet,
         allow_kernel_change=a.allow_kernel_change,
         stop_repeats=not a.integrate_repeats,
@@ -210,10 +148,12 @@ def _cmd_run(cls, a):
     _x64()
     from . import runner
 
-    scene = scene_of(cls, a)
+    scene = options.scene_of(cls, a)
     params = {k: getattr(a, k) for k in cls.DEFAULTS}
     t0 = time.perf_counter()
-    res = runner.run(scene, a.out, a.seed, setup_of(cls, a), _settings_of(cls, a, "run"), **params)
+    res = runner.run(
+        scene, a.out, a.seed, options.setup_of(cls, a), _settings_of(cls, a, "run"), **params
+    )
     print(f"wrote {res['path']} in {time.perf_counter() - t0:.1f} s")
     for line in _views(cls).report(res):
         print(line)
@@ -265,13 +205,13 @@ def _cmd_sweep(cls, a):
     from . import sweep
     from .status import describe
 
-    scene = scene_of(cls, a)
+    scene = options.scene_of(cls, a)
     values = {k: getattr(a, k) for k in cls.DEFAULTS}
     for k in cls.grid_names:
         values[k] = sweep.parse_values(values[k], k)
     t0 = time.perf_counter()
     res = sweep.run(
-        scene, a.out, a.seeds, setup_of(cls, a), _settings_of(cls, a, "sweep"), **values
+        scene, a.out, a.seeds, options.setup_of(cls, a), _settings_of(cls, a, "sweep"), **values
     )
     print(f"wrote {res['path']} in {time.perf_counter() - t0:.1f} s")
     g = res["grid"]
@@ -370,7 +310,7 @@ def _run_measurement(run, a) -> None:
 
 def _add_measurements(sub) -> None:
     """Each scene's measurement commands (``Scene.commands``: a module whose ``COMMANDS``
-    maps a command to its :class:`Command`), with the scene's options."""
+    maps a command to its :class:`jaxcreep.options.Command`), with the scene's options."""
     from .scenes import SCENES
 
     for cls in SCENES.values():

@@ -137,7 +137,7 @@ class Scene(abc.ABC):
         per-point summary entry it differentiates. An estimator not listed refuses the
         scene at its call.
       commands: the module (dotted name) of the scene's measurement commands, whose
-        ``COMMANDS`` maps a command name to a :class:`jaxcreep.cli.Command`; None: none.
+        ``COMMANDS`` maps a command name to a :class:`jaxcreep.options.Command`; None: none.
       keeps_top: whether the record needs the state at maximum expansion.
       views: the module (dotted name) of what the command line and the figures show of
         the scene (:data:`VIEWS`, checked by :func:`views_of`); None: none (the scene is

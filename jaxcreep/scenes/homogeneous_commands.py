@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from .. import cli
+from .. import options as cli_options
 from .homogeneous_views import CLI_DEFAULTS
 
 
@@ -22,7 +22,7 @@ def _options(p: argparse.ArgumentParser) -> None:
     from .homogeneous import Homogeneous
     from .homogeneous_measurements import DESCENT_SOLVERS
 
-    options = cli.solver_options(
+    options = cli_options.solver_options(
         p,
         Homogeneous,
         names=DESCENT_SOLVERS,
@@ -40,7 +40,7 @@ def _critical_stress(a: argparse.Namespace) -> None:
     from .homogeneous import Homogeneous
     from .homogeneous_measurements import critical_stress
 
-    scene = cli.scene_of(Homogeneous, a)
+    scene = cli_options.scene_of(Homogeneous, a)
     params = scene.make_params(**{k: getattr(a, k) for k in Homogeneous.DEFAULTS})
     t0 = time.perf_counter()
     prep = scene.prepare(a.seed, params, Homogeneous.Setup(a.packing_fraction))
@@ -62,7 +62,7 @@ def _critical_stress(a: argparse.Namespace) -> None:
         a.sigma_step,
         params,
         progress=report,
-        solver=cli.solver_of(Homogeneous, a, a.solver_options),
+        solver=cli_options.solver_of(Homogeneous, a, a.solver_options),
     )
     print(f"time {time.perf_counter() - t0:.1f} s")
     print(f"p = {res.pressure:.6g}")
@@ -133,10 +133,10 @@ def _sensitivity(a: argparse.Namespace) -> None:
 
 #: ``{command: Command}``.
 COMMANDS = {
-    "critical-stress": cli.Command(
+    "critical-stress": cli_options.Command(
         "sigma_c from above (descending stress)", _options, _critical_stress
     ),
-    "sensitivity": cli.Command(
+    "sensitivity": cli_options.Command(
         "d(delta eps)/d(sigma, Delta) by one of three estimators",
         _sensitivity_options,
         _sensitivity,

@@ -14,7 +14,7 @@ import numpy as np
 from .. import _checks, boxes, protocol, solvers
 
 if TYPE_CHECKING:
-    from .homogeneous import Homogeneous, Params
+    from ..scene import Scene
 
 #: The solvers a descent from above (:func:`critical_stress`) can use.
 DESCENT_SOLVERS = ("fire", "slow-shift")
@@ -80,13 +80,13 @@ def _stress_ramp(scene, packing, state, nb, sigmas, params, progress, until_flow
 
 
 def critical_stress(
-    scene: Homogeneous,
+    scene: Scene,
     packing,
     state,
     nb=None,
     sigma_start=0.02,
     sigma_step=0.0005,
-    params: Params | None = None,
+    params: Any = None,
     progress=None,
     solver: solvers.Solver = protocol.FIRE,
 ) -> CriticalStress:
@@ -126,13 +126,13 @@ def critical_stress(
 
 
 def static_yield(
-    scene: Homogeneous,
+    scene: Scene,
     packing,
     state,
     nb=None,
     sigma_step=0.0005,
     sigma_max=0.2,
-    params: Params | None = None,
+    params: Any = None,
     progress=None,
 ) -> CriticalStress:
     """The static yield stress: load an arrested packing (the sigma = 0 one) in steps of

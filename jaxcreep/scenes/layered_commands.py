@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from .. import cli
+from .. import options as cli_options
 
 
 def _options(p: argparse.ArgumentParser) -> None:
@@ -20,7 +20,7 @@ def _options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-ratio", type=float, default=0.5, help="largest gx/gy tried")
     from .layered import Layered
 
-    options = cli.solver_options(
+    options = cli_options.solver_options(
         p,
         Layered,
         names=("fire", "overdamped"),
@@ -39,17 +39,17 @@ def _rest_angle(a: argparse.Namespace) -> None:
     from .layered import Layered
     from .layered_measurements import rest_angle
 
-    scene = cli.scene_of(Layered, a)
+    scene = cli_options.scene_of(Layered, a)
     params = scene.make_params(**{k: getattr(a, k) for k in Layered.DEFAULTS})
     t0 = time.perf_counter()
-    prep = scene.prepare(a.seed, params, cli.setup_of(Layered, a))
+    prep = scene.prepare(a.seed, params, cli_options.setup_of(Layered, a))
     print(f"deposited N={a.n} on lx={a.lx} in {time.perf_counter() - t0:.1f} s")
 
     def report(ratio, status, steps):
         text = "stable" if status == 0 else describe(status).split(" (")[0]
         print(f"  gx/gy={ratio:.4f}: {text}, steps={steps}", flush=True)
 
-    solver = cli.solver_of(Layered, a, a.solver_options)
+    solver = cli_options.solver_of(Layered, a, a.solver_options)
     res = rest_angle(
         scene,
         prep.packing,
@@ -71,5 +71,7 @@ def _rest_angle(a: argparse.Namespace) -> None:
 
 #: ``{command: Command}``.
 COMMANDS = {
-    "rest-angle": cli.Command("largest stable gx/gy of a deposited slope", _options, _rest_angle),
+    "rest-angle": cli_options.Command(
+        "largest stable gx/gy of a deposited slope", _options, _rest_angle
+    ),
 }

@@ -14,8 +14,8 @@ import numpy as np
 from .. import _checks, protocol
 
 if TYPE_CHECKING:
+    from ..scene import Scene
     from ..solver import Solver
-    from .layered import Layered, Params
 
 
 def creep_profile(x, y, frozen, transient=0, bin_width=5.0):
@@ -158,14 +158,14 @@ class RestAngle(NamedTuple):
 
 
 def rest_angle(
-    scene: Layered,
+    scene: Scene,
     packing,
     state,
     nb=None,
     gy=0.01,
     step=0.005,
     max_ratio=0.5,
-    params: Params | None = None,
+    params: Any = None,
     progress=None,
     solver: Solver = protocol.FIRE,
 ) -> RestAngle:
