@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 
 from . import disks, relax
-from .solver import Solver
+from .solver import Frame, Solver
 from .solvers import Fire
 from .status import SimulationError, Status
 
@@ -109,7 +109,8 @@ def equilibrate_at(
     context = scene.context(state, packing, params)
     nb, compiled = _rebuilt(scene, state, nb, packing, context)
     phase = jnp.asarray(phase, packing.lengths.dtype)
-    return solver.equilibrate(scene, packing, params, context, phase, state, nb, compiled)
+    frame = Frame(packing, params, context, compiled)
+    return solver.equilibrate(scene, frame, phase, state, nb)
 
 
 def _load(
@@ -143,7 +144,8 @@ def _cycle(scene, solver, carry, index, packing, params, active):
     nb = _for_cycle(scene, state, nb, packing, context)
     compiled = disks.native_lists(nb.nbrs)
     skip = jnp.where(index < active, 0, relax.SKIP).astype(jnp.int32)
-    out = solver.cycle(scene, packing, params, context, state, nb, compiled, status | skip)
+    frame = Frame(packing, params, context, compiled)
+    out = solver.cycle(scene, frame, state, nb, status | skip)
     # a failure counts only if it is new
     status_out = out.status & ~relax.SKIP
     failed = jnp.where((status_out != 0) & (status == 0), out.failed_stage, -1)

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
-from typing import TYPE_CHECKING, Any, ClassVar, dataclass_transform
+from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple, dataclass_transform
 
 import jax
 import jax.numpy as jnp
@@ -33,6 +33,22 @@ from . import schedules
 if TYPE_CHECKING:
     from . import relax
     from .scene import Scene
+
+
+class Frame(NamedTuple):
+    """What a solver reads of a cycle's fixed inputs.
+
+    Attributes:
+      packing, params: the scene's Packing and Params.
+      context: the cycle's context (:meth:`Scene.context`).
+      compiled: whether the neighbor list is the compiled engine's (a Python bool: static).
+    """
+
+    packing: Any
+    params: Any
+    context: Any
+    compiled: bool
+
 
 #: Every solver class defined, by its ``name`` (filled by :meth:`Solver.__init_subclass__`).
 SOLVERS: dict[str, type[Solver]] = {}
@@ -153,14 +169,13 @@ class Solver(abc.ABC):
         """
 
     @abc.abstractmethod
-    def cycle(self, scene: Scene, packing, params, context, state, nb, compiled, status):
+    def cycle(self, scene: Scene, frame: Frame, state, nb, status):
         """One breathing cycle of ``scene`` from ``state`` (compiled).
 
         Args:
-          scene: the scene (static); packing, params, context: its Packing, Params and the
-            cycle's context (:meth:`Scene.context`).
+          scene: the scene (static); frame: the cycle's :class:`Frame`.
           state, nb: the start and its :class:`jaxcreep.disks.Neighbors` (built for the
-            cycle); compiled: whether the list is the compiled engine's (static).
+            cycle).
           status: incoming status; nonzero (a failure, or :data:`jaxcreep.relax.SKIP`) does
             nothing.
 
@@ -171,9 +186,7 @@ class Solver(abc.ABC):
         """
 
     @abc.abstractmethod
-    def equilibrate(
-        self, scene: Scene, packing, params, context, phase, state, nb, compiled
-    ) -> relax.Relaxed:
+    def equilibrate(self, scene: Scene, frame: Frame, phase, state, nb) -> relax.Relaxed:
         """The equilibrium at breathing ``phase`` and the load of ``params`` reached from
         ``state`` by this solver (a hold until nothing moves; compiled).
 

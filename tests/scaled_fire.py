@@ -26,14 +26,12 @@ class ScaledFire(solver.Solver):
     def validate(cls, values):
         _checks.in_range("dt_scale", values["dt_scale"], 0.0, 1.0, lo_open=True)
 
-    def _scaled(self, params):
-        return params._replace(dt_max=self.dt_scale * params.dt_max)
+    def _scaled(self, frame):
+        params = frame.params
+        return frame._replace(params=params._replace(dt_max=self.dt_scale * params.dt_max))
 
-    def cycle(self, scene, packing, params, context, state, nb, compiled, status):
-        params = self._scaled(params)
-        return protocol.FIRE.cycle(scene, packing, params, context, state, nb, compiled, status)
+    def cycle(self, scene, frame, state, nb, status):
+        return protocol.FIRE.cycle(scene, self._scaled(frame), state, nb, status)
 
-    def equilibrate(self, scene, packing, params, context, phase, state, nb, compiled):
-        params = self._scaled(params)
-        return protocol.FIRE.equilibrate(scene, packing, params, context, phase, state, nb,
-                                         compiled)  # fmt: skip
+    def equilibrate(self, scene, frame, phase, state, nb):
+        return protocol.FIRE.equilibrate(scene, self._scaled(frame), phase, state, nb)

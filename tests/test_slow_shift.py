@@ -12,7 +12,7 @@ import pytest
 import reference
 from conftest import requires_native
 
-from jaxcreep import boxes, protocol, relax, runner, slow_shift, solvers
+from jaxcreep import boxes, protocol, relax, runner, slow_shift, solver, solvers
 from jaxcreep.solvers import Overdamped, SlowShift
 from jaxcreep.status import Status
 
@@ -20,8 +20,8 @@ from jaxcreep.status import Status
 @functools.partial(jax.jit, static_argnames=("scene", "compiled"))
 def _slow(scene, state, nb, packing, params, slow, phase, time, compiled):
     context = scene.context(state, packing, params)
-    args = (scene, packing, params, context, phase, state, nb, compiled, time, None, 0)
-    return slow.increment(*args)[0]
+    frame = solver.Frame(packing, params, context, compiled)
+    return slow.increment(scene, frame, phase, state, nb, time, None, 0)[0]
 
 
 @functools.partial(jax.jit, static_argnames=("scene", "compiled"))

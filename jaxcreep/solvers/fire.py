@@ -18,7 +18,9 @@ class Fire(solver.Solver):
     HELP: ClassVar[dict] = {}
     summary = "quasistatic increments, each relaxed by FIRE on every coordinate"
 
-    def cycle(self, scene, packing, params, context, state, nb, compiled, status):
+    def cycle(self, scene, frame, state, nb, status):
+        packing, params, context, compiled = frame
+
         def system_at(phase, x_start):
             return scene.system(packing, params, context, phase, x_start, compiled)
 
@@ -31,5 +33,6 @@ class Fire(solver.Solver):
             system_at, finish, state, nb, phases, fire, scene.max_steps, status, mark
         )
 
-    def equilibrate(self, scene, packing, params, context, phase, state, nb, compiled):
+    def equilibrate(self, scene, frame, phase, state, nb):
+        packing, params, context, compiled = frame
         return scene.relax_stage(packing, params, context, state, nb, phase, compiled)

@@ -88,7 +88,9 @@ class Overdamped(solver.Solver):
             bound = scene.euler_bound(state, nb, packing, params)
             overdamped.check_time_step(self.dt, bound)
 
-    def cycle(self, scene, packing, params, context, state, nb, compiled, status):
+    def cycle(self, scene, frame, state, nb, status):
+        packing, params, context, _ = frame
+
         def system_at(phase):
             return scene.system(packing, params, context, phase, state, False)
 
@@ -102,16 +104,17 @@ class Overdamped(solver.Solver):
             hold = SlowShift(self.hold_shift_step, self.eta, self.period, time_tol, None)
 
             def settle(phase, x, aux, st):
-                return hold.settle(scene, packing, params, context, phase, x, aux, compiled, st)
+                return hold.settle(scene, frame, phase, x, aux, st)
 
         out = overdamped.cycle(system_at, rate, state, nb, self, status, settle)
         x, nb = scene.finish(packing, out.x, out.aux)
         return relax.Relaxed(x, nb, out.info, out.steps, out.status, out.failed_step, out.half)
 
-    def equilibrate(self, scene, packing, params, context, phase, state, nb, compiled):
+    def equilibrate(self, scene, frame, phase, state, nb):
         """Explicit Euler at fixed phase and load until nothing moves
         (:func:`jaxcreep.overdamped.settle`; at most ``hold`` time units, then
         NOT_CONVERGED). The XLA path (no compiled engine); ``steps``: Euler steps."""
+        packing, params, context, _ = frame
         system = scene.system(packing, params, context, phase, state, False)
         out = overdamped.settle(
             system, lambda f, info: scene.rate(params, self, f, info), state, nb, self

@@ -80,16 +80,15 @@ class SlowShift(solver.Solver):
         if values["gradient_dt"] is not None:
             _checks.positive("gradient_dt", values["gradient_dt"])
 
-    def cycle(self, scene, packing, params, context, state, nb, compiled, status):
+    def cycle(self, scene, frame, state, nb, status):
+        packing, params = frame.packing, frame.params
         # The feedback for an increment's time; the top and the end are held.
         top = (scene.increments - 1, 2 * scene.increments - 1)
 
         def relax_one(k, phase, x, aux, st, slope):
             held = (k == top[0]) | (k == top[1])
             time = slow_shift.increment_time(self.period, scene.increments, held)
-            return self.increment(
-                scene, packing, params, context, phase, x, aux, compiled, time, slope, st
-            )
+            return self.increment(scene, frame, phase, x, aux, time, slope, st)
 
         def finish(x, aux):
             return scene.finish(packing, x, aux)
@@ -98,38 +97,35 @@ class SlowShift(solver.Solver):
         slope = slow_shift.first_slope(packing.lengths[1], params.v0)
         return relax.stage_scan(relax_one, finish, state, nb, phases, status, mark, extra=slope)
 
-    def equilibrate(self, scene, packing, params, context, phase, state, nb, compiled):
+    def equilibrate(self, scene, frame, phase, state, nb):
         """The hold: the disks relaxed at fixed shift, the shift moved until sigma_m = sigma
         (the time unbounded). ``steps``: FIRE steps (Euler steps with ``gradient_dt``)."""
-        out = self.settle(scene, packing, params, context, phase, state, nb, compiled)
-        x, nb = scene.finish(packing, out.x, out.aux)
+        out = self.settle(scene, frame, phase, state, nb)
+        x, nb = scene.finish(frame.packing, out.x, out.aux)
         return out._replace(x=x, aux=nb, marked=x)
 
-    def settle(self, scene, packing, params, context, phase, state, nb, compiled, status=0):
+    def settle(self, scene, frame, phase, state, nb, status=0):
         """:meth:`equilibrate` before :meth:`Scene.finish` (the shift not remapped), after a
         nonzero ``status`` nothing: the adiabatic hold of :class:`Overdamped`'s
         ``hold_shift_step``."""
-        hold = jnp.asarray(jnp.inf, packing.lengths.dtype)
-        out, _ = self.increment(
-            scene, packing, params, context, phase, state, nb, compiled, hold, None, status
-        )
+        hold = jnp.asarray(jnp.inf, frame.packing.lengths.dtype)
+        out, _ = self.increment(scene, frame, phase, state, nb, hold, None, status)
         return out
 
-    def increment(
-        self, scene, packing, params, context, phase, x, aux, compiled, time, slope, status
-    ):
+    def increment(self, scene, frame, phase, x, aux, time, slope, status):
         """One increment (:func:`jaxcreep.slow_shift.settle`): the disks relaxed at the
         shift of ``x``, the shift then moved along its feedback for ``time``, from ``slope``
         (None: the guess). Returns (Relaxed, not finished; the Slope at its end)."""
-        feedback = scene.shift_feedback(packing, params)
+        feedback = scene.shift_feedback(frame.packing, frame.params)
         if slope is None:
-            slope = slow_shift.first_slope(feedback.length, params.v0)
-        relax_fixed = self._relax_fixed(scene, packing, params, context, phase, compiled)
+            slope = slow_shift.first_slope(feedback.length, frame.params.v0)
+        relax_fixed = self._relax_fixed(scene, frame, phase)
         return slow_shift.settle(relax_fixed, x, aux, feedback, self, time, slope, status)
 
-    def _relax_fixed(self, scene, packing, params, context, phase, compiled):
+    def _relax_fixed(self, scene, frame, phase):
         """``(x, aux, status) -> Relaxed``: the disks relaxed at the shift of ``x``, by FIRE
         (the compiled engine where ``compiled``) or by ``gradient_dt``'s gradient flow."""
+        packing, params, context, compiled = frame
         if self.gradient_dt is None:
             fire = relax.fire_params(params.dt_max, params.v0)
 
@@ -187,12 +183,11 @@ class Quasistatic(solver.Solver):
         eta = SlowShift.DEFAULTS["eta"] * one
         return SlowShift(self.shift_step, eta, jnp.inf * one, time_tol, None)
 
-    def cycle(self, scene, packing, params, context, state, nb, compiled, status):
-        return self.limit().cycle(scene, packing, params, context, state, nb, compiled, status)
+    def cycle(self, scene, frame, state, nb, status):
+        return self.limit().cycle(scene, frame, state, nb, status)
 
-    def equilibrate(self, scene, packing, params, context, phase, state, nb, compiled):
-        limit = self.limit()
-        return limit.equilibrate(scene, packing, params, context, phase, state, nb, compiled)
+    def equilibrate(self, scene, frame, phase, state, nb):
+        return self.limit().equilibrate(scene, frame, phase, state, nb)
 
 
 def _check_shift_step(values: dict) -> None:
