@@ -76,6 +76,17 @@ def stability_bound(
     return 2.0 / abs(float(est.value))
 
 
+def check_points(dt: float | jax.Array, scene, points) -> None:
+    """:func:`check_time_step` at every point of ``points``, each ``(state, nb, packing,
+    params)`` against ``scene.euler_bound`` there.
+
+    Raises:
+      ValueError: as :func:`check_time_step`.
+    """
+    for state, nb, packing, params in points:
+        check_time_step(dt, scene.euler_bound(state, nb, packing, params))
+
+
 def check_time_step(dt: float | jax.Array, bound: float) -> None:
     """Refuse ``dt`` above ``STABILITY_MARGIN`` times the Euler bound ``bound``.
 
@@ -250,7 +261,8 @@ def cycle(
       dynamics: traced dt, period and hold (eta enters through ``rate``).
       status: incoming status; nonzero runs nothing.
       settle_at: ``(phase, x, aux, status) -> relax.Relaxed``, the holds' relaxation in
-        place of the Euler flow (``dynamics.hold_shift_step``), or None.
+        place of the Euler flow (the adiabatic holds of
+        :class:`jaxcreep.solvers.Overdamped`'s ``hold_shift_step``), or None.
 
     Returns:
       :class:`Euler` (``half``: at the end of the first hold; ``steps``: the ramps'

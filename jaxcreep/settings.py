@@ -72,6 +72,12 @@ class RunSettings:
         if isinstance(self.solver, str):
             _checks.choice("solver", self.solver, tuple(solvers.SOLVERS))
             object.__setattr__(self, "solver", solvers.SOLVERS[self.solver].make())
+        elif self.solver is not None and not isinstance(self.solver, solvers.Solver):
+            raise ValueError(
+                "solver must be a solver's name, one of "
+                f"{tuple(solvers.SOLVERS)}, or a jaxcreep.solver.Solver (Class.make(...)); got "
+                f"{self.solver!r}"
+            )
         object.__setattr__(self, "repeat_tol", _checks.positive("repeat_tol", self.repeat_tol))
 
     def solver_for(self, scene) -> solvers.Solver:
@@ -86,20 +92,20 @@ class RunSettings:
         return solver.for_scene(self.solver, scene)
 
 
-def split(
-    values: dict, settings: RunSettings | None = None, scene=None
-) -> tuple[RunSettings, dict]:
-    """``settings`` (default: :class:`RunSettings`'s defaults) with the entries of ``values``
+def split(values: dict, settings: RunSettings | None, scene) -> tuple[RunSettings, dict]:
+    """``settings`` (None: :class:`RunSettings`'s defaults) with the entries of ``values``
     that name its fields, the solver built from a name and loose solver options
     (``solver="slow-shift", period=1e5``; options alone: the settings' solver, else the
-    scene's default), and the other entries (the scene's parameters).
+    scene's default), and the other entries (the scene's parameters: a name that is both a
+    Params field of ``scene`` and a solver's option is the scene's).
 
     Raises:
       ValueError: for a field value out of range, or an option the solver does not have.
     """
     names = {f.name for f in dataclasses.fields(RunSettings)}
     given = {k: v for k, v in values.items() if k in names}
-    options = {k: v for k, v in values.items() if k in solver_options() and k not in names}
+    taken = names | set(scene.Params._fields)
+    options = {k: v for k, v in values.items() if k in solver_options() and k not in taken}
     settings = dataclasses.replace(settings or RunSettings(), **given)
     if options:
         base = settings.solver_for(scene)

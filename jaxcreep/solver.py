@@ -83,8 +83,12 @@ class Solver(abc.ABC):
         super().__init_subclass__(**kwargs)
         if "name" not in cls.__dict__:
             return
-        if cls.name in SOLVERS:
-            raise TypeError(f"solver name {cls.name!r} is taken by {SOLVERS[cls.name].__name__}")
+        known = SOLVERS.get(cls.name)
+        if known is not None and (known.__module__, known.__qualname__) != (
+            cls.__module__,
+            cls.__qualname__,
+        ):  # the same class defined again (a notebook cell rerun) replaces it
+            raise TypeError(f"solver name {cls.name!r} is taken by {known.__qualname__}")
         own = cls.__dict__.get("__annotations__", {})
         fields = tuple(k for k, v in own.items() if "ClassVar" not in str(v))
         if set(cls.DEFAULTS) != set(fields) or set(cls.HELP) != set(fields):
@@ -289,6 +293,11 @@ def scene_class(scene: type[Scene] | Scene) -> type:
     return scene if isinstance(scene, type) else type(scene)
 
 
-def _plain(v) -> float | None:
-    """An option's value on the host: None (off) or a float."""
-    return None if v is None else float(v)
+def _plain(v) -> Any:
+    """An option's value on the host: None (off), a float, or (a batched or traced value) its
+    shape and dtype."""
+    if v is None:
+        return None
+    if getattr(v, "shape", ()) != () or isinstance(v, jax.core.Tracer):
+        return f"{v.dtype}{list(v.shape)}"
+    return float(v)

@@ -3,6 +3,8 @@ is given whole or field by field."""
 
 import dataclasses
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -62,3 +64,27 @@ def test_a_settings_object_runs_what_its_fields_run(tmp_path, run_kwargs):
 
     attrs_loose, attrs_whole = io.read(tmp_path / "loose.h5")[0], io.read(tmp_path / "whole.h5")[0]
     assert attrs_loose == attrs_whole
+
+
+def test_solver_attributes_are_those_files_carry():
+    """What a resume compares: each solver's file attributes as version 0.4.0 wrote them (the
+    overdamped period actually run is an even number of Euler steps)."""
+    from jaxcreep.scenes.layered import Layered
+    from jaxcreep.solvers import Fire, Overdamped, Quasistatic
+
+    hom, lay = Homogeneous(n=100), Layered(n=120)
+    assert Fire().attrs(hom) == dict(solver="fire")
+    slow = dict(solver="slow-shift", shift_step=1e-3, eta=0.03, period=1e4, time_tol=0.05)
+    assert SlowShift.make().attrs(hom) == slow
+    od = Overdamped.make(period=500.55).attrs(lay)
+    assert od == dict(
+        solver="overdamped", dt=0.1, period=500.55, hold=1e6, period_used=od["period_used"]
+    )
+    assert od["period_used"] == pytest.approx(500.6, rel=1e-14)
+    held = Overdamped.make(hold_shift_step=1e-3).attrs(hom)
+    assert list(held) == ["solver", "eta", "dt", "period", "hold", "hold_shift_step", "period_used"]
+    assert Quasistatic.make().attrs(hom) == dict(solver="quasistatic", shift_step=1e-3)
+    batched = jax.tree.map(lambda a: jnp.full(3, a), SlowShift.make())
+    assert "float64[3]" in repr(batched)
+    with pytest.raises(ValueError, match="^solver must be a solver's name"):
+        RunSettings(solver=SlowShift)

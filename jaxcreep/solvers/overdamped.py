@@ -84,9 +84,7 @@ class Overdamped(solver.Solver):
         """
         if settling:
             _checks.positive("hold", float(self.hold))
-        for state, nb, packing, params in points:
-            bound = scene.euler_bound(state, nb, packing, params)
-            overdamped.check_time_step(self.dt, bound)
+        overdamped.check_points(self.dt, scene, points)
 
     def cycle(self, scene, frame, state, nb, status):
         packing, params, context, _ = frame

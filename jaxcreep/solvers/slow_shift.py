@@ -80,6 +80,16 @@ class SlowShift(solver.Solver):
         if values["gradient_dt"] is not None:
             _checks.positive("gradient_dt", values["gradient_dt"])
 
+    def check(self, scene, points, settling=False) -> None:
+        """With ``gradient_dt``: that Euler step against every point's bound
+        (:func:`jaxcreep.overdamped.check_points`).
+
+        Raises:
+          ValueError: naming dt and the bound.
+        """
+        if self.gradient_dt is not None:
+            overdamped.check_points(self.gradient_dt, scene, points)
+
     def cycle(self, scene, frame, state, nb, status):
         packing, params = frame.packing, frame.params
         # The feedback for an increment's time; the top and the end are held.
