@@ -54,7 +54,8 @@ import numpy as np  # noqa: E402
 import throughput  # noqa: E402
 from _results import commit  # noqa: E402
 
-from jaxcreep import native, protocol  # noqa: E402
+import jaxcreep  # noqa: E402
+from jaxcreep import native  # noqa: E402
 
 HERE = Path(__file__).parent
 NATIVE = HERE.parent / "jaxcreep" / "native"
@@ -106,7 +107,7 @@ def capture(n, out: Path):
         scene, packing, state, nb, values, phase, _ = throughput.CASES["homogeneous"](n, 1000)
         params = scene.make_params(**values, force_tol=1e-30)
         params = params._replace(stress_tol=jnp.asarray(1e-30))
-        out_relax = protocol.relax_at(scene, state, nb, packing, params, jnp.asarray(phase))
+        out_relax = jaxcreep.relax_at(scene, state, nb, packing, params, jnp.asarray(phase))
         jax.block_until_ready(out_relax.x.s)
     finally:
         native.fire = original

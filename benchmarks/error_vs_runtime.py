@@ -60,10 +60,12 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 from _results import append_row  # noqa: E402
 
-from jaxcreep import boxes, protocol  # noqa: E402
-from jaxcreep.scenes import homogeneous as hom  # noqa: E402
+import jaxcreep  # noqa: E402
+from jaxcreep import boxes  # noqa: E402
+from jaxcreep.physics import layered as lay  # noqa: E402
 from jaxcreep.scenes import homogeneous_measurements as hom_m  # noqa: E402
-from jaxcreep.scenes import layered as lay  # noqa: E402
+from jaxcreep.scenes.homogeneous import Homogeneous  # noqa: E402
+from jaxcreep.scenes.layered import Layered  # noqa: E402
 from jaxcreep.solvers import Overdamped  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
@@ -150,7 +152,7 @@ _PREPARED = {}
 def _prepared(seed):
     """Stress-free packing of one seed, relaxed to 1e-10 (shared by every setting)."""
     if seed not in _PREPARED:
-        scene = hom.Homogeneous(n=N)
+        scene = Homogeneous(n=N)
         tight = scene.make_params(force_tol=REF_TOL, stress_tol=REF_TOL)
         _PREPARED[seed] = scene.prepare(seed, tight)[:3]
     return _PREPARED[seed]
@@ -161,7 +163,7 @@ def _homogeneous_work(increments=20, tol=1e-8, dtype=jnp.float64, dynamics=None)
     of each seed, seconds, compile seconds."""
 
     def work():
-        scene = hom.Homogeneous(n=N, increments=increments)
+        scene = Homogeneous(n=N, increments=increments)
         samples, first, seconds, compile_s = [], [], 0.0, 0.0
         for seed in SEEDS:
             packing, state, nb = _prepared(seed)
@@ -171,14 +173,14 @@ def _homogeneous_work(increments=20, tol=1e-8, dtype=jnp.float64, dynamics=None)
             params = scene.make_params(
                 dtype, sigma=SIGMA, delta=DELTA, force_tol=tol, stress_tol=tol
             )
-            solver = protocol.FIRE if dynamics is None else dynamics
+            solver = jaxcreep.solvers.Fire() if dynamics is None else dynamics
             args = (packing, params, CYCLES)
             t0 = time.perf_counter()
-            run = functools.partial(protocol.run_cycles, solver=solver)
+            run = functools.partial(jaxcreep.run_cycles, solver=solver)
             run(scene, state, nb, *args, active=0)[3].strain.block_until_ready()  # compile only
             compile_s += time.perf_counter() - t0
             t0 = time.perf_counter()
-            st, nb_s, info, steps, status = protocol.relax_state(scene, state, packing, params, nb)
+            st, nb_s, info, steps, status = jaxcreep.relax_state(scene, state, packing, params, nb)
             if status:
                 raise RuntimeError(f"seed {seed}: relaxation at sigma failed ({status})")
             solver.check(scene, [(st, nb_s, packing, params)])
@@ -254,7 +256,7 @@ def part_overdamped(table):
 def _critical_work(step=0.0005, tol=1e-8):
     def work():
         values, seconds = [], 0.0
-        scene = hom.Homogeneous(n=N)
+        scene = Homogeneous(n=N)
         params = scene.make_params(force_tol=tol, stress_tol=tol)
         for seed in SEEDS:
             packing, state, nb = _prepared(seed)
@@ -282,18 +284,18 @@ L_N, L_LX, L_SEEDS, L_CYCLES, L_TRANSIENT = 120, 14.0, tuple(range(6)), 8, 0
 
 def _layered_work(increments=20, tol=1e-8, dynamics=None):
     def work():
-        scene = lay.Layered(n=L_N, increments=increments)
+        scene = Layered(n=L_N, increments=increments)
         params = scene.make_params(gx=0.0008, delta0=0.1, y0=35.0, force_tol=tol)
         samples, first, seconds, compile_s = [], [], 0.0, 0.0
         for seed in L_SEEDS:
             tight = params._replace(force_tol=jnp.asarray(REF_TOL))
             packing, state, nb, _ = scene.prepare(seed, tight, lay.Setup(lx=L_LX, yb=10.0))
-            loaded, _ = protocol.load(scene, state, nb, packing, tight)
+            loaded, _ = jaxcreep.load(scene, state, nb, packing, tight)
             state, nb = loaded.x, loaded.aux
             if int(loaded.status):
                 raise RuntimeError(f"seed {seed}: the slope flowed while tilting")
-            solver = protocol.FIRE if dynamics is None else dynamics
-            run = functools.partial(protocol.run_cycles, solver=solver)
+            solver = jaxcreep.solvers.Fire() if dynamics is None else dynamics
+            run = functools.partial(jaxcreep.run_cycles, solver=solver)
             args = (packing, params, L_CYCLES)
             t0 = time.perf_counter()
             run(scene, state, nb, *args, active=0)[3].x.block_until_ready()

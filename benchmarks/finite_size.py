@@ -66,7 +66,8 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 from _results import append_row, commit  # noqa: E402
 
-from jaxcreep import io, preparations, protocol, solvers, sweep  # noqa: E402
+import jaxcreep  # noqa: E402
+from jaxcreep import io, preparations, solvers, sweep  # noqa: E402
 from jaxcreep.scenes.homogeneous import Homogeneous, Setup  # noqa: E402
 from jaxcreep.scenes.homogeneous_measurements import DESCENT_SOLVERS  # noqa: E402
 from jaxcreep.status import Status  # noqa: E402
@@ -135,7 +136,7 @@ def timing(a) -> None:
     params = scene.make_params(sigma=a.sigma, delta=a.delta)
     t0 = time.perf_counter()
     loaded, _ = jax.block_until_ready(
-        protocol.load(scene, prep.state, prep.nb, prep.packing, params)
+        jaxcreep.load(scene, prep.state, prep.nb, prep.packing, params)
     )
     t_load = time.perf_counter() - t0
     print(
@@ -149,7 +150,7 @@ def timing(a) -> None:
         slow = solvers.make(solver, scene)
         st, nb = loaded.x, loaded.aux
         args = (scene, st, nb, prep.packing, params, 1, None, 0, slow)
-        fn = protocol.run_cycles.lower(*args).compile()
+        fn = jaxcreep.run_cycles.lower(*args).compile()
         for k in range(a.cycles):
             t0 = time.perf_counter()
             st, nb, status, rec = jax.block_until_ready(

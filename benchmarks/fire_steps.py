@@ -5,7 +5,7 @@ Usage: python benchmarks/fire_steps.py [--n 2000] [--seed 0] [--sigma 0.005] [--
        python benchmarks/fire_steps.py --constants [--seeds 2]
 
 One homogeneous cycle of 2 x 20 increments at the defaults (force_tol = stress_tol = 1e-8),
-each increment relaxed by the compiled engine (``protocol.relax_at``) from the previous
+each increment relaxed by the compiled engine (``jaxcreep.relax_at``) from the previous
 increment's end, as the cycle does. Per increment: the FIRE steps to the default tolerance,
 and from the same start the steps to a loose tolerance (1e-3: the share of the steps spent
 in the convergence tail). From each loose end also an L-BFGS tail (optax.lbfgs, memory 20,
@@ -43,7 +43,8 @@ import numpy as np  # noqa: E402
 import optax  # noqa: E402
 from _results import commit  # noqa: E402
 
-from jaxcreep import boxes, protocol, relax  # noqa: E402
+import jaxcreep  # noqa: E402
+from jaxcreep import boxes, relax  # noqa: E402
 from jaxcreep.scenes import homogeneous as hom  # noqa: E402
 
 PHASES = np.concatenate([np.arange(1, 21), np.arange(19, -1, -1)]) / 20.0
@@ -107,11 +108,11 @@ def cycle(scene, packing, params, state, nb, predict=False, loose=None, lbfgs_ta
     for phase in PHASES:
         start = (_predicted(history, phase) if predict else None) or state
         if loose is not None:
-            first = protocol.relax_at(scene, start, nb, packing, loose, phase)
+            first = jaxcreep.relax_at(scene, start, nb, packing, loose, phase)
             tail.append(int(first.steps))
             if lbfgs_tails:
                 lbfgs.append(lbfgs_tail(scene, packing, params, phase, first.x, first.aux))
-        out = protocol.relax_at(scene, start, nb, packing, params, phase)
+        out = jaxcreep.relax_at(scene, start, nb, packing, params, phase)
         if int(out.status):
             raise RuntimeError(f"increment at phase {phase}: status {int(out.status)}")
         state, nb = out.x, out.aux
@@ -142,7 +143,7 @@ def constants_scan(scene, seeds, sigma, delta):
     for seed in seeds:
         packing, state, nb, _ = scene.prepare(seed)
         params = scene.make_params(sigma=sigma, delta=delta)
-        out = protocol.relax_at(scene, state, nb, packing, params, 0.0)
+        out = jaxcreep.relax_at(scene, state, nb, packing, params, 0.0)
         starts.append((packing, out.x, out.aux, params))
     try:
         for dt_max in (0.4, 0.5):
@@ -178,7 +179,7 @@ def sizes_scan(sizes, seed, sigma, delta):
         packing, state, nb, _ = scene.prepare(seed)
         params = scene.make_params(sigma=sigma, delta=delta)
         loose = scene.make_params(sigma=sigma, delta=delta, force_tol=1e-3, stress_tol=1e-3)
-        out = protocol.relax_at(scene, state, nb, packing, params, 0.0)
+        out = jaxcreep.relax_at(scene, state, nb, packing, params, 0.0)
         full, head, _, _ = cycle(
             scene, packing, params, out.x, out.aux, loose=loose, lbfgs_tails=False
         )
@@ -234,7 +235,7 @@ def main():
     packing, state, nb, _ = scene.prepare(a.seed)
     params = scene.make_params(sigma=a.sigma, delta=a.delta)
     loose = scene.make_params(sigma=a.sigma, delta=a.delta, force_tol=1e-3, stress_tol=1e-3)
-    out = protocol.relax_at(scene, state, nb, packing, params, 0.0)
+    out = jaxcreep.relax_at(scene, state, nb, packing, params, 0.0)
     state, nb = out.x, out.aux
     plain, tail, lbfgs, end = cycle(scene, packing, params, state, nb, loose=loose)
     warm, _, _, end_w = cycle(scene, packing, params, state, nb, predict=True)

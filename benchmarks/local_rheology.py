@@ -35,11 +35,14 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 from _results import append_row  # noqa: E402
 
-from jaxcreep import protocol  # noqa: E402
-from jaxcreep.scenes import homogeneous as hom  # noqa: E402
+import jaxcreep  # noqa: E402
+from jaxcreep import disks  # noqa: E402
+from jaxcreep.physics import homogeneous as hom  # noqa: E402
+from jaxcreep.physics import layered as lay  # noqa: E402
 from jaxcreep.scenes import homogeneous_measurements as hom_m  # noqa: E402
-from jaxcreep.scenes import layered as lay  # noqa: E402
 from jaxcreep.scenes import layered_measurements as lay_m  # noqa: E402
+from jaxcreep.scenes.homogeneous import Homogeneous  # noqa: E402
+from jaxcreep.scenes.layered import Layered  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
 BULK = RESULTS / "local_rheology_bulk.csv"
@@ -57,7 +60,7 @@ def _rows(path):
 
 def bulk(a):
     done = {(r["n"], r["phi"], r["seed"], r["protocol"]) for r in _rows(BULK)}
-    scene = hom.Homogeneous(n=a.n)
+    scene = Homogeneous(n=a.n)
     for phi in a.phis:
         for seed in a.seeds:
             keys = [(str(a.n), str(phi), str(seed), k) for k in ("dynamic", "static")]
@@ -65,7 +68,7 @@ def bulk(a):
                 continue
             prep = scene.prepare(seed, setup=hom.Setup(packing_fraction=phi))
             free = scene.make_params()
-            p0 = protocol.relax_at(scene, prep.state, prep.nb, prep.packing, free).info.pressure
+            p0 = jaxcreep.relax_at(scene, prep.state, prep.nb, prep.packing, free).info.pressure
             for key, measure in zip(keys, ("dynamic", "static"), strict=True):
                 if key in done:
                     continue
@@ -93,7 +96,7 @@ def bulk(a):
 
 def slope(a):
     done = {(r["n"], r["lx"], r["gy"], r["seed"]) for r in _rows(SLOPE)}
-    scene = lay.Layered(n=a.n, max_steps=a.max_steps)
+    scene = Layered(n=a.n, max_steps=a.max_steps)
     setup = lay.Setup(lx=a.lx, yb=10.0, bin_width=5.0)
     for gy in a.gys:
         for seed in a.seeds:
@@ -109,9 +112,9 @@ def slope(a):
             if res.failed is not None:
                 r1 = np.asarray(lay.unwrapped(res.failed, prep.packing))
                 height = lay_m.failure_height(r0[mobile, 1], (r1 - r0)[mobile, 0], 5.0)
-                out = protocol.relax_at(scene, res.state, res.nb, prep.packing, params)
+                out = jaxcreep.relax_at(scene, res.state, res.nb, prep.packing, params)
                 w = np.asarray(
-                    lay.disks.pair_virials(
+                    disks.pair_virials(
                         res.state.s,
                         out.aux.nbrs,
                         scene.box(res.state, prep.packing),

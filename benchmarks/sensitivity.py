@@ -51,7 +51,8 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 from _results import append_row  # noqa: E402
 
-from jaxcreep import protocol, sensitivity  # noqa: E402
+import jaxcreep  # noqa: E402
+from jaxcreep import sensitivity  # noqa: E402
 from jaxcreep.scenes import homogeneous as hom  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
@@ -96,14 +97,14 @@ def _per_seed(scene, sigma, delta, estimator, seeds=range(4)):
     for seed in seeds:
         params = scene.make_params(sigma=sigma, delta=delta, force_tol=1e-10, stress_tol=1e-10)
         packing, state, nb, _ = scene.prepare(seed, params)
-        state, nb, *_, status = protocol.relax_state(scene, state, packing, params, nb)
+        state, nb, *_, status = jaxcreep.relax_state(scene, state, packing, params, nb)
         if status:
             raise RuntimeError(f"seed {seed}: relaxation at sigma = {sigma} failed ({status})")
         if estimator == "pathwise":
             values.append(sensitivity.pathwise(scene, state, nb, packing, params, 2, 2000).value)
         else:
             start = sensitivity.implicit(scene, state, nb, packing, params).value
-            end, nb_end, status, _ = protocol.run_cycles(scene, state, nb, packing, params, CYCLES)
+            end, nb_end, status, _ = jaxcreep.run_cycles(scene, state, nb, packing, params, CYCLES)
             if int(status):
                 raise RuntimeError(f"seed {seed}: cycles failed ({int(status)})")
             end = sensitivity.implicit(scene, end, nb_end, packing, params).value
@@ -154,11 +155,11 @@ def _cost_child(kind, n, cycles):
     scene = hom.Homogeneous(n=n)
     params = scene.make_params(sigma=0.004, delta=0.06, force_tol=1e-10, stress_tol=1e-10)
     packing, state, nb, _ = scene.prepare(0, params)
-    state, nb, *_ = protocol.relax_state(scene, state, packing, params, nb)
+    state, nb, *_ = jaxcreep.relax_state(scene, state, packing, params, nb)
     base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     t0 = time.perf_counter()
     if kind == "forward":
-        out = protocol.run_cycles(scene, state, nb, packing, params, cycles)
+        out = jaxcreep.run_cycles(scene, state, nb, packing, params, cycles)
         out[3].strain.block_until_ready()
         extra = dict(steps=int(np.sum(np.asarray(out[3].steps))))
     elif kind == "implicit":
@@ -208,9 +209,11 @@ def design(a):
         progress=False,
     )
     t0 = time.perf_counter()
-    d = sensitivity.find_delta(
-        evaluate, a.target, a.delta0, width=0.015, pairs=16, iterations=a.iterations
-    )
+
+    def gradient(delta):
+        return sensitivity.smoothed(evaluate, delta, 0.015, 16, names=("delta",))
+
+    d = sensitivity.find_delta(gradient, a.target, a.delta0, iterations=a.iterations)
     print(f"design: {time.perf_counter() - t0:.0f} s")
     for row in zip(*d, strict=True):
         print("delta={:.4f} rate={:.4g}+-{:.2g} grad={:.3g}+-{:.2g}".format(*row))

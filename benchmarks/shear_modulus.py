@@ -25,7 +25,7 @@ jax.config.update("jax_enable_x64", True)
 from _results import commit  # noqa: E402
 
 import jaxcreep  # noqa: E402
-from jaxcreep import boxes, protocol  # noqa: E402
+from jaxcreep import boxes  # noqa: E402
 
 
 def main():
@@ -49,7 +49,7 @@ def main():
             state, nb, strains = prep.state, prep.nb, []
             for sigma in (a.sigma, a.sigma + 1e-5):
                 params = scene.make_params(sigma=sigma)
-                state, nb, *_ = protocol.relax_state(scene, state, prep.packing, params, nb)
+                state, nb, *_ = jaxcreep.relax_state(scene, state, prep.packing, params, nb)
                 strains.append(float(boxes.strain(state.shift, state.wraps, prep.packing.lengths)))
             g = 1e-5 / (strains[1] - strains[0])
             ly = float(prep.packing.lengths[1])

@@ -46,7 +46,9 @@ cores (``--xla_force_host_platform_device_count``, in a child process). Walls
 are the median and range of five runs; the ratios are FIRE steps per second
 (medians) against the sequential run's (a batch's few-ulp differences can
 send a chaotic replica along another path: column "steps" says "same" when
-the step counts agree).
+the step counts agree). It calls ``jaxcreep.batch`` (the sweep's batched program, below
+the public ``run_sweep``) directly: what it times is that program on a given mesh and
+batch, without the sweep's files and checkpoints around it.
 """
 
 import argparse
@@ -66,9 +68,12 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxcreep import batch, disks, protocol, relax  # noqa: E402
-from jaxcreep.scenes import homogeneous as hom  # noqa: E402
-from jaxcreep.scenes import layered as lay  # noqa: E402
+import jaxcreep  # noqa: E402
+from jaxcreep import batch, disks, relax  # noqa: E402
+from jaxcreep.physics import homogeneous as hom  # noqa: E402
+from jaxcreep.physics import layered as lay  # noqa: E402
+from jaxcreep.scenes.homogeneous import Homogeneous  # noqa: E402
+from jaxcreep.scenes.layered import Layered  # noqa: E402
 
 
 def _cast(tree, dtype):
@@ -91,17 +96,17 @@ def _tiles(n):
 def _homogeneous(n, steps):
     """A relaxed packing; above 2000, k x k copies of a relaxed 2000 (n = 2000 k^2)."""
     if n <= 2000:
-        packing, state, nb, _ = hom.Homogeneous(n=n).prepare(0)
+        packing, state, nb, _ = Homogeneous(n=n).prepare(0)
     else:
         k = _tiles(n)
-        packing, state, _, _ = hom.Homogeneous(n=2000).prepare(0)
+        packing, state, _, _ = Homogeneous(n=2000).prepare(0)
         # Tiles of a periodic Lees-Edwards equilibrium are an equilibrium of the k x k box
         # with k times the shift: in fractional coordinates s -> (s + (a, b)) / k.
         offsets = jnp.array([(a, b) for b in range(k) for a in range(k)], state.s.dtype)
         s = ((state.s[None] + offsets[:, None, :]) / k).reshape(n, 2)
         packing = hom.Packing(jnp.tile(packing.radii, k * k), packing.lengths * k)
         state = hom.ShearState(s, state.shift * k, state.wraps)
-    scene = hom.Homogeneous(n=n, max_steps=steps)
+    scene = Homogeneous(n=n, max_steps=steps)
     params = dict(sigma=0.004, delta=0.03)
     nb = scene.allocate(state, packing, scene.make_params(**params))
     return scene, packing, state, nb, params, 1.0, dict(sigma=0.005, delta=0.06)
@@ -111,7 +116,7 @@ def _layered(n, steps):
     """A deposit on l_x = n / 16; above 2000, k copies side by side of the 2000 deposit."""
     stage = dict(gx=0.0001, delta0=0.1, y0=45.0, flow_distance=1e9)
     base = min(n, 2000)
-    packing, state, _, _ = lay.Layered(n=base).prepare(0, setup=lay.Setup(lx=base / 16.0))
+    packing, state, _, _ = Layered(n=base).prepare(0, setup=lay.Setup(lx=base / 16.0))
     if n > 2000:
         k = n // 2000
         if 2000 * k != n:
@@ -125,7 +130,7 @@ def _layered(n, steps):
             jnp.tile(packing.frozen, k),
         )
         state = lay.SlopeState(s, jnp.zeros(n, jnp.int32))
-    scene = lay.Layered(n=n, max_steps=steps)
+    scene = Layered(n=n, max_steps=steps)
     nb = scene.allocate(state, packing, scene.make_params(**stage))
     return scene, packing, state, nb, stage, 0.5, stage
 
@@ -146,7 +151,7 @@ def one_size(names, n, steps, repeats=5):
                 params = params._replace(stress_tol=jnp.asarray(1e-30, dtype))
             ph = jnp.asarray(phase, dtype)
             t0 = time.perf_counter()
-            fn = protocol.relax_at.lower(scene, st, nbd, pk, params, ph).compile()
+            fn = jaxcreep.relax_at.lower(scene, st, nbd, pk, params, ph).compile()
             t_compile = time.perf_counter() - t0
             args = (st, nbd, pk, params, ph)
             jax.block_until_ready(fn(*args))
@@ -161,9 +166,9 @@ def one_size(names, n, steps, repeats=5):
         if n <= 2000:  # one quasistatic cycle at the defaults (20 increments per half cycle)
             scene = dataclasses.replace(scene, max_steps=100_000)
             params = scene.make_params(**cycle_values)
-            loaded, _ = protocol.load(scene, state, nb, packing, params)
+            loaded, _ = jaxcreep.load(scene, state, nb, packing, params)
             st, nb_s = loaded.x, loaded.aux
-            fn = protocol.run_cycles.lower(scene, st, nb_s, packing, params, 1).compile()
+            fn = jaxcreep.run_cycles.lower(scene, st, nb_s, packing, params, 1).compile()
             t0 = time.perf_counter()
             out = jax.block_until_ready(fn(st, nb_s, packing, params))
             row = jobs[-2][0]
@@ -332,11 +337,11 @@ def profile(name, n):
 
 
 def _replicas(n, b, increments):
-    scene = hom.Homogeneous(n=n, increments=increments)
+    scene = Homogeneous(n=n, increments=increments)
     packing, state, nb, _ = scene.prepare(0)
     sigmas = np.linspace(0.002, 0.006, b)
     params = [scene.make_params(sigma=s, delta=0.06) for s in sigmas]
-    states = [protocol.relax_state(scene, state, packing, p, nb)[0] for p in params]
+    states = [jaxcreep.relax_state(scene, state, packing, p, nb)[0] for p in params]
     return scene, packing, states, nb, params
 
 
@@ -384,7 +389,7 @@ def sequential_run(n, b, increments, workers, repeats=5):
     taking every workers-th replica in turn (the same cores as the batch); walls of
     ``repeats`` runs."""
     scene, packing, states, nb, params = _replicas(n, b, increments)
-    fn = protocol.run_cycles.lower(scene, states[0], nb, packing, params[0], 1).compile()
+    fn = jaxcreep.run_cycles.lower(scene, states[0], nb, packing, params[0], 1).compile()
 
     def share(k):
         return [
@@ -481,27 +486,27 @@ def solver_costs(n, steps, overdamped_cycle):
     scene, packing, state, nb, values, phase, _ = _homogeneous(n, steps)
     forced = scene.make_params(**values, force_tol=1e-30)._replace(stress_tol=jnp.asarray(1e-30))
     ph = jnp.asarray(phase)
-    fire = protocol.relax_at.lower(scene, state, nb, packing, forced, ph).compile()
+    fire = jaxcreep.relax_at.lower(scene, state, nb, packing, forced, ph).compile()
     row = dict(n=n)
     row["fire_us"], _ = _per_step_us(fire, (state, nb, packing, forced, ph))
     dyn = solvers.Overdamped.make(hold=steps * solvers.Overdamped.DEFAULTS["dt"])
-    euler = protocol.equilibrate_at.lower(scene, state, nb, packing, forced, dyn, ph).compile()
+    euler = jaxcreep.equilibrate_at.lower(scene, state, nb, packing, forced, dyn, ph).compile()
     row["euler_us"], row["euler_steps"] = _per_step_us(euler, (state, nb, packing, forced, dyn, ph))
     if n > 2000:
         return row
     scene = dataclasses.replace(scene, max_steps=100_000)
     params = scene.make_params(sigma=0.004, delta=0.1)
-    loaded, _ = protocol.load(scene, state, nb, packing, params)
+    loaded, _ = jaxcreep.load(scene, state, nb, packing, params)
     st, nb_s = loaded.x, loaded.aux
     args = (st, nb_s, packing, params, 1)
-    fn = protocol.run_cycles.lower(scene, *args).compile()
+    fn = jaxcreep.run_cycles.lower(scene, *args).compile()
     row["fire_cycle"] = _one_cycle(fn, args[:-1])
     slow = solvers.SlowShift.make()
-    fn = protocol.run_cycles.lower(scene, *args, None, 0, slow).compile()
+    fn = jaxcreep.run_cycles.lower(scene, *args, None, 0, slow).compile()
     row["slow_cycle"] = _one_cycle(lambda *a: fn(*a, None, 0, slow), args[:-1])
     if overdamped_cycle:
         dyn = solvers.Overdamped.make()
-        fn = protocol.run_cycles.lower(scene, *args, None, 0, dyn).compile()
+        fn = jaxcreep.run_cycles.lower(scene, *args, None, 0, dyn).compile()
         t0 = time.perf_counter()
         out = jax.block_until_ready(fn(st, nb_s, packing, params, None, 0, dyn))
         ramps = int(overdamped.cycle_steps(dyn))

@@ -58,7 +58,8 @@ import numpy as np  # noqa: E402
 from _results import commit  # noqa: E402
 from throughput import _homogeneous, _loop_us  # noqa: E402  (this folder's throughput.py)
 
-from jaxcreep import boxes, disks, protocol  # noqa: E402
+import jaxcreep  # noqa: E402
+from jaxcreep import boxes, disks  # noqa: E402
 from jaxcreep.export import lammps_data  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
@@ -267,7 +268,7 @@ def _jaxcreep_relax(scene, state, nb, packing, tol, steps):
     (positions and shift; the stress criterion left out: stress_tol = 1)."""
     scene = dataclasses.replace(scene, max_steps=steps)
     params = scene.make_params(force_tol=tol, stress_tol=1.0)
-    fn = protocol.relax_at.lower(scene, state, nb, packing, params, 0.0).compile()
+    fn = jaxcreep.relax_at.lower(scene, state, nb, packing, params, 0.0).compile()
     best = np.inf
     for _ in range(3):
         t0 = time.perf_counter()
@@ -363,7 +364,7 @@ def shear(a):
     sigma_l = -float(lmp.numpy.extract_compute("p", 0, 1)[3])
     energy_l = float(lmp.get_thermo("pe")) * lmp.get_natoms()
     params = scene.make_params(sigma=a.sigma, force_tol=a.tol, stress_tol=a.tol)
-    fn = protocol.relax_at.lower(scene, state, nb, packing, params, 0.0).compile()
+    fn = jaxcreep.relax_at.lower(scene, state, nb, packing, params, 0.0).compile()
     t0 = time.perf_counter()
     out = jax.block_until_ready(fn(state, nb, packing, params, 0.0))
     wall_j = time.perf_counter() - t0

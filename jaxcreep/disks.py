@@ -346,13 +346,25 @@ def neighbor_fns(
 _CANONICAL_CELL_FNS: dict = {}
 
 
+class ListLayout(NamedTuple):
+    """The static layout of a neighbor list (host-side settings; a change rebuilds it).
+
+    Attributes:
+      cutoff: neighbor cutoff (interaction range + skin), r_min.
+      fmt: jax-md neighbor-list format.
+      capacity_multiplier: headroom over the current occupancy at allocation.
+    """
+
+    cutoff: float
+    fmt: partition.NeighborListFormat = partition.OrderedSparse
+    capacity_multiplier: float = 1.5
+
+
 def allocate_neighbors(
     s: jax.Array,
     box: jax.Array,
     allocation_box: jax.Array,
-    cutoff: float,
-    fmt: partition.NeighborListFormat = partition.OrderedSparse,
-    capacity_multiplier: float = 1.5,
+    layout: ListLayout,
     extra_capacity: int = 0,
     reach: jax.Array | None = None,
 ) -> partition.NeighborList:
@@ -369,9 +381,7 @@ def allocate_neighbors(
       s: fractional positions, shape (N, 2).
       box: current box matrix, shape (2, 2).
       allocation_box: most deformed box matrix, shape (2, 2).
-      cutoff: neighbor cutoff (interaction range + skin).
-      fmt: jax-md neighbor-list format.
-      capacity_multiplier: headroom over the current occupancy.
+      layout: the list's cutoff, format and headroom (:class:`ListLayout`).
       extra_capacity: extra slots (per particle for sparse formats).
       reach: per-disk reach (N,) of the native build (:func:`build`); its
         pair count sets the capacity there.
@@ -382,6 +392,7 @@ def allocate_neighbors(
       from the native pair count), otherwise jax-md's own.
     """
     n = s.shape[0]
+    cutoff, fmt, capacity_multiplier = layout
     if reach is not None and fmt == partition.OrderedSparse and native.available(s.dtype, "int32"):
         # The native build needs no cell list: the list is made here, not by jax-md.
         _, count = native.build(s, box, reach, jnp.zeros((2, 0), jnp.int32))

@@ -108,3 +108,37 @@ def max_eigenvalue(
         cond, body, (w / jnp.linalg.norm(w), lam0, jnp.full_like(lam0, jnp.inf), 1)
     )
     return Eigen(lam, jnp.asarray(k), jnp.abs(lam - lam_old) <= tol * jnp.abs(lam))
+
+
+@jax.jit
+def _largest_eigenvalue(s, nbrs, box, radii, v0, key):
+    hvp = pair_hvp(s, nbrs, box, radii, v0)
+    return max_eigenvalue(hvp, s.shape, key, 1e-6, 5000)
+
+
+def stability_bound(
+    s: jax.Array,
+    nbrs: partition.NeighborList,
+    box: jax.Array,
+    radii: jax.Array,
+    v0: float | jax.Array,
+    key: jax.Array | None = None,
+) -> float:
+    """The explicit-Euler bound 2 / lambda_max of the pair Hessian (power iteration).
+
+    The bound covers every disk; frozen disks and the linear gravity add
+    nothing above it (a principal submatrix has no larger eigenvalue).
+
+    Args:
+      s: (N, 2) fractional positions; nbrs: their jax-md neighbor list.
+      box: (2, 2) box matrix; radii: (N,) current radii; v0: energy scale.
+      key: PRNG key of the starting vector (default PRNGKey(0)).
+
+    Raises:
+      RuntimeError: if the power iteration does not converge.
+    """
+    key = jax.random.PRNGKey(0) if key is None else key
+    est = _largest_eigenvalue(s, nbrs, box, radii, v0, key)
+    if not bool(est.converged):
+        raise RuntimeError("lambda_max: power iteration did not converge in 5000 products")
+    return 2.0 / abs(float(est.value))

@@ -11,23 +11,20 @@ Whether the two solvers reach the same creep rate is a question of the
 period, measured in ``benchmarks/error_vs_runtime.py``, not an assumption.
 
 Euler is stable only for ``dt < 2 / lambda_max`` (Hessian of the pair energy
-in real positions); :func:`stability_bound` estimates lambda_max by power
-iteration and :func:`check_time_step` refuses a larger step.
+in real positions); :func:`jaxcreep.hessian.stability_bound` estimates lambda_max by
+power iteration and :func:`check_time_step` refuses a larger step.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import jax
 import jax.numpy as jnp
 
-from . import hessian, relax
+from . import relax
 from .status import Status
-
-if TYPE_CHECKING:
-    from jax_md import partition
 
 #: Fraction of the explicit-Euler bound 2 / lambda_max a time step may use
 #: (lambda_max grows with compression during a cycle; the estimate is at its start).
@@ -40,40 +37,6 @@ LONGEST_HOLD = 1e6
 #: stops as UNSTABLE. A growing period-2 mode overshoots at every step; a
 #: stable flow only at isolated steps (reversal of the breathing, plastic events).
 UNSTABLE_RUN = 20
-
-
-@jax.jit
-def _largest_eigenvalue(s, nbrs, box, radii, v0, key):
-    hvp = hessian.pair_hvp(s, nbrs, box, radii, v0)
-    return hessian.max_eigenvalue(hvp, s.shape, key, 1e-6, 5000)
-
-
-def stability_bound(
-    s: jax.Array,
-    nbrs: partition.NeighborList,
-    box: jax.Array,
-    radii: jax.Array,
-    v0: float | jax.Array,
-    key: jax.Array | None = None,
-) -> float:
-    """The explicit-Euler bound 2 / lambda_max of the pair Hessian (power iteration).
-
-    The bound covers every disk; frozen disks and the linear gravity add
-    nothing above it (a principal submatrix has no larger eigenvalue).
-
-    Args:
-      s: (N, 2) fractional positions; nbrs: their jax-md neighbor list.
-      box: (2, 2) box matrix; radii: (N,) current radii; v0: energy scale.
-      key: PRNG key of the starting vector (default PRNGKey(0)).
-
-    Raises:
-      RuntimeError: if the power iteration does not converge.
-    """
-    key = jax.random.PRNGKey(0) if key is None else key
-    est = _largest_eigenvalue(s, nbrs, box, radii, v0, key)
-    if not bool(est.converged):
-        raise RuntimeError("lambda_max: power iteration did not converge in 5000 products")
-    return 2.0 / abs(float(est.value))
 
 
 def check_points(dt: float | jax.Array, scene, points) -> None:

@@ -73,7 +73,7 @@ def inputs(scene, seed: int, params, setup) -> dict:
         backend=jax.default_backend(),
         jax=jax.__version__,
         jaxlib=jaxlib.__version__,
-        threefry_partitionable=bool(jax.config.jax_threefry_partitionable),  # type: ignore[attr-defined]
+        threefry_partitionable=bool(jax.config.values["jax_threefry_partitionable"]),
         version=__version__,
         sources=sources_digest(),
     )

@@ -488,5 +488,5 @@ def scan_cycles(
       (state, aux, status, records), records stacked along a leading axis ``cycles``.
     """
     carry = (state, aux, jnp.asarray(status, jnp.int32))
-    (state, aux, status), records = jax.lax.scan(cycle, carry, jnp.arange(cycles))
-    return state, aux, status, records  # type: ignore[return-value]  # status: the scan's int32
+    (state, aux, last), records = jax.lax.scan(cycle, carry, jnp.arange(cycles))
+    return state, aux, last, records

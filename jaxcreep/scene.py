@@ -315,17 +315,17 @@ class Scene(abc.ABC):
         state, nb = self.finish(packing, out.x, out.aux)
         return out._replace(x=state, aux=nb, marked=state)
 
-    def relax_in_engine(self, x, aux, max_steps, status0, p, q, counts, radii, disk, info_type):
+    def relax_in_engine(self, x, aux, max_steps, status0, given, info_type):
         """One relaxation from ``x`` in the compiled engine of this scene (``native/fire.h``
-        with the terms of ``scenes/<name>.cc``), for :attr:`System.engine`.
+        with the terms of ``physics/<name>.cc``), for :attr:`System.engine`.
 
         Args:
           x, aux: the state (its ``s``) and the Neighbors.
           max_steps: FIRE steps allowed (static).
           status0: incoming status; nonzero takes no step.
-          p: the engine's parameters (a NamedTuple in the order of the C++ ``Params``).
-          q, counts: the extra coordinates (E,) and per-disk counts (N,) or (0,).
-          radii: contact radii (N,); disk: the per-disk data (D, N).
+          given: the engine's parameters (in the order of the C++ ``Params``), extra
+            coordinates, per-disk counts, contact radii and per-disk data
+            (:class:`jaxcreep.native.EngineInput`).
           info_type: the scene's Info NamedTuple, the fields of the C++ ``kInfoNames`` in
             order (checked at import), one of them ``finite`` (written as 1 or 0).
 
@@ -336,14 +336,8 @@ class Scene(abc.ABC):
         s, q, counts, idx, ref, box_ref, info, steps, status, _ = native.fire(
             self.name,
             x.s,
-            q,
-            counts,
-            aux.nbrs,
-            aux.box_ref,
-            aux.reach,
-            radii,
-            disk,
-            p,
+            aux,
+            given,
             status0,
             info_size=len(info_type._fields),
             max_steps=max_steps,

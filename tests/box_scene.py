@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxcreep import _checks, disks, overdamped, protocol, relax
+from jaxcreep import _checks, disks, hessian, protocol, relax
 from jaxcreep.scene import Prepared, Scene
 from jaxcreep.status import SimulationError, Status
 
@@ -140,8 +140,8 @@ class Box(Scene):
     def allocate(self, state, packing, params, extra_capacity: int = 0) -> disks.Neighbors:
         """A neighbor list in the fixed box, reaching the largest breathing radii."""
         box, reach = self.box(state, packing), self.neighbor_reach(packing)
-        kw = dict(capacity_multiplier=self.capacity_multiplier, extra_capacity=extra_capacity)
-        nbrs = disks.allocate_neighbors(state.s, box, box, self.cutoff, reach=reach, **kw)
+        layout = disks.ListLayout(self.cutoff, capacity_multiplier=self.capacity_multiplier)
+        nbrs = disks.allocate_neighbors(state.s, box, box, layout, extra_capacity, reach)
         return disks.Neighbors(nbrs, box, reach)
 
     def neighbor_reach(self, packing):
@@ -217,9 +217,7 @@ class Box(Scene):
     def euler_bound(self, state, nb, packing, params) -> float:
         """2 / lambda_max of the pair Hessian at the largest radii of a cycle."""
         radii = packing.radii * (1.0 + params.delta)
-        return overdamped.stability_bound(
-            state.s, nb.nbrs, self.box(state, packing), radii, params.v0
-        )
+        return hessian.stability_bound(state.s, nb.nbrs, self.box(state, packing), radii, params.v0)
 
     def summarize(self, rows, done, transient, packing, params, setup):
         """The mean squared displacement per cycle after ``transient`` cycles (NaN for a point

@@ -10,7 +10,8 @@ import pytest
 import reference
 
 from jaxcreep import boxes, disks, protocol, runner
-from jaxcreep.scenes.homogeneous import Homogeneous, Setup, ShearState
+from jaxcreep.physics.homogeneous import Setup, ShearState
+from jaxcreep.scenes.homogeneous import Homogeneous
 from jaxcreep.status import SimulationError, Status
 
 

@@ -10,8 +10,9 @@ import reference
 from conftest import requires_native
 
 from jaxcreep import io, protocol, runner, schedules
-from jaxcreep.scenes import layered as lay
+from jaxcreep.physics import layered as lay
 from jaxcreep.scenes import layered_measurements as lay_m
+from jaxcreep.scenes.layered import Layered
 
 
 def _tilted(slope, **values):
@@ -104,7 +105,7 @@ def test_r2_weight_at_g_is_pi_r2_weight_at_g_over_pi(slope, compiled):
 
 
 def test_an_unknown_weight_convention_is_refused():
-    for make in (lambda: lay.Layered(n=120, weight="pi"), lambda: lay.masses(jnp.ones(3), "pi")):
+    for make in (lambda: Layered(n=120, weight="pi"), lambda: lay.masses(jnp.ones(3), "pi")):
         with pytest.raises(ValueError, match=r"weight must be one of \('pi_r2', 'r2'\); got 'pi'"):
             make()
 

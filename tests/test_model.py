@@ -22,7 +22,7 @@ def _config(n=60, seed=1, shift=7.3, stretch=(1 / 1.1, 1.1)):
 
 
 def _jax_efs(s, box, radii, v0=1.0):
-    nb = disks.allocate_neighbors(s, box, box, 5.0)
+    nb = disks.allocate_neighbors(s, box, box, disks.ListLayout(5.0))
     u, (g_s, g_box) = jax.value_and_grad(disks.energy_on, argnums=(0, 2))(s, nb, box, radii, v0)
     f = -g_s @ jnp.linalg.inv(box)
     return float(u), np.asarray(f), float(boxes.shear_stress(g_box, box))
@@ -129,7 +129,7 @@ def test_closed_form_gradients_equal_autodiff(shift, kernel):
     from jaxcreep import native
 
     s, box, radii, _ = _config(shift=shift)
-    nb = disks.allocate_neighbors(s, box, box, 5.0)
+    nb = disks.allocate_neighbors(s, box, box, disks.ListLayout(5.0))
     u_ad, (g_s_ad, g_box_ad) = jax.value_and_grad(disks.energy_on, argnums=(0, 2))(
         s, nb, box, radii, 2.5
     )
@@ -172,7 +172,7 @@ def test_native_kernel_derivative_and_batch_equal_the_xla_version():
     """The compiled kernel's custom_vjp (for jax.grad through the solver) and its vmap rule
     (one call per replica) against the XLA version."""
     s, box, radii, _ = _config(shift=7.3)
-    nb = disks.allocate_neighbors(s, box, box, 5.0)
+    nb = disks.allocate_neighbors(s, box, box, disks.ListLayout(5.0))
 
     def loss(fn):
         return lambda s, box: sum(jnp.sum(jnp.sin(a)) for a in fn(s, box))
@@ -194,7 +194,7 @@ def test_largest_hessian_eigenvalue_matches_dense():
     from jaxcreep import hessian
 
     s, box, radii, _ = _config(n=40, shift=3.0)
-    nb = disks.allocate_neighbors(s, box, box, 5.0)
+    nb = disks.allocate_neighbors(s, box, box, disks.ListLayout(5.0))
     inv = boxes.inverse(box)
     dense = jax.hessian(lambda r: disks.energy_on(r @ inv.T, nb, box, radii))(
         boxes.cartesian(s, box)
@@ -240,7 +240,7 @@ def test_native_build_lists_exactly_the_pairs_within_reach(n, shift, stretch):
     assert len(expect) > 2 * n and _listed(idx, count, n) == expect
     uniform = jnp.full(n, 2.5)
     idx, count = native.build(s, box, uniform, jnp.zeros((2, 20 * n), jnp.int32))
-    jaxmd = disks.allocate_neighbors(s, box, box, 5.0)
+    jaxmd = disks.allocate_neighbors(s, box, box, disks.ListLayout(5.0))
     expect = {tuple(sorted(p)) for p in np.asarray(jaxmd.idx).T.tolist() if p[0] < n}
     assert _listed(idx, count, n) == expect
 

@@ -8,7 +8,7 @@ import pytest
 import reference
 
 from jaxcreep import boxes, io, overdamped, protocol, runner
-from jaxcreep.scenes import layered as lay
+from jaxcreep.physics import layered as lay
 from jaxcreep.solvers import Overdamped
 from jaxcreep.status import Status
 

@@ -4,7 +4,7 @@
 import pytest
 
 from jaxcreep.native import terms
-from jaxcreep.scenes import homogeneous, layered
+from jaxcreep.physics import homogeneous, layered
 
 
 @pytest.mark.parametrize(
@@ -25,9 +25,9 @@ def test_each_scene_declares_its_python_fields(module, engine):
     ],
 )
 def test_a_field_on_one_side_only_is_refused(edit, what):
-    source = (terms._SCENES / "homogeneous.cc").read_text()
+    source = (terms._PHYSICS / "homogeneous.cc").read_text()
     assert edit[0] in source
-    with pytest.raises(TypeError, match=f"the {what} of scenes/homogeneous.cc"):
+    with pytest.raises(TypeError, match=f"the {what} of physics/homogeneous.cc"):
         terms.check(
             "homogeneous",
             homogeneous._Engine._fields,

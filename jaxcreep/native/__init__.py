@@ -6,7 +6,7 @@ binning pass in the Lees-Edwards box), and the relaxation engine
 (``fire.h``: one whole FIRE relaxation of a scene, the steps of
 :func:`jaxcreep.relax.relax` on that scene's System, pair sums, rebuild test
 and builds included, in one call), written once and instantiated by each
-scene from its terms beside it (``jaxcreep/scenes/<scene>.cc``). The XLA loop
+scene from its terms beside it (``jaxcreep/physics/<scene>.cc``). The XLA loop
 stays the reference, the differentiable path and the fallback. The loops they
 share are the headers ``pair_terms.h`` and ``cell_list.h``. They are
 compiled on first use with the system C++ compiler (``$CXX``, default
@@ -30,19 +30,16 @@ import tempfile
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.typing import DTypeLike
 
-if TYPE_CHECKING:
-    from jax_md import partition
-
 _HERE = Path(__file__).parent
-#: Each scene's engine terms, ``scenes/<name>.cc``: the engine named after the file.
-_ENGINES = tuple(sorted((_HERE.parent / "scenes").glob("*.cc")))
+#: Each scene's engine terms, ``physics/<name>.cc``: the engine named after the file.
+_ENGINES = tuple(sorted((_HERE.parent / "physics").glob("*.cc")))
 _SOURCES = (_HERE / "pairs.cc", _HERE / "neighbors.cc", *_ENGINES)
 _HEADERS = tuple(
     _HERE / h for h in ("round_even.h", "pair_terms.h", "cell_list.h", "list_shapes.h", "fire.h")
@@ -249,33 +246,39 @@ def build(
     return call(s, box.astype(s.dtype), reach.astype(s.dtype), need, idx)
 
 
+class EngineInput(NamedTuple):
+    """What a scene hands the compiled engine besides the positions and the neighbors.
+
+    Attributes:
+      p: the scene's engine parameters, a NamedTuple of scalars whose field names the
+        engine checks against its own ``Params``.
+      q: (E,) the scene's extra coordinates (the homogeneous shift; (0,) for none).
+      counts: (N,) or (0,) int32 per-disk counts (the layered image counts).
+      radii: (N,) the contact radii.
+      disk: (D, N) the scene's per-disk data.
+    """
+
+    p: NamedTuple
+    q: jax.Array
+    counts: jax.Array
+    radii: jax.Array
+    disk: jax.Array
+
+
 def fire(
-    engine: str,
-    s: jax.Array,
-    q: jax.Array,
-    counts: jax.Array,
-    nbrs: partition.NeighborList,
-    box_ref: jax.Array,
-    reach: jax.Array,
-    radii: jax.Array,
-    disk: jax.Array,
-    p: NamedTuple,
-    status0: int | jax.Array,
-    **attrs,
+    engine: str, s: jax.Array, neighbors: Any, given: EngineInput, status0: int | jax.Array, **attrs
 ) -> Sequence[jax.Array]:
     """One FIRE relaxation of a scene in the compiled engine; see ``fire.h``.
 
     Args:
-      engine: the scene's engine, the name of its ``scenes/<engine>.cc``.
-      s: (N, 2) fractional positions; q: (E,) the scene's extra coordinates;
-        counts: (N,) or (0,) int32 per-disk counts (image counts).
-      nbrs: the jax-md ``NeighborList`` (its ``idx`` (2, M) and reference positions
-        (N, 2)); box_ref: (2, 2) the box of its last build. The engine rebuilds
-        them in place when the rebuild test asks.
-      reach, radii: (N,) each, the list's reach and the contact radii.
-      disk: (D, N) the scene's per-disk data.
-      p: the scene's engine parameters, a NamedTuple of scalars whose field names
-        the engine checks against its own ``Params``.
+      engine: the scene's engine, the name of its ``physics/<engine>.cc``.
+      s: (N, 2) fractional positions.
+      neighbors: the :class:`jaxcreep.disks.Neighbors` (its jax-md list ``nbrs``, with
+        ``idx`` (2, M) and reference positions (N, 2); ``box_ref`` (2, 2), the box of
+        its last build; ``reach`` (N,)). The engine rebuilds them in place when the
+        rebuild test asks.
+      given: the scene's parameters, extra coordinates, counts, contact radii and
+        per-disk data (:class:`EngineInput`).
       status0: int32; nonzero evaluates the start and takes no step.
       attrs: static Python numbers: ``max_steps``, ``r_int``, ``cutoff``, FIRE's
         constants and the status bits ``nan_bit``, ``flowing_bit``,
@@ -286,6 +289,8 @@ def fire(
       builds) where I is ``attrs["info_size"]``. Under ``vmap`` one call serves the
       batch, its replicas spread over XLA's intra-op threads. It has no derivative.
     """
+    p, q, counts, radii, disk = given
+    nbrs, box_ref, reach = neighbors.nbrs, neighbors.box_ref, neighbors.reach
     _loaded()
     dtype = s.dtype
     idx, ref = nbrs.idx, nbrs.reference_position

@@ -4,7 +4,7 @@
 // stays the reference and the differentiable path; this is the fast forward path.
 //
 // The engine is written once, generic over a scene's terms: a class template Terms<T> beside
-// the scene (jaxcreep/scenes/<scene>.cc) that says what the scene adds to the pair sums:
+// the scene (jaxcreep/physics/<scene>.cc) that says what the scene adds to the pair sums:
 //   kExtra       extra coordinates q moved by FIRE beside the disks (the Lees-Edwards shift);
 //   kDisk        rows of per-disk data (masses, the frozen mask);
 //   kCounts      1 if the disks carry integer counts (periodic image counts), else 0;

@@ -1,6 +1,6 @@
 """What a scene's C++ terms declare, read from their source and checked against Python.
 
-A scene's engine terms (``jaxcreep/scenes/<name>.cc``, a ``Terms<T>`` for
+A scene's engine terms (``jaxcreep/physics/<name>.cc``, a ``Terms<T>`` for
 ``native/fire.h``) read their parameters as a struct of ``T`` in the order of its
 fields and write an info vector named by ``kInfoNames``. The Python side names
 the same things once, in the scene's ``_Engine`` and ``Info`` NamedTuples;
@@ -16,17 +16,17 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-_SCENES = Path(__file__).resolve().parent.parent / "scenes"
+_PHYSICS = Path(__file__).resolve().parent.parent / "physics"
 
 
 def declared(engine: str, source: str | None = None) -> tuple[tuple[str, ...], ...]:
     """The parameter struct's fields, ``kParamNames`` and ``kInfoNames`` of
-    ``scenes/<engine>.cc`` (or of the C++ text ``source``), each a tuple of names.
+    ``physics/<engine>.cc`` (or of the C++ text ``source``), each a tuple of names.
 
     Raises:
       ValueError: where the source does not declare one of the three.
     """
-    text = (_SCENES / f"{engine}.cc").read_text() if source is None else source
+    text = (_PHYSICS / f"{engine}.cc").read_text() if source is None else source
     text = re.sub(r"//[^\n]*", "", text)
     struct = re.search(r"struct\s+Params\s*\{\s*T\s+([^;]*);\s*\}", text)
     found = {"struct Params": struct.group(1) if struct else None}
@@ -35,14 +35,14 @@ def declared(engine: str, source: str | None = None) -> tuple[tuple[str, ...], .
         found[name] = "".join(re.findall(r"\"([^\"]*)\"", m.group(1))) if m else None
     missing = [k for k, v in found.items() if v is None]
     if missing:
-        raise ValueError(f"scenes/{engine}.cc declares no {', '.join(missing)}")
+        raise ValueError(f"physics/{engine}.cc declares no {', '.join(missing)}")
     return tuple(tuple(n.strip() for n in str(v).split(",") if n.strip()) for v in found.values())
 
 
 def check(
     engine: str, params: tuple[str, ...], info: tuple[str, ...], source: str | None = None
 ) -> None:
-    """That ``scenes/<engine>.cc`` (or the C++ text ``source``) reads the parameters
+    """That ``physics/<engine>.cc`` (or the C++ text ``source``) reads the parameters
     ``params`` and writes the info fields ``info``, in these orders.
 
     Raises:
@@ -56,6 +56,6 @@ def check(
     ):
         if tuple(cc) != tuple(py):
             raise TypeError(
-                f"the {what} of scenes/{engine}.cc is ({', '.join(cc)}) but the Python side "
+                f"the {what} of physics/{engine}.cc is ({', '.join(cc)}) but the Python side "
                 f"names ({', '.join(py)}): the two must list the same fields in one order"
             )

@@ -19,8 +19,8 @@ def _options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the packing")
     p.add_argument("--sigma-start", type=float, default=0.02, help="first (flowing) stress")
     p.add_argument("--sigma-step", type=float, default=0.0005, help="stress decrement")
+    from ..physics.homogeneous import DESCENT_SOLVERS
     from .homogeneous import Homogeneous
-    from .homogeneous_measurements import DESCENT_SOLVERS
 
     options = cli_options.solver_options(
         p,

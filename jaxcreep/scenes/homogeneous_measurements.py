@@ -12,12 +12,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import _checks, boxes, protocol, solvers
+from ..physics.homogeneous import DESCENT_SOLVERS
 
 if TYPE_CHECKING:
     from ..scene import Scene
-
-#: The solvers a descent from above (:func:`critical_stress`) can use.
-DESCENT_SOLVERS = ("fire", "slow-shift")
 
 
 def descent_hold(solver: str) -> solvers.Solver:

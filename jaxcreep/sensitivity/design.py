@@ -1,9 +1,9 @@
 """Inverse design: the breathing amplitude that gives a target creep rate, with optax.
 
-The loss (f_w(Delta) - target)^2 of the smoothed mean creep rate f_w has the
-gradient 2 (f_w - target) df_w/dDelta; one :func:`jaxcreep.sensitivity.smoothed`
-call estimates both factors from the same antithetic pairs, and an optax
-optimiser takes the step. Every evaluation is a sweep file, so an interrupted
+The loss (f(Delta) - target)^2 of the mean creep rate f has the gradient
+2 (f - target) df/dDelta; one call of a gradient estimator (such as
+:func:`jaxcreep.sensitivity.smoothed`, from the same antithetic pairs) estimates both
+factors, and an optax optimiser takes the step. Every evaluation is a sweep file, so an interrupted
 design resumes from the files already written.
 """
 
@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 from .. import _checks
-from .smoothed import smoothed
+from .gradient import Gradient
 
 if TYPE_CHECKING:
     import optax
@@ -38,30 +38,26 @@ class Design(NamedTuple):
 
 
 def find_delta(
-    evaluate: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    gradient: Callable[[np.ndarray], Gradient],
     target: float,
     delta0: float,
-    width: float = 0.01,
-    pairs: int = 8,
     iterations: int = 8,
     optimizer: optax.GradientTransformation | None = None,
     bounds: tuple[float, float] = (0.005, 0.15),
-    seed: int = 0,
 ) -> Design:
-    """Minimise (rate(Delta) - target)^2 at fixed sigma with the smoothed gradient.
+    """Minimise (rate(Delta) - target)^2 at fixed sigma by a gradient estimator.
 
     Args:
-      evaluate: ``(points (2M, 1), replicas) -> rates``, e.g.
-        ``homogeneous_rates(..., names=("delta",), base={"sigma": s})``.
+      gradient: ``Delta (1,) -> Gradient`` of the creep rate in Delta, with the rate
+        itself and its standard error in ``info["mean"]`` and ``info["mean_se"]``, e.g.
+        ``lambda d: smoothed(evaluate, d, width, pairs, names=("delta",))`` over
+        ``homogeneous_rates(..., names=("delta",), base={"sigma": s})`` (the same
+        replicas every iteration: common random numbers along the path).
       target: creep rate delta eps per cycle to reach.
       delta0: starting amplitude.
-      width: Gaussian smoothing width in Delta.
-      pairs: antithetic pairs per iteration (the same replicas every iteration:
-        common random numbers along the path).
       iterations: optimiser steps.
       optimizer: an ``optax.GradientTransformation`` (default ``optax.adam(0.01)``).
       bounds: Delta is kept in [lo, hi] (the cell list is sized for Delta <= 0.15).
-      seed: seed of the smoothing directions.
 
     Returns:
       :class:`Design`; the last entry is the final estimate.
@@ -78,7 +74,7 @@ def find_delta(
     state = opt.init(delta)
     rows = []
     for _ in range(iterations):
-        g = smoothed(evaluate, np.asarray(delta), width, pairs, seed, names=("delta",))
+        g = gradient(np.asarray(delta))
         rate, rate_se = g.info["mean"], g.info["mean_se"]
         rows.append((float(delta[0]), rate, rate_se, float(g.value[0]), float(g.se[0])))
         loss_grad = jnp.asarray([2.0 * (rate - target) * g.value[0]])
