@@ -13,11 +13,14 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import difflib
 import functools
 import importlib
+import json
 import os
 import sys
 import time
+from pathlib import Path
 
 from . import options
 
@@ -388,9 +391,130 @@ def _sweep_scene(argv) -> str:
     return "homogeneous"
 
 
+#: The argparse actions a parser's spec holds, by the ``action`` that makes each.
+_ACTIONS = {argparse._StoreAction: "store", argparse._StoreTrueAction: "store_true"}
+_TYPES = {"int": int, "float": float, "str": str}
+_TYPE_NAMES: dict[object, str] = {kind: name for name, kind in _TYPES.items()}
+
+
+def _spec_of(parser: argparse.ArgumentParser) -> dict:
+    """A parser as plain values (its options, and its subcommands' parsers), from which
+    :func:`_parser_of` makes one that reads the same command lines and prints the same help,
+    without the scenes and solvers (so without JAX) behind it."""
+    spec: dict = dict(prog=parser.prog, description=parser.description, args=[], commands=None)
+    for a in parser._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            helps = {c.dest: c.help for c in a._choices_actions}
+            spec["commands"] = [
+                dict(name=name, help=helps[name], parser=_spec_of(sub))
+                for name, sub in a.choices.items()
+            ]
+        elif type(a) in _ACTIONS:
+            spec["args"].append(
+                dict(
+                    flags=a.option_strings,
+                    dest=a.dest,
+                    action=_ACTIONS[type(a)],
+                    type=None if a.type is None else _TYPE_NAMES[a.type],
+                    default=a.default,
+                    help=a.help,
+                    choices=None if a.choices is None else list(a.choices),
+                    required=a.required,
+                    nargs=a.nargs,
+                    metavar=a.metavar,
+                )
+            )
+    return spec
+
+
+def _parser_of(spec: dict, sub=None) -> argparse.ArgumentParser:
+    """The parser of a :func:`_spec_of` spec (``sub``: made as a subcommand of it)."""
+    made = dict(description=spec["description"], formatter_class=_FMT)
+    p = argparse.ArgumentParser(prog=spec["prog"], **made) if sub is None else sub
+    for a in spec["args"]:
+        kw = dict(dest=a["dest"], help=a["help"], required=a["required"], action=a["action"])
+        if a["action"] == "store":
+            kw.update(default=a["default"], choices=a["choices"], nargs=a["nargs"])
+            kw.update(metavar=a["metavar"])
+            kw.update(type=_TYPES[a["type"]] if a["type"] else None)
+        if not a["flags"]:
+            kw.pop("required")
+            kw.pop("dest")
+            p.add_argument(a["dest"], **kw)
+        else:
+            p.add_argument(*a["flags"], **kw)
+    if spec["commands"] is not None:
+        subs = p.add_subparsers(dest="command", required=True)
+        for c in spec["commands"]:
+            made = dict(help=c["help"], formatter_class=_FMT, prog=c["parser"]["prog"])
+            _parser_of(c["parser"], subs.add_parser(c["name"], **made))
+    return p
+
+
+def _spec_path(sweep_scene: str) -> Path:
+    from ._cache import cache_dir, sources_digest
+
+    return cache_dir() / f"cli-{sweep_scene}-{sources_digest()}.json"
+
+
+def _cached_parser(sweep_scene: str) -> argparse.ArgumentParser | None:
+    """The parser from the spec cached by an earlier run of these sources, or None: none
+    cached yet, or solvers already loaded in this process (one registered here, as a test's,
+    is not in the cache)."""
+    if "jaxcreep.solver" in sys.modules:
+        return None
+    try:
+        return _parser_of(json.loads(_spec_path(sweep_scene).read_text()))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _cache_parsers(parser: argparse.ArgumentParser, sweep_scene: str) -> None:
+    """Write the spec of ``parser`` (built for ``sweep_scene``) and of the parsers for the
+    other scenes' ``sweep`` where :func:`_cached_parser` reads them, atomically; a cache that
+    cannot be written is skipped (the next command builds its parser again)."""
+    from .scenes import SCENES
+
+    for name in SCENES:
+        path = _spec_path(name)
+        if path.exists():
+            continue
+        spec = _spec_of(parser if name == sweep_scene else build_parser(name))
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+        try:
+            tmp.write_text(json.dumps(spec))
+            os.replace(tmp, path)
+        except OSError:
+            tmp.unlink(missing_ok=True)
+
+
+def _parse(parser: argparse.ArgumentParser, argv) -> argparse.Namespace:
+    """``parser.parse_args(argv)``, but an option the command does not have is reported
+    with the command's own usage and the nearest of its options (exit status 2)."""
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        command = sub.choices[args.command]
+        known = [s for a in command._actions for s in a.option_strings]
+        hints = [difflib.get_close_matches(x.split("=")[0], known, n=1) for x in extra]
+        near = [
+            f"{x} (did you mean {h[0]}?)" if h else x for x, h in zip(extra, hints, strict=True)
+        ]
+        command.error(f"unrecognized arguments: {' '.join(near)}")
+    return args
+
+
 def main(argv=None) -> int:
-    """Entry point of the ``jaxcreep`` console script."""
+    """Entry point of the ``jaxcreep`` console script.
+
+    The command line is read first by the parser cached by an earlier run (no JAX import:
+    ``--help`` and a wrong option answer at once), then, to run, by the one built from the
+    scenes and solvers."""
     argv = sys.argv[1:] if argv is None else list(argv)
+    scene = _sweep_scene(argv) if argv[:1] == ["sweep"] else "homogeneous"
+    cached = _cached_parser(scene) if scene.isidentifier() else None
+    if cached is not None:
+        _parse(cached, argv)
     try:
         _before_backend(argv)
     except ValueError as e:
@@ -398,8 +522,10 @@ def main(argv=None) -> int:
         return 2
     from .scenes import SCENES
 
-    scene = _sweep_scene(argv) if argv[:1] == ["sweep"] else "homogeneous"
-    args = build_parser(scene if scene in SCENES else "homogeneous").parse_args(argv)
+    scene = scene if scene in SCENES else "homogeneous"
+    parser = build_parser(scene)
+    _cache_parsers(parser, scene)
+    args = _parse(parser, argv)
     try:
         args.func(args)
     except ValueError as e:  # a bad value, an incompatible or unusable file

@@ -22,7 +22,6 @@ A file holds ``packing/<field>``, ``state/<field>`` and ``seed_data/<name>`` of 
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import json
 import time
@@ -34,21 +33,11 @@ import jax.numpy as jnp
 import jaxlib
 import numpy as np
 
-from . import io, native
+from . import _cache, io, native
 from ._version import __version__
 from .scene import Prepared, plain_attrs
 
 _SEED_DATA = "seed_data/"
-
-
-@functools.cache
-def sources_digest() -> str:
-    """A digest (16 hex digits) of the package's Python sources."""
-    root = Path(__file__).parent
-    h = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
-        h.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes())
-    return h.hexdigest()[:16]
 
 
 def inputs(scene, seed: int, params, setup) -> dict:
@@ -75,7 +64,7 @@ def inputs(scene, seed: int, params, setup) -> dict:
         jaxlib=jaxlib.__version__,
         threefry_partitionable=bool(jax.config.values["jax_threefry_partitionable"]),
         version=__version__,
-        sources=sources_digest(),
+        sources=_cache.sources_digest(),
     )
 
 

@@ -135,3 +135,61 @@ def test_measurement_commands_run_in_float64_in_a_fresh_process(module, command)
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     assert res.stdout.split() == ["float64", "64"]
+
+
+@pytest.mark.parametrize("scene", ["homogeneous", "layered"])
+def test_the_cached_parser_is_the_built_one(scene):
+    """The parser made from a cached spec (read without the scenes, so without JAX) prints
+    the same help for every command and reads a command line to the same values."""
+    from jaxcreep import cli
+
+    built = build_parser(scene)
+    cached = cli._parser_of(cli._spec_of(built))
+    assert cached.format_help() == built.format_help()
+
+    def commands(p):
+        return next(a for a in p._actions if a.dest == "command").choices
+
+    assert list(commands(cached)) == list(commands(built))
+    for name, sub in commands(built).items():
+        assert commands(cached)[name].format_help() == sub.format_help(), name
+    line = [scene, "--out", "x.h5", "--cycles", "3", "--seed", "2", "--quiet"]
+    a, b = vars(cached.parse_args(line)), vars(built.parse_args(line))
+    assert a == {k: v for k, v in b.items() if k not in ("func", "solver_options")}
+
+
+def test_help_and_a_mistyped_option_start_no_jax(tmp_path):
+    """With the parsers cached (as any earlier command leaves them), ``--help`` and a
+    mistyped option answer without importing JAX; the typo is named with the nearest
+    option and the command's own usage."""
+    import os
+    import subprocess
+    import sys
+
+    from jaxcreep import cli
+
+    env = dict(os.environ, JAXCREEP_CACHE=str(tmp_path))
+    os.environ["JAXCREEP_CACHE"], before = str(tmp_path), os.environ.get("JAXCREEP_CACHE")
+    try:
+        cli._cache_parsers(build_parser(), "homogeneous")
+    finally:
+        os.environ.pop("JAXCREEP_CACHE") if before is None else os.environ.update(
+            JAXCREEP_CACHE=before
+        )
+    assert len(list(tmp_path.glob("cli-*.json"))) == 2
+    code = (
+        "import sys, jaxcreep.cli as cli\n"
+        "try:\n    cli.main(sys.argv[1:])\n"
+        "except SystemExit as e:\n    print('exit', e.code, 'jax' in sys.modules)\n"
+    )
+    for argv, status in (
+        (["--help"], 0),
+        (["sweep", "--scene", "layered", "--help"], 0),
+        (["homogeneous", "--sigmaa", "0.1", "--out", "x.h5"], 2),
+    ):
+        res = subprocess.run(
+            [sys.executable, "-c", code, *argv], capture_output=True, text=True, env=env
+        )
+        assert res.stdout.split()[-3:] == ["exit", str(status), "False"], res.stdout + res.stderr
+    assert "usage: jaxcreep homogeneous" in res.stderr
+    assert "--sigmaa (did you mean --sigma?)" in res.stderr

@@ -89,7 +89,7 @@ def test_the_key_holds_the_sources_and_an_unwritable_store_only_warns(
     scene, seed = run_kwargs["scene"], run_kwargs["seed"]
     params, setup = scene.make_params(), Setup()
     before = preparations.entry(tmp_path, scene, seed, params, setup)[0]
-    monkeypatch.setattr(preparations, "sources_digest", lambda: "another")
+    monkeypatch.setattr(preparations._cache, "sources_digest", lambda: "another")
     assert preparations.entry(tmp_path, scene, seed, params, setup)[0] != before
 
     def fail(*args, **kwargs):

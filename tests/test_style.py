@@ -88,7 +88,7 @@ def test_signatures_a_reader_can_hold():
 #: or below (docs/how-it-works.md, "Layers"). The scene's physics sits above the disks and
 #: boxes and below the solvers; the drivers above the solvers; the applications on top.
 FLOORS = (
-    ("base", "_version _checks status boxes schedules paper native native.terms"),
+    ("base", "_version _cache _checks status boxes schedules paper native native.terms"),
     ("model", "disks relax hessian io plots"),
     ("interface", "scene"),
     ("physics", "physics physics.homogeneous physics.layered"),

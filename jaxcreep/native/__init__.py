@@ -26,7 +26,6 @@ import functools
 import hashlib
 import os
 import subprocess
-import tempfile
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -36,6 +35,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.typing import DTypeLike
+
+from .. import _cache
 
 _HERE = Path(__file__).parent
 #: Each scene's engine terms, ``physics/<name>.cc``: the engine named after the file.
@@ -115,13 +116,7 @@ def library_path() -> Path:
     key = hashlib.sha256(
         _source_bytes() + " ".join((*_FLAGS, jax.ffi.include_dir(), jax.__version__)).encode()
     ).hexdigest()[:16]
-    cache = Path(os.environ.get("JAXCREEP_CACHE", Path.home() / ".cache" / "jaxcreep"))
-    try:
-        cache.mkdir(parents=True, exist_ok=True)
-    except OSError:  # a read-only home: build into the temporary directory instead
-        cache = Path(tempfile.gettempdir()) / f"jaxcreep-{os.getuid()}"
-        cache.mkdir(parents=True, exist_ok=True)
-    return cache / f"native_{key}.so"
+    return _cache.cache_dir() / f"native_{key}.so"
 
 
 @functools.cache
