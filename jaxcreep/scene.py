@@ -66,6 +66,7 @@ class ShiftFeedback(NamedTuple):
       length: l_y, the shift per unit strain (r_min).
       flow_strain: the strain change of one relaxation past which it is FLOWING.
       v0: the energy scale.
+      force_tol: max |F| below which the disks are relaxed.
     """
 
     sigma: Any
@@ -73,6 +74,7 @@ class ShiftFeedback(NamedTuple):
     length: Any
     flow_strain: Any
     v0: Any
+    force_tol: Any
 
 
 #: The fields the shared code (protocols, driver, solvers) reads by name in each of a

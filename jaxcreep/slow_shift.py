@@ -100,6 +100,7 @@ def first_slope(ly, v0) -> Slope:
 
 class _Carry(NamedTuple):
     out: Any  # the Relaxed of the last fixed-shift relaxation
+    tight: Any  # whether it went to force_tol
     residual: Any  # sigma - sigma_m there
     slope: Any  # d sigma_m / d shift, > 0
     time: Any  # the feedback's time left (inf in a hold)
@@ -117,10 +118,21 @@ def _time_spent(d, slope, residual, time_left, rate):
     return jnp.where(jnp.isinf(time_left), 0.0, jnp.minimum(spent / (rate * slope), time_left))
 
 
+def _secant(before, after, d, moving, guess, slope):
+    """The slope ``d sigma_m / d shift`` a move ``d`` measured (the residual ``before`` ->
+    ``after``) where it was a move and elastic (within :data:`SLOPE_RANGE` of ``guess``),
+    else ``slope``; and whether it was."""
+    measured = (before - after) / jnp.where(moving, d, 1.0)
+    elastic = moving & (measured > guess / SLOPE_RANGE) & (measured < guess * SLOPE_RANGE)
+    return jnp.where(elastic, measured, slope), elastic
+
+
 class Moves(Protocol):
     """What :func:`settle` reads of its solver (:class:`jaxcreep.solvers.SlowShift`): the
     largest strain ``shift_step`` of one move, the feedback rate ``eta`` and ``time_tol``,
-    the fraction of a finite time that may be left at the end."""
+    the fraction of a finite time that may be left at the end, and ``move_tol``: the
+    disks relaxed after a move only to max |F| < move_tol |sigma - sigma_m| (the stress
+    still to restore before the move), never below force_tol; 0: to force_tol."""
 
     @property
     def shift_step(self) -> jax.Array: ...
@@ -130,6 +142,9 @@ class Moves(Protocol):
 
     @property
     def time_tol(self) -> jax.Array: ...
+
+    @property
+    def move_tol(self) -> jax.Array: ...
 
 
 def settle(
@@ -146,8 +161,8 @@ def settle(
     ``time``.
 
     Args:
-      relax_fixed: ``(x, aux, status) -> relax.Relaxed``: the disks relaxed at the shift
-        of ``x`` (held there).
+      relax_fixed: ``(x, aux, status, force_tol) -> relax.Relaxed``: the disks relaxed at
+        the shift of ``x`` (held there) until max |F| < force_tol (None: the scene's).
       x0, aux0: the start (a state with a ``shift`` field) and its neighbors.
       feedback: the scene's :class:`jaxcreep.scene.ShiftFeedback` (the stress to hold, its
         tolerance, l_y, the flow limit).
@@ -162,20 +177,16 @@ def settle(
       steps of every relaxation; ``NOT_CONVERGED`` if the moves (:func:`max_moves`) ran
       out first, FLOWING past the flow limit.
     """
-    sigma, stress_tol, rate, time_tol = (
-        feedback.sigma,
-        feedback.stress_tol,
-        moves.eta,
-        moves.time_tol,
-    )
+    sigma, stress_tol, force_tol = feedback.sigma, feedback.stress_tol, feedback.force_tol
+    rate, time_tol = moves.eta, moves.time_tol
     step = moves.shift_step * feedback.length
     most = max_moves(feedback.flow_strain, moves.shift_step)
     guess = guessed_slope(feedback.length, feedback.v0)
     flow = feedback.flow_strain * feedback.length
-    first = relax_fixed(x0, aux0, status0)
-    time = jnp.asarray(time, step.dtype)
-    value = jnp.asarray(slope.value, step.dtype)
-    c = _Carry(first, sigma - first.info.sigma_m, value, time, 0 * most, slope.measured)
+    first = relax_fixed(x0, aux0, status0, None)
+    time, value = jnp.asarray(time, step.dtype), jnp.asarray(slope.value, step.dtype)
+    residual, tight = sigma - first.info.sigma_m, jnp.ones((), bool)
+    c = _Carry(first, tight, residual, value, time, 0 * most, slope.measured)
 
     def reach(c):
         """The part of the way to sigma_m = sigma the time left covers on the branch."""
@@ -191,21 +202,25 @@ def settle(
         return (jnp.abs(c.residual) * reach(c) >= stress_tol) & enough
 
     def cond(c):
-        return (c.out.status == 0) & left(c) & (c.moves < most)
+        return (c.out.status == 0) & (left(c) | ~c.tight) & (c.moves < most)
 
     def body(c):
-        d = jnp.clip(c.residual / c.slope * aim(c), -step, step)
+        # A move while stress is left to restore; else (a loose last relaxation) the disks
+        # relaxed to force_tol where they are.
+        moving = left(c)
+        d = jnp.where(moving, jnp.clip(c.residual / c.slope * aim(c), -step, step), 0.0)
+        loose = jnp.maximum(force_tol, moves.move_tol * jnp.abs(c.residual))
+        tol = jnp.where(moving, loose, force_tol)
         x = c.out.x._replace(shift=c.out.x.shift + d)
-        out = relax_fixed(x, c.out.aux, c.out.status)
+        out = relax_fixed(x, c.out.aux, c.out.status, tol)
         residual = sigma - out.info.sigma_m
-        measured = (c.residual - residual) / d
-        elastic = (measured > guess / SLOPE_RANGE) & (measured < guess * SLOPE_RANGE)
-        slope = jnp.where(elastic, measured, c.slope)
-        spent = _time_spent(d, slope, c.residual, c.time, rate)
+        slope, elastic = _secant(c.residual, residual, d, moving, guess, c.slope)
+        spent = jnp.where(moving, _time_spent(d, slope, c.residual, c.time, rate), 0.0)
         flowing = jnp.abs(out.x.shift - x0.shift) > flow
         status = out.status | jnp.where(flowing, Status.FLOWING.value, 0).astype(jnp.int32)
         out = out._replace(steps=c.out.steps + out.steps, status=status)
-        return _Carry(out, residual, slope, c.time - spent, c.moves + 1, c.measured | elastic)
+        left_time, known = c.time - spent, c.measured | elastic
+        return _Carry(out, tol <= force_tol, residual, slope, left_time, c.moves + 1, known)
 
     c = jax.lax.while_loop(cond, body, c)
     status = relax.final_status(c.out.status, ~left(c))

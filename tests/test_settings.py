@@ -83,7 +83,9 @@ def test_solver_attributes_are_those_files_carry():
     assert od["period_used"] == pytest.approx(500.6, rel=1e-14)
     held = Overdamped.make(hold_shift_step=1e-3).attrs(hom)
     assert list(held) == ["solver", "eta", "dt", "period", "hold", "hold_shift_step", "period_used"]
-    assert Quasistatic.make().attrs(hom) == dict(solver="quasistatic", shift_step=1e-3)
+    assert SlowShift.make(move_tol=0.1).attrs(hom) == dict(slow, move_tol=0.1)
+    qs = dict(solver="quasistatic", shift_step=3e-3, move_tol=0.03)
+    assert Quasistatic.make().attrs(hom) == qs
     batched = jax.tree.map(lambda a: jnp.full(3, a), SlowShift.make())
     assert "float64[3]" in repr(batched)
     with pytest.raises(ValueError, match="^solver must be a solver's name"):

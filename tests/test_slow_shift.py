@@ -215,7 +215,33 @@ def test_the_quasistatic_solver_is_the_slow_shift_solvers_infinite_period(held):
         assert int(status) == 0
         return float(st.shift), int(rec.steps[0])
 
-    limit = strain_steps(solvers.Quasistatic.make())
-    assert limit == strain_steps(SlowShift.make(period=np.inf))
-    assert limit == strain_steps(SlowShift.make(period=np.inf, eta=3.0))
-    assert limit != strain_steps(SlowShift.make())
+    moves = dict(shift_step=3e-3, move_tol=0.03)
+    limit = strain_steps(solvers.Quasistatic.make(**moves))
+    assert limit == strain_steps(SlowShift.make(period=np.inf, **moves))
+    assert limit == strain_steps(SlowShift.make(period=np.inf, eta=3.0, **moves))
+    assert limit != strain_steps(SlowShift.make(**moves))
+    assert strain_steps(solvers.Quasistatic.make(move_tol=0.0, shift_step=1e-3)) == (
+        strain_steps(SlowShift.make(period=np.inf))
+    )
+
+
+@pytest.mark.parametrize("move_tol", [0.03, 1.0])
+def test_loose_relaxations_between_moves_end_in_the_same_equilibrium(held, move_tol):
+    """With the disks relaxed only to max|F| < move_tol |sigma - sigma_m| after each move, the
+    hold still ends in an equilibrium at the new stress by the numpy pair sums (the last
+    relaxation is to force_tol), near the one the exact moves reach (the elastic branch has
+    one minimum for a stress step of 1.5e-3 here: the same shift to 1e-6 of l_y)."""
+    scene, packing, state, nb, params = held
+    p = params._replace(sigma=jnp.asarray(0.0035))
+    exact = _slow(scene, state, nb, packing, p, SlowShift.make(), 0.0, np.inf, _compiled(nb))
+    slow = SlowShift.make(move_tol=move_tol)
+    out = _slow(scene, state, nb, packing, p, slow, 0.0, np.inf, _compiled(nb))
+    assert int(out.status) == 0
+    lx, ly = (float(v) for v in packing.lengths)
+    r = np.asarray(boxes.cartesian(out.x.s, scene.box(out.x, packing)))
+    _, forces, stress = reference.energy_forces_stress(
+        r, np.asarray(packing.radii), lx, ly, float(out.x.shift)
+    )
+    assert np.abs(forces).max() < 1e-8 * (1 + 1e-6)
+    assert abs(stress - 0.0035) < 1e-8 * (1 + 1e-6)
+    assert abs(float(out.x.shift) - float(exact.x.shift)) < 1e-6 * ly

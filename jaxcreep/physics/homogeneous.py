@@ -373,7 +373,9 @@ class ShearBox(Scene):
 
     def shift_feedback(self, packing, params) -> ShiftFeedback:
         ly = packing.lengths[1]
-        return ShiftFeedback(params.sigma, params.stress_tol, ly, params.flow_strain, params.v0)
+        return ShiftFeedback(
+            params.sigma, params.stress_tol, ly, params.flow_strain, params.v0, params.force_tol
+        )
 
     def finish(self, packing, state, nb):
         """Remap the shift by multiples of l_x and relabel the list alike."""

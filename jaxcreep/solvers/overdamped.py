@@ -99,7 +99,9 @@ class Overdamped(solver.Solver):
         if self.hold_shift_step is not None:  # adiabatic holds (the slow-shift solver's)
             time_tol = jnp.asarray(SlowShift.DEFAULTS["time_tol"], self.eta.dtype)
             # A hold's time is unbounded: the period and time_tol of a ramp play no part.
-            hold = SlowShift(self.hold_shift_step, self.eta, self.period, time_tol, None)
+            hold = SlowShift(
+                self.hold_shift_step, self.eta, self.period, time_tol, None, 0.0 * time_tol
+            )
 
             def settle(phase, x, aux, st):
                 return hold.settle(scene, frame, phase, x, aux, st)

@@ -17,6 +17,7 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .. import _checks, overdamped, relax, slow_shift, solver
 
@@ -47,6 +48,11 @@ class SlowShift(solver.Solver):
         by the paper's gradient flow instead (explicit Euler, unit mobility, until max |F|
         < force_tol, :func:`jaxcreep.overdamped.settle`; the XLA loop, for measuring what
         FIRE's inertia changes). Whether it is None is static.
+      move_tol: after a move of the shift the disks are relaxed only until max |F| <
+        move_tol |sigma - sigma_m| (the stress left to restore before the move; never below
+        force_tol), and the last relaxation of an increment to force_tol: the secant's
+        intermediate states need no more accuracy than the step they measure. 0: every
+        relaxation to force_tol.
     """
 
     shift_step: jax.Array
@@ -54,15 +60,19 @@ class SlowShift(solver.Solver):
     period: jax.Array
     time_tol: jax.Array
     gradient_dt: jax.Array | None
+    move_tol: jax.Array
 
     name = "slow-shift"
-    DEFAULTS = dict(shift_step=1e-3, eta=0.03, period=1e4, time_tol=0.05, gradient_dt=None)
+    DEFAULTS = dict(
+        shift_step=1e-3, eta=0.03, period=1e4, time_tol=0.05, gradient_dt=None, move_tol=0.0
+    )
     HELP = dict(
         shift_step="largest strain step of one move of the shift",
         eta="shift feedback rate d(shift)/dt per unit of sigma - sigma_m",
         period="duration of the two ramps of a cycle (time units; inf: quasistatic)",
         time_tol="fraction of an increment's feedback time that may be left at its end",
         gradient_dt="the disks relaxed by gradient flow with this Euler step instead of FIRE",
+        move_tol="after a move, relax the disks only to max|F| < move_tol |sigma - sigma_m|",
     )
     needs = ("fixed_shift_system", "shift_feedback")
     summary = (
@@ -72,13 +82,21 @@ class SlowShift(solver.Solver):
 
     @classmethod
     def validate(cls, values: dict) -> None:
-        _check_shift_step(values)
+        _check_moves(values)
         _checks.positive("eta", values["eta"])
         if not float(values["period"]) >= 0.0:  # inf is allowed; in_range names a negative
             _checks.in_range("period", values["period"], 0.0)
         _checks.in_range("time_tol", values["time_tol"], 0.0, 1.0, hi_open=True)
         if values["gradient_dt"] is not None:
             _checks.positive("gradient_dt", values["gradient_dt"])
+
+    def attrs(self, scene) -> dict:
+        """As :meth:`Solver.attrs`, without ``move_tol`` where it is 0 (exact relaxations:
+        what every file before the option had, so those files resume)."""
+        out = super().attrs(scene)
+        if float(np.max(np.asarray(out["move_tol"]))) == 0.0:
+            del out["move_tol"]
+        return out
 
     def check(self, scene, points, settling=False) -> None:
         """With ``gradient_dt``: that Euler step against every point's bound
@@ -139,8 +157,9 @@ class SlowShift(solver.Solver):
         if self.gradient_dt is None:
             fire = relax.fire_params(params.dt_max, params.v0)
 
-            def by_fire(x, aux, status):
-                system = scene.fixed_shift_system(packing, params, context, phase, x, compiled)
+            def by_fire(x, aux, status, force_tol):
+                p = params if force_tol is None else params._replace(force_tol=force_tol)
+                system = scene.fixed_shift_system(packing, p, context, phase, x, compiled)
                 return relax.relax(system, x, aux, fire, scene.max_steps, status)
 
             return by_fire
@@ -148,7 +167,7 @@ class SlowShift(solver.Solver):
         hold = jnp.asarray(overdamped.LONGEST_HOLD, self.gradient_dt.dtype)
         flow = _Flow(dt=self.gradient_dt, period=jnp.inf * hold, hold=hold, eta=0.0 * hold)
 
-        def by_gradient_flow(x, aux, status):
+        def by_gradient_flow(x, aux, status, force_tol):
             system = scene.fixed_shift_system(packing, params, context, phase, x, False)
             out = overdamped.settle(
                 system, lambda f, info: scene.rate(params, flow, f, info), x, aux, flow, status
@@ -168,13 +187,19 @@ class Quasistatic(solver.Solver):
 
     Attributes:
       shift_step: the largest strain change of one move of the shift (strain units).
+      move_tol: the disks relaxed after a move only to max |F| < move_tol |sigma -
+        sigma_m|, the last relaxation of an increment to force_tol (:class:`SlowShift`).
     """
 
     shift_step: jax.Array
+    move_tol: jax.Array
 
     name = "quasistatic"
-    DEFAULTS = dict(shift_step=1e-3)
-    HELP = dict(shift_step=SlowShift.HELP["shift_step"])
+    #: Coarser moves and loose relaxations between them than :class:`SlowShift`'s defaults:
+    #: the creep rate the same within its error, at 0.6 of the FIRE steps (benchmarks/
+    #: results/quasistatic_cost.txt).
+    DEFAULTS = dict(shift_step=3e-3, move_tol=0.03)
+    HELP = dict(shift_step=SlowShift.HELP["shift_step"], move_tol=SlowShift.HELP["move_tol"])
     needs = SlowShift.needs
     summary = (
         "the period -> inf limit of the paper's protocol: the shift moved to sigma_m = sigma "
@@ -183,7 +208,7 @@ class Quasistatic(solver.Solver):
 
     @classmethod
     def validate(cls, values: dict) -> None:
-        _check_shift_step(values)
+        _check_moves(values)
 
     def limit(self) -> SlowShift:
         """The :class:`SlowShift` of which this is the limit (eta drops out of it at an
@@ -191,7 +216,7 @@ class Quasistatic(solver.Solver):
         one = jnp.ones_like(self.shift_step)
         time_tol = SlowShift.DEFAULTS["time_tol"] * one
         eta = SlowShift.DEFAULTS["eta"] * one
-        return SlowShift(self.shift_step, eta, jnp.inf * one, time_tol, None)
+        return SlowShift(self.shift_step, eta, jnp.inf * one, time_tol, None, self.move_tol)
 
     def cycle(self, scene, frame, state, nb, status):
         return self.limit().cycle(scene, frame, state, nb, status)
@@ -200,5 +225,6 @@ class Quasistatic(solver.Solver):
         return self.limit().equilibrate(scene, frame, phase, state, nb)
 
 
-def _check_shift_step(values: dict) -> None:
+def _check_moves(values: dict) -> None:
     _checks.in_range("shift_step", values["shift_step"], 0.0, 0.1, lo_open=True)
+    _checks.in_range("move_tol", values["move_tol"], 0.0, 10.0)
