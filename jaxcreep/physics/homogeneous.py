@@ -36,7 +36,7 @@ from ..scene import Scene, ShiftFeedback
 from ..status import Status
 
 #: The solvers a descent from above (:func:`jaxcreep.critical_stress`) can use.
-DESCENT_SOLVERS = ("fire", "slow-shift")
+DESCENT_SOLVERS = ("fire", "slow-shift", "quasistatic")
 
 #: Largest breathing amplitude the neighbor cell list is always allocated for.
 DELTA_ALLOCATION = 0.15
@@ -139,9 +139,11 @@ class Setup:
         (0, 0.2].
       critical_step: that protocol's stress step, in (0, critical_start].
       critical_solver: the solver of that descent, ``"fire"`` (FIRE relaxes positions
-        and shift together) or ``"slow-shift"`` (the slow-shift solver's hold at its
+        and shift together), ``"slow-shift"`` (the slow-shift solver's hold at its
         default settings, :class:`jaxcreep.solvers.SlowShift`: the shift moved
-        slowly through adiabatically relaxed disks, the paper's dynamics within error).
+        through adiabatically relaxed disks until sigma_m = sigma) or ``"quasistatic"``
+        (the same hold with the quasistatic solver's coarser moves and loose relaxations
+        between them, :class:`jaxcreep.solvers.Quasistatic`).
       from_above: start every point from the state in which the descent from above
         arrested (at its seed's sigma_c), loaded from there to the point's sigma: the
         paper's preparation ("sigma above sigma_c so the system flows, lowered in small

@@ -28,8 +28,9 @@ def _options(p: argparse.ArgumentParser) -> None:
         names=DESCENT_SOLVERS,
         default="fire",
         only=("shift_step",),
-        solver_help="fire: each stress relaxed by FIRE on disks and shift; slow-shift: by the "
-        "slow-shift solver's hold (the shift moved to sigma_m = sigma through adiabatic disks)",
+        solver_help="fire: each stress relaxed by FIRE on disks and shift; slow-shift or "
+        "quasistatic: by that solver's hold (the shift moved to sigma_m = sigma through "
+        "adiabatic disks; quasistatic with coarser moves and loose relaxations between them)",
     )
     p.set_defaults(solver_options=options)
 

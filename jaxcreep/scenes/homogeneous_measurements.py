@@ -20,8 +20,8 @@ if TYPE_CHECKING:
 
 def descent_hold(solver: str) -> solvers.Solver:
     """The ``solver`` argument of :func:`critical_stress` for a descent by ``solver`` (one
-    of :data:`DESCENT_SOLVERS`), at its default settings: FIRE, or the slow-shift solver's
-    hold (the shift moved to sigma_m = sigma through adiabatic disks).
+    of :data:`DESCENT_SOLVERS`), at its default settings: FIRE, or the hold of the slow-shift
+    or the quasistatic solver (the shift moved to sigma_m = sigma through adiabatic disks).
 
     Raises:
       ValueError: another solver.

@@ -19,7 +19,7 @@ HELP: dict[str, str] = dict(
     critical="also measure sigma_c of every seed (descending stress, from flow)",
     critical_start="stress that descent starts from (it must flow there)",
     critical_step="stress step of that descent",
-    critical_solver="solver of that descent: fire or slow-shift (its default settings)",
+    critical_solver="solver of that descent: fire, slow-shift or quasistatic (their defaults)",
     from_above="start every point from the state arrested at its seed's sigma_c (the "
     "paper's preparation), loaded from there to sigma; implies --critical",
     direction="first-half deformation of the box",
