@@ -54,18 +54,22 @@ def _x64():
     jax.config.update("jax_enable_x64", True)
 
 
-def _scene_options(p, cls, defaults: dict, lists=()):
+def _scene_options(p, cls, defaults: dict, lists=(), unused=()):
     """Options for the scene's plain structure, Params and Setup fields (``lists``: as value
-    lists), with the help lines of its views."""
+    lists; ``unused``: left out), with the help lines of its views."""
     from .scene import plain_fields
 
     help_ = _views(cls).HELP
     fields = {f.name: f for f in dataclasses.fields(cls)}
     for name, kind in plain_fields(cls).items():
+        if name in unused:
+            continue
         default = defaults.get(name, fields[name].default)
         extra = {"choices": cls.CHOICES[name]} if name in cls.CHOICES else {}
         p.add_argument(options.flag(name), type=kind, default=default, help=help_[name], **extra)
     for name, value in cls.DEFAULTS.items():
+        if name in unused:
+            continue
         default = defaults.get(name, value)
         if name in lists:
             p.add_argument(
@@ -76,6 +80,8 @@ def _scene_options(p, cls, defaults: dict, lists=()):
         else:
             p.add_argument(options.flag(name), type=float, default=default, help=help_[name])
     for f in dataclasses.fields(cls.Setup):
+        if f.name in unused:
+            continue
         default = defaults.get(f.name, f.default)
         if f.type in ("bool", bool):
             p.add_argument(options.flag(f.name), action="store_true", help=help_[f.name])
@@ -258,7 +264,26 @@ def _cmd_export(a):
     print(f"wrote {a.out}")
 
 
-_FMT = argparse.ArgumentDefaultsHelpFormatter
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Each option's default after its help line, once: not for a required option, nor for
+    one whose default is None (its help line says what happens when it is not given)."""
+
+    def _get_help_string(self, action):
+        if action.required or action.default is None:
+            return action.help
+        return super()._get_help_string(action)
+
+
+_FMT = _Formatter
+
+#: What ``jaxcreep --help`` says the program is.
+DESCRIPTION = (
+    "Granular creep under breathing cycles (E. A. Jagla's model): soft polydisperse disks "
+    "that swell and shrink, in a sheared periodic box (homogeneous) or on a slope "
+    "(layered). Each scene's command makes one run into an HDF5 file, resumable; sweep "
+    "runs a grid of points; critical-stress, rest-angle and sensitivity measure; plot and "
+    "export read the files. 'jaxcreep COMMAND --help' lists a command's options."
+)
 
 
 def _add_scene_commands(sub) -> None:
@@ -266,7 +291,8 @@ def _add_scene_commands(sub) -> None:
     from .scenes import SCENES
 
     for name, cls in SCENES.items():
-        s = sub.add_parser(name, help=(cls.__doc__ or name).splitlines()[0], formatter_class=_FMT)
+        text = _views(cls).SUMMARY
+        s = sub.add_parser(name, help=text, description=text, formatter_class=_FMT)
         defaults = _views(cls).CLI_DEFAULTS["run"]
         _scene_options(s, cls, defaults)
         s.add_argument("--seed", type=int, default=0, help="seed of the packing")
@@ -322,7 +348,7 @@ def _add_measurements(sub) -> None:
         for name, command in importlib.import_module(cls.commands).COMMANDS.items():
             c = sub.add_parser(name, help=command.help, formatter_class=_FMT)
             if command.scene_options:
-                _scene_options(c, cls, _shared_defaults(cls))
+                _scene_options(c, cls, _shared_defaults(cls), unused=command.unused)
             command.add_options(c)
             c.set_defaults(func=functools.partial(_run_measurement, command.run))
 
@@ -371,7 +397,7 @@ def _add_export(sub) -> None:
 
 def build_parser(sweep_scene: str = "homogeneous") -> argparse.ArgumentParser:
     """The parser; ``sweep_scene`` chooses the options of ``sweep`` (its ``--scene``)."""
-    p = argparse.ArgumentParser(prog="jaxcreep", description=__doc__, formatter_class=_FMT)
+    p = argparse.ArgumentParser(prog="jaxcreep", description=DESCRIPTION, formatter_class=_FMT)
     sub = p.add_subparsers(dest="command", required=True)
     _add_scene_commands(sub)
     _add_sweep(sub, sweep_scene)
@@ -447,6 +473,7 @@ def _parser_of(spec: dict, sub=None) -> argparse.ArgumentParser:
         subs = p.add_subparsers(dest="command", required=True)
         for c in spec["commands"]:
             made = dict(help=c["help"], formatter_class=_FMT, prog=c["parser"]["prog"])
+            made.update(description=c["parser"]["description"])
             _parser_of(c["parser"], subs.add_parser(c["name"], **made))
     return p
 
@@ -474,7 +501,10 @@ def _cache_parsers(parser: argparse.ArgumentParser, sweep_scene: str) -> None:
     other scenes' ``sweep`` where :func:`_cached_parser` reads them, atomically; a cache that
     cannot be written is skipped (the next command builds its parser again)."""
     from .scenes import SCENES
+    from .solver import SOLVERS
 
+    if any(not s.__module__.startswith("jaxcreep.") for s in SOLVERS.values()):
+        return  # a solver registered in this process only: the cache is the package's own
     for name in SCENES:
         path = _spec_path(name)
         if path.exists():
@@ -502,6 +532,21 @@ def _parse(parser: argparse.ArgumentParser, argv) -> argparse.Namespace:
         ]
         command.error(f"unrecognized arguments: {' '.join(near)}")
     return args
+
+
+def _flow_hint(args, error) -> str | None:
+    """For a run or sweep that flowed: the scene's :data:`FLOW_HINT` (where its yield point
+    is and how to measure it), with the command line's ``--n`` and ``--seed``."""
+    from .scenes import SCENES
+    from .status import SimulationError, Status
+
+    if not isinstance(error, SimulationError) or not error.code & Status.FLOWING:
+        return None
+    name = args.command if args.command in SCENES else getattr(args, "scene", None)
+    if name not in SCENES:
+        return None
+    n, seed = getattr(args, "n", "N"), getattr(args, "seed", 0)
+    return _views(SCENES[name]).FLOW_HINT.format(n=n, seed=seed)
 
 
 def main(argv=None) -> int:
@@ -533,6 +578,9 @@ def main(argv=None) -> int:
         return 2
     except (RuntimeError, ArithmeticError, OSError) as e:  # a failure while it ran
         print(f"jaxcreep {args.command}: failed: {e}", file=sys.stderr)
+        hint = _flow_hint(args, e)
+        if hint:
+            print(f"jaxcreep {args.command}: {hint}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print(

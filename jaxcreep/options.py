@@ -18,6 +18,7 @@ class Command(NamedTuple):
     add_options: Callable[[argparse.ArgumentParser], None]
     run: Callable[[argparse.Namespace], None]
     scene_options: bool = True  # the scene's structure, Params and Setup options too
+    unused: tuple[str, ...] = ()  # of those, the ones that do not act in it (left out)
 
 
 def flag(name: str) -> str:
@@ -26,15 +27,24 @@ def flag(name: str) -> str:
 
 
 def scene_of(cls, a):
-    """The scene ``cls`` built from a command line's structure options."""
+    """The scene ``cls`` built from a command line's structure options (a field the command
+    has no option for at its default)."""
     from .scene import plain_fields
 
-    return cls(**{name: getattr(a, name) for name in plain_fields(cls)})
+    return cls(**{name: getattr(a, name) for name in plain_fields(cls) if hasattr(a, name)})
+
+
+def params_of(scene, a):
+    """The scene's Params from a command line's options (a field without one at its
+    default)."""
+    return scene.make_params(**{k: getattr(a, k) for k in scene.DEFAULTS if hasattr(a, k)})
 
 
 def setup_of(cls, a):
-    """The scene's Setup from a command line's options."""
-    return cls.Setup(**{f.name: getattr(a, f.name) for f in dataclasses.fields(cls.Setup)})
+    """The scene's Setup from a command line's options (a field without one at its
+    default)."""
+    fields = dataclasses.fields(cls.Setup)
+    return cls.Setup(**{f.name: getattr(a, f.name) for f in fields if hasattr(a, f.name)})
 
 
 def solver_options(p, cls, names=None, default=None, only=None, solver_help=None) -> tuple:

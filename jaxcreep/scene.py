@@ -101,6 +101,7 @@ HELP_SHARED: dict = dict(
 
 #: What a scene's views module (:attr:`Scene.views`) provides: name -> what it is.
 VIEWS = dict(
+    SUMMARY="one sentence for a user: what the scene's command does (its --help)",
     HELP="a help line (with units) for every Params, Setup and plain structure field",
     CLI_DEFAULTS="the command line's defaults that differ from DEFAULTS, {'run': {...}, "
     "'sweep': {...}} (also cycles, chunk, transient; a sweep's grid parameters as value "
@@ -110,6 +111,8 @@ VIEWS = dict(
     frame="frame(attrs, data, cycle=None) -> (positions (N, 2), radii (N,), box (2, 2)): "
     "one configuration of a single-run file, cycle None the last checkpoint (export)",
     figure="figure(runs, cycle=None, scale=None) -> Figure of the files [(attrs, data)] (plot)",
+    FLOW_HINT="what a run that flowed tells the user (where the yield point is and the command "
+    "that measures it), with {n} and {seed} filled from the command line",
 )
 
 

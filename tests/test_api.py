@@ -77,7 +77,10 @@ def test_views_are_checked_and_name_what_is_missing():
     for cls in SCENES.values():
         views_of(cls)  # both scenes' modules pass
     real = views_of(Homogeneous)
-    entries = {k: getattr(real, k) for k in ("HELP", "CLI_DEFAULTS", "report", "frame", "figure")}
+    entries = {
+        k: getattr(real, k)
+        for k in ("SUMMARY", "HELP", "CLI_DEFAULTS", "report", "frame", "figure", "FLOW_HINT")
+    }
     for field in ("sigma", "packing_fraction", "direction"):  # Params, Setup, structure
         lines = {k: v for k, v in real.HELP.items() if k != field}
         with pytest.raises(TypeError, match=f"HELP has no line for {field}"):

@@ -16,7 +16,7 @@ def test_every_option_has_help_and_a_shown_default(command):
     parser = build_parser()
     action = next(a for a in parser._actions if a.dest == "command")
     sub = action.choices[command]
-    assert sub.formatter_class is argparse.ArgumentDefaultsHelpFormatter
+    assert issubclass(sub.formatter_class, argparse.ArgumentDefaultsHelpFormatter)
     formatter = sub.formatter_class(sub.prog)
     text = sub.format_help()
     for opt in sub._actions:
@@ -158,24 +158,24 @@ def test_the_cached_parser_is_the_built_one(scene):
     assert a == {k: v for k, v in b.items() if k not in ("func", "solver_options")}
 
 
-def test_help_and_a_mistyped_option_start_no_jax(tmp_path):
+def test_help_and_a_mistyped_option_start_no_jax(tmp_path, monkeypatch):
     """With the parsers cached (as any earlier command leaves them), ``--help`` and a
     mistyped option answer without importing JAX; the typo is named with the nearest
-    option and the command's own usage."""
+    option and the command's own usage. A process with a solver registered outside the
+    package (this session's test solver) writes no cache."""
     import os
     import subprocess
     import sys
 
-    from jaxcreep import cli
+    from jaxcreep import cli, solver
 
     env = dict(os.environ, JAXCREEP_CACHE=str(tmp_path))
-    os.environ["JAXCREEP_CACHE"], before = str(tmp_path), os.environ.get("JAXCREEP_CACHE")
-    try:
-        cli._cache_parsers(build_parser(), "homogeneous")
-    finally:
-        os.environ.pop("JAXCREEP_CACHE") if before is None else os.environ.update(
-            JAXCREEP_CACHE=before
-        )
+    monkeypatch.setenv("JAXCREEP_CACHE", str(tmp_path))
+    cli._cache_parsers(build_parser(), "homogeneous")
+    assert len(list(tmp_path.glob("cli-*.json"))) == (0 if "scaled-fire" in solver.SOLVERS else 2)
+    own = {k: v for k, v in solver.SOLVERS.items() if v.__module__.startswith("jaxcreep.")}
+    monkeypatch.setattr(solver, "SOLVERS", own)
+    cli._cache_parsers(build_parser(), "homogeneous")
     assert len(list(tmp_path.glob("cli-*.json"))) == 2
     code = (
         "import sys, jaxcreep.cli as cli\n"
@@ -193,3 +193,12 @@ def test_help_and_a_mistyped_option_start_no_jax(tmp_path):
         assert res.stdout.split()[-3:] == ["exit", str(status), "False"], res.stdout + res.stderr
     assert "usage: jaxcreep homogeneous" in res.stderr
     assert "--sigmaa (did you mean --sigma?)" in res.stderr
+
+
+def test_a_stress_above_yield_says_how_to_find_sigma_c(tmp_path, capsys):
+    """A run loaded above its yield stress flows: exit status 1, the reason, and the command
+    that measures sigma_c for that N and seed."""
+    args = ["homogeneous", "--n", "100", "--seed", "3", "--sigma", "0.5", "--cycles", "1"]
+    assert main([*args, "--increments", "2", "--out", str(tmp_path / "x.h5"), "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "flowing" in err and "`jaxcreep critical-stress --n 100 --seed 3`" in err

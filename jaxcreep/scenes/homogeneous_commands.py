@@ -27,7 +27,7 @@ def _options(p: argparse.ArgumentParser) -> None:
         Homogeneous,
         names=DESCENT_SOLVERS,
         default="fire",
-        only=("shift_step",),
+        only=("shift_step", "move_tol"),
         solver_help="fire: each stress relaxed by FIRE on disks and shift; slow-shift or "
         "quasistatic: by that solver's hold (the shift moved to sigma_m = sigma through "
         "adiabatic disks; quasistatic with coarser moves and loose relaxations between them)",
@@ -42,9 +42,9 @@ def _critical_stress(a: argparse.Namespace) -> None:
     from .homogeneous_measurements import critical_stress
 
     scene = cli_options.scene_of(Homogeneous, a)
-    params = scene.make_params(**{k: getattr(a, k) for k in Homogeneous.DEFAULTS})
+    params = cli_options.params_of(scene, a)
     t0 = time.perf_counter()
-    prep = scene.prepare(a.seed, params, Homogeneous.Setup(a.packing_fraction))
+    prep = scene.prepare(a.seed, params, cli_options.setup_of(Homogeneous, a))
     print(
         f"prepared N={a.n}, l={float(prep.packing.lengths[0]):.2f} in "
         f"{time.perf_counter() - t0:.1f} s"
@@ -135,7 +135,22 @@ def _sensitivity(a: argparse.Namespace) -> None:
 #: ``{command: Command}``.
 COMMANDS = {
     "critical-stress": cli_options.Command(
-        "sigma_c from above (descending stress)", _options, _critical_stress
+        "sigma_c of one packing: the stress lowered from flow in steps until the shift "
+        "arrests (the paper's descending protocol); prints each level and sigma_c",
+        _options,
+        _critical_stress,
+        # The descent sets sigma itself, holds the box square and measures nothing else.
+        unused=(
+            "sigma",
+            "delta",
+            "increments",
+            "direction",
+            "critical",
+            "critical_start",
+            "critical_step",
+            "critical_solver",
+            "from_above",
+        ),
     ),
     "sensitivity": cli_options.Command(
         "d(delta eps)/d(sigma, Delta) by one of three estimators",

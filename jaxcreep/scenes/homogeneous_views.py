@@ -9,6 +9,17 @@ import numpy as np
 from .. import boxes
 from ..scene import HELP_SHARED
 
+SUMMARY = (
+    "one run of the homogeneous scene: a periodic box of N disks at fixed shear stress "
+    "sigma, breathing with amplitude Delta; prints the strain and the creep rate delta "
+    "eps per cycle"
+)
+
+FLOW_HINT = (
+    "sigma is at or above this packing's yield stress; `jaxcreep critical-stress --n {n} "
+    "--seed {seed}` measures its sigma_c (descending from flow), below which a run holds"
+)
+
 HELP: dict[str, str] = dict(
     HELP_SHARED,
     sigma="applied shear stress (V0 / r_min^2)",

@@ -40,7 +40,7 @@ def _rest_angle(a: argparse.Namespace) -> None:
     from .layered_measurements import rest_angle
 
     scene = cli_options.scene_of(Layered, a)
-    params = scene.make_params(**{k: getattr(a, k) for k in Layered.DEFAULTS})
+    params = cli_options.params_of(scene, a)
     t0 = time.perf_counter()
     prep = scene.prepare(a.seed, params, cli_options.setup_of(Layered, a))
     print(f"deposited N={a.n} on lx={a.lx} in {time.perf_counter() - t0:.1f} s")
@@ -72,6 +72,11 @@ def _rest_angle(a: argparse.Namespace) -> None:
 #: ``{command: Command}``.
 COMMANDS = {
     "rest-angle": cli_options.Command(
-        "largest stable gx/gy of a deposited slope", _options, _rest_angle
+        "the rest angle of one deposited slope: g_x / g_y raised in steps until it flows; "
+        "prints each ratio and the largest stable one",
+        _options,
+        _rest_angle,
+        # The tilt sets gx itself, without breathing and without a creep profile.
+        unused=("gx", "delta0", "y0", "increments", "bin_width"),
     ),
 }

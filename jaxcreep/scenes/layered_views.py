@@ -7,6 +7,17 @@ import numpy as np
 
 from ..scene import HELP_SHARED
 
+SUMMARY = (
+    "one run of the layered scene: a slope of N disks on a wall under gravity (g_x, g_y), "
+    "breathing near its surface (Delta0 above y0); prints the creep profile and the "
+    "surface advance per cycle"
+)
+
+FLOW_HINT = (
+    "g_x / g_y is at or above this slope's rest angle; `jaxcreep rest-angle --n {n} --seed "
+    "{seed}` (with the same --lx and --gy) measures the largest stable g_x / g_y"
+)
+
 HELP: dict[str, str] = dict(
     HELP_SHARED,
     gx="downslope gravity g_x (disk i weighs m_i (g_x, -g_y), m_i set by --weight)",
