@@ -67,6 +67,17 @@ def checked_cycle(attrs: dict, cycle: int | None) -> int:
     return int(cycle)
 
 
+def moving_cycle(attrs: dict, data: dict) -> int:
+    """The cycle a run's figure draws by default: of the cycles after the transient (all
+    of them if none is), the one whose strain grew most (1-based; 0 with none done)."""
+    done = int(attrs["completed_cycles"])
+    if done == 0:
+        return 0
+    first = int(attrs.get("transient", 0)) if int(attrs.get("transient", 0)) < done else 0
+    grew = np.diff(np.asarray(data["cycles/strain"][: done + 1]))[first:]
+    return first + 1 + int(np.argmax(grew))
+
+
 def homogeneous_figure(
     attrs: dict, data: dict, cycle: int | None = None, scale: float = 1.0
 ) -> Figure:
@@ -74,11 +85,13 @@ def homogeneous_figure(
 
     Args:
       attrs, data: a homogeneous file read by :func:`jaxcreep.io.read`.
-      cycle: which cycle's displacement field (1-based; default the last done).
+      cycle: which cycle's displacement field (1-based; default :func:`moving_cycle`, the
+        measured cycle with the largest strain increase: one with motion to show).
       scale: arrow length multiplier.
 
     Returns:
-      A matplotlib Figure.
+      A matplotlib Figure; its title gives the run's creep rate as the command line prints
+      it (the file's ``summary/deps``, after the transient cycles).
     """
     done = int(attrs["completed_cycles"])
     strain = data["cycles/strain"][: done + 1]
@@ -87,12 +100,14 @@ def homogeneous_figure(
     ax0.plot(np.arange(done + 1), strain, "o-", ms=3)
     ax0.set_xlabel("cycle")
     ax0.set_ylabel(r"strain $\varepsilon = \delta / l_y$")
+    deps = float(np.asarray(data["summary/deps"])) if "summary/deps" in data else np.nan
     ax0.set_title(
         rf"N={attrs['n']}, $\sigma$={attrs['sigma']}, $\Delta$={attrs['delta']}: "
-        rf"$\langle\delta\varepsilon\rangle$={np.mean(np.diff(strain)) if done else np.nan:.4g}"
+        rf"$\delta\varepsilon$ = {deps:.5g} per cycle (after {attrs.get('transient', 0)})",
+        fontsize=10,
     )
     ax0.grid(alpha=0.3)
-    c = checked_cycle(attrs, cycle) if done else 0
+    c = checked_cycle(attrs, cycle) if cycle is not None else moving_cycle(attrs, data)
     if c >= 1:
         p0, p1 = data["cycles/positions"][c - 1].copy(), data["cycles/positions"][c]
         shift1 = data["cycles/shift"][c]
@@ -104,8 +119,11 @@ def homogeneous_figure(
         ax1.add_collection(lc)
         ax1.scatter(p0[:, 0], p0[:, 1], s=2, c="0.6")
         fig.colorbar(lc, ax=ax1, label="|non-affine displacement|")
+        which = "" if cycle is not None else " (its largest strain increase)"
         ax1.set_title(
-            f"non-affine displacements, cycle {c}" + (f" (x{scale:g})" if scale != 1 else "")
+            f"non-affine displacements, cycle {c}{which}"
+            + (f" (x{scale:g})" if scale != 1 else ""),
+            fontsize=10,
         )
     else:
         ax1.set_title("no completed cycle yet")
@@ -182,12 +200,19 @@ def layered_breathing(
     _disks(axes[2], end, radii, frozen, lx, f"after contraction (displacements x{scale:g})")
     d = (end - start) * scale
     p0 = np.c_[np.mod(start[:, 0], lx), start[:, 1]]
-    axes[2].add_collection(
-        LineCollection(list(np.stack([p0, p0 + d], axis=1)), colors="navy", linewidths=1.0)
-    )
+    segments = LineCollection(list(np.stack([p0, p0 + d], axis=1)), colors="navy", lw=1.0)
+    segments.set_clip_on(True)  # drawn inside the panel only
+    axes[2].add_collection(segments)
     for ax in axes:
-        ax.axhline(attrs["y0"], color="tab:blue", lw=0.8, ls="--")
-        ax.axhline(attrs["yb"], color="0.3", lw=0.8, ls=":")
+        _levels(ax, attrs)
+        ax.set_xlabel("x")
+    axes[0].set_ylabel("height y")
+
+
+def _levels(ax, attrs) -> None:
+    """The heights y_0 (dashed) and y_b (dotted, the frozen buffer's top) across ``ax``."""
+    ax.axhline(attrs["y0"], color="tab:blue", lw=0.8, ls="--", label=r"$y_0$")
+    ax.axhline(attrs["yb"], color="0.3", lw=0.8, ls=":", label=r"frozen buffer top $y_b$")
 
 
 def _profiles(attrs, data):
@@ -229,7 +254,8 @@ def layered_profiles(axes: Sequence[Axes] | np.ndarray, runs: Sequence[tuple[dic
     axes[0].set_ylabel("height y")
     axes[0].axvline(0, color="0.5", lw=0.5)
     axes[0].legend(fontsize=7)
-    axes[1].set_xlabel(r"$\Delta(y)$")
+    axes[1].set_xlabel(r"breathing amplitude $\Delta(y)$")
+    axes[1].set_ylabel("height y")
     axes[2].set_xlabel(r"local $\Delta$")
     axes[2].set_ylabel(r"$d(\delta u)/dy$")
     for ax in axes:
@@ -248,6 +274,9 @@ def layered_figure(
     if breathing:
         layered_breathing(axes[0], attrs, data, cycle, scale)
     layered_profiles(axes[-1], runs)
+    if "yb" in attrs and "y0" in attrs:  # a run: its levels, named by the Delta(y) panel
+        _levels(axes[-1][1], attrs)
+        axes[-1][1].legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     return fig
 
