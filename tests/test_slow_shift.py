@@ -58,13 +58,20 @@ def test_moves_the_shift_until_the_reference_stress_is_sigma(held):
     out = _slow(scene, state, nb, packing, p, slow, 0.0, np.inf, _compiled(nb))
     assert int(out.status) == 0
     assert float(out.x.shift) > float(state.shift)
+    _assert_equilibrium(scene, packing, out.x, 0.0035)
+
+
+def _assert_equilibrium(scene, packing, x, sigma):
+    """``x`` is an equilibrium at ``sigma`` by the numpy pair sums: max |F| and |sigma_m -
+    sigma| within the tolerances 1e-8, up to the float64 round-off of a sum over ~300
+    pairs."""
     lx, ly = (float(v) for v in packing.lengths)
-    r = np.asarray(boxes.cartesian(out.x.s, scene.box(out.x, packing)))
+    r = np.asarray(boxes.cartesian(x.s, scene.box(x, packing)))
     _, forces, stress = reference.energy_forces_stress(
-        r, np.asarray(packing.radii), lx, ly, float(out.x.shift)
+        r, np.asarray(packing.radii), lx, ly, float(x.shift)
     )
     assert np.abs(forces).max() < 1e-8 * (1 + 1e-6)
-    assert abs(stress - 0.0035) < 1e-8 * (1 + 1e-6)
+    assert abs(stress - sigma) < 1e-8 * (1 + 1e-6)
 
 
 def test_an_elastic_step_reaches_fires_minimum(held):
@@ -237,11 +244,5 @@ def test_loose_relaxations_between_moves_end_in_the_same_equilibrium(held, move_
     slow = SlowShift.make(move_tol=move_tol)
     out = _slow(scene, state, nb, packing, p, slow, 0.0, np.inf, _compiled(nb))
     assert int(out.status) == 0
-    lx, ly = (float(v) for v in packing.lengths)
-    r = np.asarray(boxes.cartesian(out.x.s, scene.box(out.x, packing)))
-    _, forces, stress = reference.energy_forces_stress(
-        r, np.asarray(packing.radii), lx, ly, float(out.x.shift)
-    )
-    assert np.abs(forces).max() < 1e-8 * (1 + 1e-6)
-    assert abs(stress - 0.0035) < 1e-8 * (1 + 1e-6)
-    assert abs(float(out.x.shift) - float(exact.x.shift)) < 1e-6 * ly
+    _assert_equilibrium(scene, packing, out.x, 0.0035)
+    assert abs(float(out.x.shift) - float(exact.x.shift)) < 1e-6 * float(packing.lengths[1])
