@@ -73,7 +73,8 @@ def moving_cycle(attrs: dict, data: dict) -> int:
     done = int(attrs["completed_cycles"])
     if done == 0:
         return 0
-    first = int(attrs.get("transient", 0)) if int(attrs.get("transient", 0)) < done else 0
+    transient = int(attrs.get("transient", 0))
+    first = transient if transient < done else 0
     grew = np.diff(np.asarray(data["cycles/strain"][: done + 1]))[first:]
     return first + 1 + int(np.argmax(grew))
 

@@ -232,17 +232,22 @@ def test_the_quasistatic_solver_is_the_slow_shift_solvers_infinite_period(held):
     )
 
 
-@pytest.mark.parametrize("move_tol", [0.03, 1.0])
-def test_loose_relaxations_between_moves_end_in_the_same_equilibrium(held, move_tol):
-    """With the disks relaxed only to max|F| < move_tol |sigma - sigma_m| after each move, the
-    hold still ends in an equilibrium at the new stress by the numpy pair sums (the last
-    relaxation is to force_tol), near the one the exact moves reach (the elastic branch has
-    one minimum for a stress step of 1.5e-3 here: the same shift to 1e-6 of l_y)."""
+@pytest.mark.parametrize(
+    "move_tol, inner", [(0.03, None), (1.0, None), (0.03, 0.1)], ids=["fire", "fire", "euler"]
+)
+def test_loose_relaxations_between_moves_end_in_the_same_equilibrium(held, move_tol, inner):
+    """With the disks relaxed only to max|F| < move_tol |sigma - sigma_m| after each move (by
+    FIRE, or by the gradient flow of ``gradient_dt``), the hold takes fewer steps and still
+    ends in an equilibrium at the new stress by the numpy pair sums (the last relaxation is to
+    force_tol), near the one the exact moves reach (the elastic branch has one minimum for a
+    stress step of 1.5e-3 here: the same shift to 1e-6 of l_y)."""
     scene, packing, state, nb, params = held
     p = params._replace(sigma=jnp.asarray(0.0035))
-    exact = _slow(scene, state, nb, packing, p, SlowShift.make(), 0.0, np.inf, _compiled(nb))
-    slow = SlowShift.make(move_tol=move_tol)
+    exact = SlowShift.make(gradient_dt=inner)
+    exact = _slow(scene, state, nb, packing, p, exact, 0.0, np.inf, _compiled(nb))
+    slow = SlowShift.make(move_tol=move_tol, gradient_dt=inner)
     out = _slow(scene, state, nb, packing, p, slow, 0.0, np.inf, _compiled(nb))
     assert int(out.status) == 0
+    assert int(out.steps) < int(exact.steps)
     _assert_equilibrium(scene, packing, out.x, 0.0035)
     assert abs(float(out.x.shift) - float(exact.x.shift)) < 1e-6 * float(packing.lengths[1])

@@ -154,12 +154,17 @@ class SlowShift(solver.Solver):
         """``(x, aux, status) -> Relaxed``: the disks relaxed at the shift of ``x``, by FIRE
         (the compiled engine where ``compiled``) or by ``gradient_dt``'s gradient flow."""
         packing, params, context, compiled = frame
+
+        def to(force_tol):  # the Params of a relaxation to force_tol (None: the scene's)
+            return params if force_tol is None else params._replace(force_tol=force_tol)
+
         if self.gradient_dt is None:
             fire = relax.fire_params(params.dt_max, params.v0)
 
             def by_fire(x, aux, status, force_tol):
-                p = params if force_tol is None else params._replace(force_tol=force_tol)
-                system = scene.fixed_shift_system(packing, p, context, phase, x, compiled)
+                system = scene.fixed_shift_system(
+                    packing, to(force_tol), context, phase, x, compiled
+                )
                 return relax.relax(system, x, aux, fire, scene.max_steps, status)
 
             return by_fire
@@ -168,9 +173,10 @@ class SlowShift(solver.Solver):
         flow = _Flow(dt=self.gradient_dt, period=jnp.inf * hold, hold=hold, eta=0.0 * hold)
 
         def by_gradient_flow(x, aux, status, force_tol):
-            system = scene.fixed_shift_system(packing, params, context, phase, x, False)
+            p = to(force_tol)
+            system = scene.fixed_shift_system(packing, p, context, phase, x, False)
             out = overdamped.settle(
-                system, lambda f, info: scene.rate(params, flow, f, info), x, aux, flow, status
+                system, lambda f, info: scene.rate(p, flow, f, info), x, aux, flow, status
             )
             failed = jnp.where(out.status != 0, 0, -1).astype(jnp.int32)
             return relax.Relaxed(out.x, out.aux, out.info, out.steps, out.status, failed, out.x)
@@ -196,8 +202,8 @@ class Quasistatic(solver.Solver):
 
     name = "quasistatic"
     #: Coarser moves and loose relaxations between them than :class:`SlowShift`'s defaults:
-    #: the creep rate the same within its error, at 0.6 of the FIRE steps (benchmarks/
-    #: results/quasistatic_cost.txt).
+    #: the creep rate the same within its error at 0.60 of the exact limit's FIRE steps at
+    #: N = 2000 (docs/solvers.md, "Against the moves"; benchmarks/results/quasistatic_cost.txt).
     DEFAULTS = dict(shift_step=3e-3, move_tol=0.03)
     HELP = dict(shift_step=SlowShift.HELP["shift_step"], move_tol=SlowShift.HELP["move_tol"])
     needs = SlowShift.needs
