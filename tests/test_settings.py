@@ -11,7 +11,7 @@ import pytest
 from jaxcreep import runner
 from jaxcreep.scenes.homogeneous import Homogeneous
 from jaxcreep.settings import RunSettings, split
-from jaxcreep.solvers import SlowShift
+from jaxcreep.solvers import Quasistatic, SlowShift
 
 
 @pytest.mark.parametrize(
@@ -41,7 +41,9 @@ def test_split_takes_the_settings_fields_and_leaves_the_parameters():
     settings, rest = split(dict(sigma=0.004, chunk=2, eta=0.3), base, scene)
     assert settings == RunSettings(cycles=4, chunk=2, solver=SlowShift.make(eta=0.3))
     assert rest == dict(sigma=0.004)
-    assert split(dict(period=1e5), None, scene)[0].solver == SlowShift.make(period=1e5)
+    assert split(dict(move_tol=0.1), None, scene)[0].solver == Quasistatic.make(move_tol=0.1)
+    with pytest.raises(ValueError, match=r"^period: no option of solver 'quasistatic'.*'slow-shift'"):
+        split(dict(period=1e5), None, scene)
     with pytest.raises(ValueError, match="^eta: no option of solver 'fire'"):
         split(dict(eta=0.3), RunSettings(solver="fire"), scene)
     with pytest.raises(ValueError, match="^transient must be"):

@@ -28,7 +28,7 @@ class Homogeneous(ShearBox):
     ``n``, ``increments``, ``max_steps``, ``direction``, ``radius_ratio``, ``skin``,
     ``capacity_multiplier``, ``neighbor_format``)."""
 
-    default_solver: ClassVar[str] = "slow-shift"
+    default_solver: ClassVar[str] = "quasistatic"
     commands: ClassVar[str | None] = "jaxcreep.scenes.homogeneous_commands"
     views: ClassVar[str | None] = "jaxcreep.scenes.homogeneous_views"
     gradients: ClassVar[dict] = dict(
