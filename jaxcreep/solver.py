@@ -268,7 +268,8 @@ def _refuse_idle(cls: type[Solver], scene, options: dict) -> None:
     idle = sorted(k for k, v in options.items() if v is not None and k not in acting)
     if idle:
         owners = [n for n in offered(scene) if set(idle) <= set(SOLVERS[n].options_for(scene))]
-        hint = f"; solver {' or '.join(map(repr, owners))} takes {', '.join(idle)}" if owners else ""
+        takes = f"; solver {' or '.join(map(repr, owners))} takes {', '.join(idle)}"
+        hint = takes if owners else ""
         raise ValueError(
             f"{', '.join(idle)}: no option of solver {cls.name!r} in the {scene.name} scene; "
             f"its options there: {', '.join(acting) or 'none'}{hint}"

@@ -42,7 +42,8 @@ def test_split_takes_the_settings_fields_and_leaves_the_parameters():
     assert settings == RunSettings(cycles=4, chunk=2, solver=SlowShift.make(eta=0.3))
     assert rest == dict(sigma=0.004)
     assert split(dict(move_tol=0.1), None, scene)[0].solver == Quasistatic.make(move_tol=0.1)
-    with pytest.raises(ValueError, match=r"^period: no option of solver 'quasistatic'.*'slow-shift'"):
+    refused = r"^period: no option of solver 'quasistatic'.*'slow-shift'"
+    with pytest.raises(ValueError, match=refused):
         split(dict(period=1e5), None, scene)
     with pytest.raises(ValueError, match="^eta: no option of solver 'fire'"):
         split(dict(eta=0.3), RunSettings(solver="fire"), scene)
