@@ -2,12 +2,14 @@
 what each descent costs.
 
 Usage: python benchmarks/critical_stress.py [--n 2000] [--seeds 0 1 2] [--solver fire]
-    [--sigma-start 0.02] [--sigma-step 0.0005] [--out FILE]
+    [--option NAME=VALUE ...] [--sigma-start 0.02] [--sigma-step 0.0005] [--out FILE]
 
 Prints one line per seed (sigma_c, the stress levels tried, the FIRE steps of the descent
 and its wall seconds, the preparation not counted) and the mean; the paper reports sigma_c ~
 0.009. ``--solver slow-shift`` or ``quasistatic`` relaxes each stress by that solver's hold
-(the shift moved to sigma_m = sigma through adiabatically relaxed disks) instead of FIRE.
+(the shift moved to sigma_m = sigma through adiabatically relaxed disks) instead of FIRE;
+``--option shift_step=1e-3 --option move_tol=0`` sets that solver's options (its defaults
+otherwise).
 With ``--out`` the lines are appended there as one block headed by the command, date,
 commit and machine.
 """
@@ -35,9 +37,12 @@ def main():
     p.add_argument("--sigma-start", type=float, default=0.02)
     p.add_argument("--sigma-step", type=float, default=0.0005)
     p.add_argument("--solver", choices=hom_m.DESCENT_SOLVERS, default="fire")
+    p.add_argument("--option", action="append", default=[], help="NAME=VALUE of the solver")
     p.add_argument("--out", default=None, help="append the lines to this file")
     a = p.parse_args()
-    solver = solvers.SOLVERS[a.solver].make()
+    options = {k: float(v) for k, v in (o.split("=", 1) for o in a.option)}
+    solver = solvers.SOLVERS[a.solver].make(**options)
+    label = a.solver + "".join(f" {k}={v:g}" for k, v in options.items())
     values, lines = [], []
     for seed in a.seeds:
         scene = hom.Homogeneous(n=a.n)
@@ -56,7 +61,7 @@ def main():
         )
         values.append(res.sigma_c)
         lines.append(
-            f"N={a.n} {a.solver} l={float(packing.lengths[0]):.1f} seed={seed}: "
+            f"N={a.n} {label} l={float(packing.lengths[0]):.1f} seed={seed}: "
             f"sigma_c = {res.sigma_c:.5f} ({len(res.sigmas)} stress levels, "
             f"{sum(steps)} FIRE steps, {time.perf_counter() - t0:.1f} s)"
         )

@@ -3,7 +3,7 @@ rate against the system size N (docs/finite-size.md).
 
 Usage:
   python benchmarks/finite_size.py critical --n N (--seeds K | --seed-list a,b)
-      [--step 0.0002] [--start 0.02] [--solver fire|slow-shift] --csv critical.csv
+      [--step 0.0002] [--start 0.02] [--solver fire|slow-shift|quasistatic] --csv critical.csv
       [--preparations DIR]
   python benchmarks/finite_size.py locking --n N --critical critical.csv --out sweep.h5
       [--solver S] [--deltas 0.01,0.02,0.03] [--below 1,2,4,8] [--cycles 100] [--chunk 5]
@@ -689,7 +689,7 @@ def main():
         )
         s.add_argument("--seeds", type=int, default=1000, help="the first K seeds of the CSV")
         s.add_argument("--seed-list", help="these seeds of the CSV (a,b,c) instead")
-        s.add_argument("--solver", choices=("fire", "slow-shift"), default="slow-shift")
+        s.add_argument("--solver", choices=DESCENT_SOLVERS, default="quasistatic")
         s.add_argument("--chunk", type=int, default=5)
         s.add_argument("--out", required=True)
         s.add_argument("--preparations", help="store of the seeds' descents (a folder)")
