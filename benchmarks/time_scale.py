@@ -3,14 +3,15 @@ fraction of the quasistatic limit on the same seeds, against Lambda = eta G (per
 (the ramp's time in units of the shift's relaxation time), from the raw files of
 ``solver_bias.py`` (docs/solvers.md, "Against the period").
 
-Usage: python benchmarks/time_scale.py [--runs benchmarks/results/quasistatic_period.txt]
+Usage: python benchmarks/time_scale.py [--runs benchmarks/results/quasistatic_period.txt
+    benchmarks/results/overdamped_period_n500.txt]
     [--moduli benchmarks/results/shear_modulus.txt] [--png docs/time_scale.png]
 
-Prints one row per (N, sigma, solver): the period and eta it ran at, Lambda, the rate and its
-ratio to the block's reference (the limit); draws the ratio against Lambda, one marker per N,
-filled at sigma = 0.004 and open at 0.007, the overdamped dynamics as crosses, and FIRE's
-ratio in a panel of its own at the right. G is the mean over the seeds of ``--moduli`` at
-that N, l_y the box side it gives.
+Prints one row per (N, sigma, seeds, solver): the period and eta it ran at, Lambda, the rate
+and its ratio to the block's reference (the limit, on the block's seeds); draws the ratio
+against Lambda, one marker per N, filled at sigma = 0.004 and open at 0.007, the overdamped
+dynamics as crosses, and FIRE's ratio in a panel of its own at the right. G is the mean over
+the seeds of ``--moduli`` at that N, l_y the box side it gives.
 """
 
 import argparse
@@ -23,7 +24,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 ETA, PERIOD = 0.03, 1e4  # the defaults of slow-shift and overdamped
-BLOCK = re.compile(r"^N=(\d+) increments=\d+ sigma=([\d.]+) Delta=([\d.]+)")
+BLOCK = re.compile(r"^N=(\d+) increments=\d+ sigma=([\d.]+) Delta=([\d.]+) seeds=([\d-]+)")
 ROW = re.compile(
     r"^\| ([a-z][\w:=.,-]*) \| (\d+)/(\d+) \| ([\d.]+) \+- ([\d.]+) \|.*?\| ([\d.]+) \|"
 )
@@ -55,7 +56,7 @@ def rows(path, mod):
     for line in open(path):
         m = BLOCK.match(line)
         if m:
-            block = dict(n=int(m[1]), sigma=float(m[2]), delta=float(m[3]))
+            block = dict(n=int(m[1]), sigma=float(m[2]), delta=float(m[3]), seeds=m[4])
             continue
         m = ROW.match(line)
         if m and block:
@@ -74,13 +75,13 @@ def figure(data, png):
     markers = {200: "^", 500: "o", 2000: "s", 8000: "D"}
     colors = {200: "C3", 500: "C0", 2000: "C1", 8000: "C2"}
     finite = [r for r in data if r["lam"] is not None]
-    for (n, sigma, kind), group in sorted(_groups(finite).items()):
+    for (n, sigma, kind, seeds), group in sorted(_groups(finite).items()):
         group.sort(key=lambda r: r["lam"])
         face = colors[n] if sigma == 0.004 else "none"
         ax.plot([r["lam"] for r in group], [r["ratio"] for r in group],
                 marker="x" if kind == "overdamped" else markers[n], mfc=face, color=colors[n],
                 ls="--" if kind == "overdamped" else "-",
-                label=f"N={n}, sigma={sigma:g}, {kind}")  # fmt: skip
+                label=f"N={n}, sigma={sigma:g}, {kind}, seeds {seeds}")  # fmt: skip
     fire = [r for r in data if r["solver"] == "fire"]
     for i, r in enumerate(sorted(fire, key=lambda r: (r["sigma"], r["n"]))):
         side.plot([i], [r["ratio"]], markers[r["n"]], color=colors[r["n"]],
@@ -105,27 +106,38 @@ def figure(data, png):
 def _groups(finite):
     out = defaultdict(list)
     for r in finite:
-        out[(r["n"], r["sigma"], r["timing"][0])].append(r)
+        out[(r["n"], r["sigma"], r["timing"][0], r["seeds"])].append(r)
     return out
 
 
 def main():
     p = argparse.ArgumentParser()
-    p.add_argument("--runs", default="benchmarks/results/quasistatic_period.txt")
+    p.add_argument(
+        "--runs",
+        nargs="+",
+        default=[
+            "benchmarks/results/quasistatic_period.txt",
+            "benchmarks/results/overdamped_period_n500.txt",
+        ],
+    )
     p.add_argument("--moduli", default="benchmarks/results/shear_modulus.txt")
     p.add_argument("--png", default="docs/time_scale.png")
     a = p.parse_args()
     mod = moduli(a.moduli)
-    data = rows(a.runs, mod)
-    print("| N | sigma | solver | eta | period | Lambda | held | rate | ratio to the limit |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    data = [r for path in a.runs for r in rows(path, mod)]
+    print(
+        "| N | sigma | seeds | solver | eta | period | Lambda | held | rate | ratio to the limit |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in data:
         t = r["timing"]
         eta, period = ("", "inf") if t is None else (f"{t[1]:g}", f"{t[2]:g}")
         eta, period = ("", "") if r["solver"] == "fire" else (eta, period)
         lam = "" if r["lam"] is None else f"{r['lam']:.2g}"
-        print(f"| {r['n']} | {r['sigma']:g} | {r['solver']} | {eta} | {period} | {lam} | "
-              f"{r['held']} | {r['rate']:.4f} +- {r['se']:.4f} | {r['ratio']:.2f} |")  # fmt: skip
+        head = f"| {r['n']} | {r['sigma']:g} | {r['seeds']} | {r['solver']} | {eta} | {period} "
+        print(
+            f"{head}| {lam} | {r['held']} | {r['rate']:.4f} +- {r['se']:.4f} | {r['ratio']:.2f} |"
+        )
     figure(data, a.png)
     print(f"wrote {a.png}")
 
