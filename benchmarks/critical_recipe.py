@@ -43,7 +43,7 @@ from jaxcreep import boxes, solvers  # noqa: E402
 from jaxcreep.status import Status  # noqa: E402
 
 FIELDS = ["seed", "reading", "eta_eff", "sigma", "status", "dstrain", "strain", "steps", "wall"]
-ETA = 0.03
+ETA = solvers.Overdamped.DEFAULTS["eta"]  # the paper's 0.03
 
 
 def eta_of(reading: str, lengths) -> float:
@@ -52,15 +52,24 @@ def eta_of(reading: str, lengths) -> float:
     return {"stress": ETA, "lx": ETA * lx, "area": ETA * lx * ly}[reading]
 
 
+def ends(row, a) -> bool:
+    """Whether a descent stops after ``row``: an equilibrium, every tolerance arrested, or the
+    next level below ``a.sigma_floor``."""
+    return (
+        int(row["status"]) == 0
+        or abs(float(row["dstrain"])) < min(a.tols)
+        or float(row["sigma"]) - a.sigma_step < a.sigma_floor - 1e-12
+    )
+
+
 def descend(scene, seed, reading, a, done_row):
     """One descent: rows (dicts of FIELDS) per level, appended to ``a.csv`` as they are done."""
     packing, state, nb, _ = scene.prepare(seed)
     eta = eta_of(reading, packing.lengths)
     solver = solvers.Overdamped.make(eta=eta, dt=a.dt, hold=a.window / 2)
     params = scene.make_params()
-    tols = sorted(a.tols)
     sigma, rows = a.sigma_start, []
-    while sigma >= a.sigma_floor - 1e-12:
+    while True:
         p = params._replace(sigma=jnp.asarray(sigma, params.sigma.dtype))
         t0, strains, steps, status = time.perf_counter(), [], 0, 0
         for _ in range(2):
@@ -79,7 +88,7 @@ def descend(scene, seed, reading, a, done_row):
                    steps=steps, wall=f"{time.perf_counter() - t0:.1f}")  # fmt: skip
         done_row(row)
         rows.append(row)
-        if status == 0 or abs(dstrain) < tols[0]:
+        if ends(row, a):
             break
         sigma = round(sigma - a.sigma_step, 12)
     return rows
@@ -128,12 +137,7 @@ def main():
     for reading in readings:
         for seed in a.seeds:
             rows = [r for r in held if int(r["seed"]) == seed and r["reading"] == reading]
-            last = rows[-1] if rows else None
-            finished = last is not None and (
-                int(last["status"]) == 0 or abs(float(last["dstrain"])) < min(a.tols)
-                or float(last["sigma"]) - a.sigma_step < a.sigma_floor - 1e-12
-            )  # fmt: skip
-            if not finished:
+            if not (rows and ends(rows[-1], a)):
                 rows = descend(scene, seed, reading, a, done_row)
             cs = [sigma_c(rows, t) for t in a.tols]
             values.setdefault(reading, []).append(cs)

@@ -22,8 +22,10 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from solver_bias import parse_solver  # noqa: E402
 
-ETA, PERIOD = 0.03, 1e4  # the defaults of slow-shift and overdamped
+from jaxcreep import solvers  # noqa: E402
+
 BLOCK = re.compile(r"^N=(\d+) increments=\d+ sigma=([\d.]+) Delta=([\d.]+) seeds=([\d-]+)")
 ROW = re.compile(
     r"^\| ([a-z][\w:=.,-]*) \| (\d+)/(\d+) \| ([\d.]+) \+- ([\d.]+) \|.*?\| ([\d.]+) \|"
@@ -41,13 +43,15 @@ def moduli(path):
 
 
 def timing(spec):
-    """(kind, eta, period) of a solver spec such as ``slow-shift:period=3e5``; None for the
-    limit and FIRE."""
-    name, _, opts = spec.partition(":")
-    values = dict(o.split("=") for o in opts.split(",") if o)
-    if name not in ("slow-shift", "overdamped") or values.get("period") == "inf":
+    """(kind, eta, period) of a solver spec such as ``slow-shift:period=3e5`` (the solver's
+    defaults where the spec is silent); None for the limit and FIRE."""
+    name, values = parse_solver(spec)
+    if name not in ("slow-shift", "overdamped"):
         return None
-    return name, float(values.get("eta", ETA)), float(values.get("period", PERIOD))
+    values = {**solvers.SOLVERS[name].DEFAULTS, **values}
+    if values["period"] == float("inf"):
+        return None
+    return name, float(values["eta"]), float(values["period"])
 
 
 def rows(path, mod):
