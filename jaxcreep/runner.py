@@ -48,6 +48,41 @@ if TYPE_CHECKING:
     from .scene import Scene
 
 
+class Starts(NamedTuple):
+    """Explicit starting states of a run's points, in place of their seeds' preparations
+    (host arrays, leading axis P, one entry per point of the grid, in its order).
+
+    Attributes:
+      packing: the scene's Packing of each point (its seed's, for the records' sake).
+      state: the scene's State each point is loaded from (e.g. a state along another run).
+    """
+
+    packing: Any
+    state: Any
+
+
+def starts_key(starts: Starts) -> str:
+    """A digest of the starting states (a file attribute: a resume from other states is
+    refused)."""
+    h = hashlib.sha1()
+    for a in jax.tree.leaves(starts):
+        h.update(np.ascontiguousarray(np.asarray(a)).tobytes())
+    return h.hexdigest()[:16]
+
+
+def last_states(scene: Scene, path) -> Starts:
+    """The packing and the state of every point at the last checkpoint of a sweep file.
+
+    Raises:
+      FileProblem: the file is damaged, unreadable or of another format.
+    """
+    _, data = io.read(path)
+    return Starts(
+        io.fields_read("packing", scene.Packing, data),
+        io.fields_read("state", scene.State, data),
+    )
+
+
 class Grid(NamedTuple):
     """The points of a run: parameter values and seeds, one entry each (shape (P,)).
 
@@ -142,6 +177,7 @@ def execute(
     settings: RunSettings,
     single: bool = False,
     extra_attrs: dict | None = None,
+    starts: Starts | None = None,
 ) -> dict:
     """Run (or resume) the points of ``grid`` into one HDF5 file: the one driver.
 
@@ -164,6 +200,8 @@ def execute(
       settings: the run's settings (cycles, chunk, transient, solver, progress, ...).
       single: one point stored without the point axis; a failure raises.
       extra_attrs: more root attributes (checked on resume like the rest).
+      starts: the points' starting states instead of their seeds' preparations
+        (:class:`Starts`; its digest, ``starts_key``, a file attribute).
 
     Returns:
       ``dict(path, grid, completed_cycles, transient, cycles, status,
@@ -185,10 +223,12 @@ def execute(
     ]
     for p in params:
         scene.validate(p, setup)
+    if starts is not None:
+        extra_attrs = dict(extra_attrs or {}, starts_key=starts_key(starts))
     attrs = _file_attrs(scene, grid, params[0], solver, setup, settings, single, extra_attrs)
     out = Path(out)
     with io.exclusive(out, jax.process_index() == 0):
-        run = _open(scene, out, grid, params, setup, settings, solver, single, attrs)
+        run = _open(scene, out, grid, params, setup, settings, solver, single, attrs, starts)
         if not run.rows:
             _load(run)
         run.solver.check(scene, _held_points(run))
@@ -272,9 +312,9 @@ class _Run:
         return self.summarized[1]
 
 
-def _open(scene, out, grid, params, setup, settings, solver, single, attrs) -> _Run:
-    """The run resumed from ``out`` (checked against ``attrs``) or prepared from the seeds,
-    its batch placed on the device mesh."""
+def _open(scene, out, grid, params, setup, settings, solver, single, attrs, starts) -> _Run:
+    """The run resumed from ``out`` (checked against ``attrs``), or prepared from the seeds
+    (or taken from ``starts``), its batch placed on the device mesh."""
     mesh = batch.make_mesh(len(grid.seed))
     size = batch.padded(len(grid.seed), mesh)
     pad = np.concatenate([np.arange(len(grid.seed)), np.zeros(size - len(grid.seed), np.int64)])
@@ -298,7 +338,7 @@ def _open(scene, out, grid, params, setup, settings, solver, single, attrs) -> _
     )
     run = _resume(fixed, attrs)
     if run is None:
-        run = _prepare(fixed, attrs)
+        run = _prepare(fixed, attrs) if starts is None else _started(fixed, attrs, starts)
     run.packing_d = batch.shard(_take(run.packing, pad), mesh)
     run.reach = scene.neighbor_reach(_take(run.packing, pad))  # each point, its own radii
     run.state_d = batch.shard(_take(run.state, pad), mesh)
@@ -385,6 +425,27 @@ def _prepare(fixed: dict, attrs: dict) -> _Run:
             name: np.array([prepared[k].seed_data[name] for k in fixed["seeds"]])
             for name in p0.seed_data
         },
+    )
+
+
+def _started(fixed: dict, attrs: dict, starts: Starts) -> _Run:
+    """A new run from explicit starting states (no preparation, no per-seed data)."""
+    scene, points = fixed["scene"], len(fixed["grid"].seed)
+    sizes = {np.shape(a)[0] for a in jax.tree.leaves(starts)}
+    if sizes != {points}:
+        raise ValueError(f"starts must hold one state per point ({points}); got {sorted(sizes)}")
+    packing, state = (jax.tree.map(np.asarray, t) for t in starts)
+    p0, s0 = _take(packing, 0), _take(state, 0)
+    template = scene.allocate(
+        jax.tree.map(jnp.asarray, s0), jax.tree.map(jnp.asarray, p0), fixed["params_b"]
+    )
+    return _Run(
+        **fixed,
+        attrs=attrs,
+        template=template,
+        packing=packing,
+        state=state,
+        layout=shared_layout(scene, template, p0),
     )
 
 

@@ -438,6 +438,19 @@ class Scene(abc.ABC):
           ``{name: array}`` shared by every point.
         """
 
+    @abc.abstractmethod
+    def advances(self, rows: dict, packing):
+        """The creep observable's advance in each cycle (host side, numpy): what the scene's
+        rate is the mean of (the homogeneous strain increase, the layered surface advance).
+
+        Args:
+          rows: record fields, each (P, C + 1, ...).
+          packing: batched over the P points.
+
+        Returns:
+          shape (P, C): cycle c's advance in column c - 1.
+        """
+
     # ------------------------------------------------------------------ helpers
 
     def attrs(self) -> dict:

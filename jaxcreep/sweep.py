@@ -116,6 +116,7 @@ def run(
     setup=None,
     settings: RunSettings | None = None,
     points: Grid | None = None,
+    starts: runner.Starts | None = None,
     **values,
 ) -> dict:
     """Run (or resume) a sweep of ``scene`` into one HDF5 file.
@@ -136,6 +137,9 @@ def run(
         :func:`jaxcreep.runner.run`.
       points: an explicit :class:`Grid` (:func:`points_grid`) instead of the
         product of the lists in ``values`` and ``seeds``.
+      starts: each point's starting state (:class:`jaxcreep.runner.Starts`, in the order
+        of ``points``) instead of its seed's preparation: the point is loaded at its
+        parameters from there (e.g. from a state along another run).
       **values: a list for each grid parameter to vary (:func:`make_grid`), a
         single value for any other Params field, and any ``RunSettings`` field by
         name (``cycles=12``, ...), which replaces that field of ``settings``.
@@ -160,4 +164,4 @@ def run(
         if lists:
             raise ValueError(f"give either points or lists of {sorted(lists)}, not both")
         grid = points
-    return runner.execute(scene, out, grid, base, setup or scene.Setup(), settings)
+    return runner.execute(scene, out, grid, base, setup or scene.Setup(), settings, starts=starts)

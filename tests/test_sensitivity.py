@@ -1,6 +1,7 @@
 """Gradients: implicit and pathwise against central differences on an elastic branch; the
 smoothed estimator against a finite difference of the ensemble mean."""
 
+import jax
 import numpy as np
 import pytest
 
@@ -167,3 +168,106 @@ def test_estimators_refuse_a_scene_that_does_not_declare_them(tmp_path):
         sensitivity.homogeneous_rates(tmp_path, slope, 2, 0, {}, names=("gx",))
     with pytest.raises(ValueError, match="differentiates 'top_du'; the homogeneous scene's"):
         sensitivity.layered_advances(tmp_path, Homogeneous(n=100), 2, {}, names=("sigma",))
+
+
+#: The finite-difference estimators' tests: N = 64 at a point where its packings creep.
+FD_SCENE = Homogeneous(n=64, increments=6)
+FD_AT = dict(sigma=0.004, delta=0.12)
+FD_RUN = dict(progress=False, chunk=1)
+
+
+def test_a_sweep_from_starts_repeats_the_run_they_were_taken_from(tmp_path):
+    """Two points run 2 cycles; a sweep loaded from their last states at the same parameters
+    runs the same next 2 cycles as the file extended to 4, bit for bit (the load from an
+    equilibrium at the same stress moves nothing)."""
+    from jaxcreep import runner, sweep
+
+    grid = sweep.points_grid(FD_SCENE, [0, 1], **{k: [v, v] for k, v in FD_AT.items()})
+    a = sweep.run(FD_SCENE, tmp_path / "a.h5", points=grid, cycles=2, **FD_RUN)
+    starts = runner.last_states(FD_SCENE, a["path"])
+    b = sweep.run(FD_SCENE, tmp_path / "b.h5", points=grid, starts=starts, cycles=2, **FD_RUN)
+    a = sweep.run(FD_SCENE, tmp_path / "a.h5", points=grid, cycles=4, **FD_RUN)
+    moved = np.diff(a["cycles"]["strain"][:, 2:], axis=1)
+    assert np.all(np.abs(moved).max(axis=1) > 1e-4)  # both points creep
+    np.testing.assert_array_equal(np.diff(b["cycles"]["strain"], axis=1), moved)
+    one = runner.Starts(*(jax.tree.map(lambda a: a[:1], t) for t in starts))
+    with pytest.raises(ValueError, match="starts must hold one state per point"):
+        sweep.run(FD_SCENE, tmp_path / "c.h5", points=grid, starts=one, cycles=1, **FD_RUN)
+
+
+def test_central_is_the_difference_of_single_runs(tmp_path):
+    """sensitivity.central's per-seed estimate is (deps(sigma + h) - deps(sigma - h)) / 2 h
+    of single runs of the same seeds (jaxcreep.run, a separate path through the runner),
+    to round-off; the value and s.e. are their mean and scatter over seeds."""
+    import jaxcreep
+
+    h = 0.0005
+    g = sensitivity.central(
+        FD_SCENE, tmp_path, FD_AT, {"sigma": h}, seeds=[0, 1], cycles=2, transient=1, **FD_RUN
+    )
+    per_seed = []
+    for seed in (0, 1):
+        side = [
+            jaxcreep.run(
+                FD_SCENE, tmp_path / f"s{seed}_{sign}.h5", seed=seed, cycles=3, transient=1,
+                sigma=FD_AT["sigma"] + sign * h, delta=FD_AT["delta"], **FD_RUN,
+            )["summary"]["deps"]
+            for sign in (1, -1)
+        ]  # fmt: skip
+        per_seed.append((side[0] - side[1]) / (2 * h))
+    np.testing.assert_allclose(g.info["per_seed"][:, 0], per_seed, rtol=1e-10, atol=1e-12)
+    assert abs(g.value[0] - np.mean(per_seed)) < 1e-9
+    assert abs(g.se[0] - np.std(per_seed, ddof=1) / np.sqrt(2)) < 1e-9
+    assert g.info["runs"] == 4 and g.info["cycles_run"] == 12
+
+
+def test_restarts_are_pairs_started_from_the_base_runs(tmp_path):
+    """sensitivity.restarts' pairs, rebuilt by hand through the public sweep API: the base
+    runs to 1 and 2 cycles, a sweep at sigma +- h from each of their last states; the
+    estimate of every pair and cycle to round-off, its seed blocks and its cost."""
+    from jaxcreep import runner, sweep
+
+    h = 0.0005
+    g = sensitivity.restarts(
+        FD_SCENE, tmp_path / "r", FD_AT, {"sigma": h}, seeds=[0, 1], transient=1, samples=2,
+        spacing=1, cycles=2, **FD_RUN,
+    )  # fmt: skip
+    grid = sweep.points_grid(FD_SCENE, [0, 1], **{k: [v, v] for k, v in FD_AT.items()})
+    hand = np.zeros((2, 2, 2))  # seed, sample, cycle
+    for j, cycles in enumerate((1, 2)):
+        base = sweep.run(FD_SCENE, tmp_path / "base.h5", points=grid, cycles=cycles, **FD_RUN)
+        starts = runner.last_states(FD_SCENE, base["path"])
+        for sign in (1, -1):
+            side = sweep.points_grid(
+                FD_SCENE, [0, 1], sigma=[FD_AT["sigma"] + sign * h] * 2, delta=[FD_AT["delta"]] * 2
+            )
+            res = sweep.run(
+                FD_SCENE, tmp_path / f"p{j}{sign}.h5", points=side, starts=starts, cycles=2,
+                **FD_RUN,
+            )  # fmt: skip
+            hand[:, j] += sign * np.diff(res["cycles"]["strain"], axis=1) / (2 * h)
+    np.testing.assert_allclose(g.info["pairs"][0], hand, rtol=1e-10, atol=1e-9)
+    assert np.any(np.abs(hand) > 1.0)  # the pairs differ: the test can fail
+    np.testing.assert_allclose(g.info["per_seed"][:, 0], hand.mean(axis=(1, 2)), atol=1e-9)
+    np.testing.assert_allclose(g.info["by_cycle"][0], hand.mean(axis=1).mean(axis=0), atol=1e-9)
+    late_minus_early = hand[..., 1].mean(axis=1) - hand[..., 0].mean(axis=1)
+    assert abs(g.info["drift"][0] - late_minus_early.mean()) < 1e-9
+    assert g.info["runs"] == 2 + 8 and g.info["cycles_run"] == 2 * 2 + 8 * 2
+
+
+def test_finite_differences_refuse_bad_arguments(tmp_path):
+    for kwargs, match in [
+        (dict(steps={}), "steps must name at least one"),
+        (dict(steps={"gx": 0.01}), "parameter must be one of"),
+        (dict(steps={"sigma": 0.0}), "step of sigma must be"),
+        (dict(steps={"sigma": 1e-3}, seeds=[3]), "at least 2 seeds"),
+    ]:
+        args = dict(at=FD_AT, seeds=2, **FD_RUN) | kwargs
+        for estimator in (sensitivity.central, sensitivity.restarts):
+            with pytest.raises(ValueError, match=match):
+                estimator(FD_SCENE, tmp_path, **args)
+    with pytest.raises(ValueError, match="flowed or failed"):
+        sensitivity.central(
+            FD_SCENE, tmp_path, {"sigma": 0.05, "delta": 0.05}, {"sigma": 1e-3}, seeds=2,
+            cycles=1, transient=0, **FD_RUN,
+        )  # fmt: skip

@@ -90,7 +90,7 @@ class Homogeneous(ShearBox):
         fewer than two cycles after the transient (one cycle: a mean, no error).
         """
         strain, status = rows["strain"], rows["status"]
-        deps = np.diff(strain[:, : done + 1], axis=1)[:, transient:]
+        deps = self.advances({"strain": strain[:, : done + 1]}, packing)[:, transient:]
         count = deps.shape[1]
         ok = ~np.any(status[:, : done + 1] != 0, axis=1)
         mean = np.full(strain.shape[0], np.nan)
@@ -100,3 +100,7 @@ class Homogeneous(ShearBox):
         if count >= 2:
             err[ok] = deps[ok].std(axis=1, ddof=1) / np.sqrt(count)
         return dict(deps=mean, deps_err=err), {}
+
+    def advances(self, rows, packing):
+        """The strain increase of every cycle, delta eps, shape (P, C)."""
+        return np.diff(np.asarray(rows["strain"], np.float64), axis=1)

@@ -20,7 +20,7 @@ from .. import _checks, disks, protocol, schedules
 from ..physics.layered import Packing, Setup, Slope, SlopeState, layer_height, unwrapped
 from ..scene import Prepared
 from ..status import SimulationError
-from .layered_measurements import creep_profile, pressure_profile, top_advance
+from .layered_measurements import creep_profile, pressure_profile, top_advance, top_advances
 
 
 @dataclasses.dataclass(frozen=True)
@@ -115,3 +115,8 @@ class Layered(Slope):
             for k, v in per_point.items()
         }
         return dict(per_point, delta=delta), dict(y=y)
+
+    def advances(self, rows, packing):
+        """The surface advance of every cycle (:func:`top_advances`: the top fifth of the
+        mobile disks), shape (P, C), r_min."""
+        return top_advances(rows["x"], rows["y"], packing.frozen)

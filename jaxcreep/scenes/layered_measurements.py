@@ -108,11 +108,34 @@ def pressure_profile(y, virial, lx, transient, centers, bin_width):
     return out / y.shape[1]
 
 
-def top_advance(x, y, frozen, transient=0, fraction=0.2):
-    """Mean x advance per cycle of the top ``fraction`` of the mobile disks, per point.
+def top_advances(x, y, frozen, fraction=0.2):
+    """The x advance in each cycle of the top ``fraction`` of the mobile disks, per point.
 
-    In every cycle after ``transient`` the disks counted are the mobile ones in
-    the top ``fraction`` by height at the cycle's start.
+    In every cycle the disks counted are the mobile ones in the top ``fraction`` by
+    height at the cycle's start.
+
+    Args:
+      x, y: unwrapped positions at cycle boundaries, shape (P, C + 1, N).
+      frozen: shape (P, N) bool.
+      fraction: share of the mobile disks that counts as the surface.
+
+    Returns:
+      shape (P, C), r_min per cycle.
+    """
+    x, y, frozen = np.asarray(x), np.asarray(y), np.asarray(frozen, bool)
+    per_cycle = np.full((x.shape[0], x.shape[1] - 1), np.nan)
+    for p in range(x.shape[0]):
+        mobile = ~frozen[p]
+        for c in range(x.shape[1] - 1):
+            heights = y[p, c, mobile]
+            top = heights >= np.quantile(heights, 1.0 - fraction)
+            per_cycle[p, c] = (x[p, c + 1, mobile] - x[p, c, mobile])[top].mean()
+    return per_cycle
+
+
+def top_advance(x, y, frozen, transient=0, fraction=0.2):
+    """Mean x advance per cycle of the top ``fraction`` of the mobile disks, per point
+    (:func:`top_advances` over the cycles after ``transient``).
 
     Args:
       x, y: unwrapped positions at cycle boundaries, shape (P, C + 1, N).
@@ -123,14 +146,8 @@ def top_advance(x, y, frozen, transient=0, fraction=0.2):
     Returns:
       (mean (P,), its standard error over cycles (P,), NaN with one cycle).
     """
-    x, y, frozen = np.asarray(x), np.asarray(y), np.asarray(frozen, bool)
-    per_cycle = np.full((x.shape[0], x.shape[1] - 1 - transient), np.nan)
-    for p in range(x.shape[0]):
-        mobile = ~frozen[p]
-        for j, c in enumerate(range(transient, x.shape[1] - 1)):
-            heights = y[p, c, mobile]
-            top = heights >= np.quantile(heights, 1.0 - fraction)
-            per_cycle[p, j] = (x[p, c + 1, mobile] - x[p, c, mobile])[top].mean()
+    per_cycle = top_advances(np.asarray(x)[:, transient:], np.asarray(y)[:, transient:], frozen,
+                             fraction)
     count = per_cycle.shape[1]
     err = per_cycle.std(axis=1, ddof=1) / np.sqrt(count) if count > 1 else np.nan * per_cycle[:, 0]
     return per_cycle.mean(axis=1), err

@@ -21,6 +21,7 @@ smoothed one with an optax optimiser for inverse design.
 from __future__ import annotations
 
 from .design import Design, find_delta
+from .differences import central, restarts
 from .gradient import Gradient
 from .implicit import implicit
 from .pathwise import pathwise
@@ -28,11 +29,13 @@ from .smoothed import homogeneous_rates, layered_advances, smoothed
 
 __all__ = [
     "Design",
+    "central",
     "Gradient",
     "find_delta",
     "homogeneous_rates",
     "implicit",
     "layered_advances",
     "pathwise",
+    "restarts",
     "smoothed",
 ]

@@ -1,0 +1,156 @@
+"""Variance times cost of the finite-difference estimators of the creep rate's gradient, on
+the same seeds and point: central differences with common packings (CRN, fresh packings,
+``jaxcreep.sensitivity.central``) against coupled restarts (pairs started from states
+along one run per seed, ``jaxcreep.sensitivity.restarts``).
+
+Usage:
+  python benchmarks/gradients.py compare --n 500 --seeds 16 --dir RUNS/grad500 \\
+      --out benchmarks/results/gradients_n500.txt
+
+compare: at (sigma, Delta) both estimators on seeds 0 .. S-1 for d/dsigma and d/dDelta
+(half steps --h-sigma, --h-delta). The central one runs transient + cycles cycles per side
+(--central T:C). The restart one (--restarts T:K:s:M) runs T + (K - 1) s cycles per seed
+at theta and K pairs of M cycles per name and seed; its estimate over the first m <= M
+cycles after the restart is the same pairs' first m cycles, so one run gives m = 1 .. M,
+each with the cost it would have alone (the base plus 2 K m cycles per name and seed).
+Efficiency of an estimator: 1 / (se^2 x cycles run); the table gives each one's over the
+central one's (the runs' wall seconds beside, for the whole call), with a 90 % bootstrap
+interval over the seeds (paired: the same seeds in both), and the restart estimate minus
+the central one (the bias of a short restart, with the combined s.e.). The decorrelation
+of a pair: the variance of its difference in cycle c after the restart over twice the
+variance of one cycle's advance at theta (1: two independent runs).
+"""
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+# One CPU device per core for the sweeps (before the XLA backend starts).
+os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count={os.cpu_count()}")
+
+import jax  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)
+
+import numpy as np  # noqa: E402
+from _results import append_block  # noqa: E402
+
+from jaxcreep import Homogeneous  # noqa: E402
+from jaxcreep.sensitivity import central, restarts  # noqa: E402
+
+
+def _ints(text, count):
+    values = [int(v) for v in text.split(":")]
+    if len(values) != count:
+        raise SystemExit(f"expected {count} integers separated by ':'; got {text!r}")
+    return values
+
+
+def _efficiency(per_seed, cost, rng, draws=4000):
+    """1 / (variance of the mean x cost) per name, and its bootstrap draws over the seeds
+    (the same resampled seeds for every estimator: ``rng`` reseeded by the caller)."""
+    s = per_seed.shape[0]
+    idx = rng.integers(0, s, size=(draws, s))
+    var = per_seed.var(axis=0, ddof=1) / s
+    boot = per_seed[idx].var(axis=1, ddof=1) / s
+    return 1.0 / (var * cost), 1.0 / (boot * cost)
+
+
+def compare(a):
+    scene = Homogeneous(n=a.n, increments=a.increments)
+    at = dict(sigma=a.sigma, delta=a.delta)
+    steps = dict(sigma=a.h_sigma, delta=a.h_delta)
+    names = list(steps)
+    kw = dict(progress=False, solver=a.solver, preparations=a.preparations)
+    ct, cc = _ints(a.central, 2)
+    rt, rk, rs, rm = _ints(a.restarts, 4)
+    seeds = list(range(a.seeds))
+    t0 = time.perf_counter()
+    gc = central(scene, a.dir, at, steps, seeds, cycles=cc, transient=ct, **kw)
+    t_central = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    gr = restarts(
+        scene, a.dir, at, steps, seeds, transient=rt, samples=rk, spacing=rs, cycles=rm, **kw
+    )
+    t_restarts = time.perf_counter() - t0
+    S = len(seeds)
+    cost_c = gc.info["cycles_run"] / S  # cycles per seed, both names
+    base = rt + (rk - 1) * rs
+    eff_c, boot_c = _efficiency(gc.info["per_seed"], cost_c, np.random.default_rng(1))
+    lines = [
+        f"N={a.n} increments={a.increments} solver={a.solver} sigma={a.sigma} Delta={a.delta} "
+        f"h_sigma={a.h_sigma} h_Delta={a.h_delta} seeds=0-{S - 1}",
+        f"central: {ct} transient + {cc} counted cycles per side, {gc.info['runs']} runs, "
+        f"{gc.info['cycles_run']} cycles, {t_central:.0f} s",
+        f"restarts: base {rt} + ({rk} - 1) x {rs} cycles per seed, {rk} pairs of up to {rm} "
+        f"cycles per name and seed, {gr.info['runs']} runs, {gr.info['cycles_run']} cycles, "
+        f"{t_restarts:.0f} s (base {gr.info['seconds']['base']:.0f} s, pairs "
+        f"{gr.info['seconds']['pairs']:.0f} s)",
+        f"rate at theta: central sides {gc.info['mean']:.4f} +- {gc.info['mean_se']:.4f}; "
+        f"restart base {gr.info['mean']:.4f} +- {gr.info['mean_se']:.4f}",
+        "",
+        "| name | estimator | value +- s.e. | cycles per seed | efficiency / central's "
+        "(90 % bootstrap) | minus central (s.e.) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for k, name in enumerate(names):
+        lines.append(
+            f"| {name} | central T={ct} C={cc} | {gc.value[k]:.3f} +- {gc.se[k]:.3f} | "
+            f"{cost_c:.0f} | 1 | 0 |"
+        )
+    pairs = gr.info["pairs"]  # (names, S, K, M)
+    for m in range(1, rm + 1):
+        per_seed = pairs[..., :m].mean(axis=(2, 3)).T  # (S, names)
+        cost = base + 2 * len(names) * rk * m
+        eff, boot = _efficiency(per_seed, cost, np.random.default_rng(1))
+        value = per_seed.mean(axis=0)
+        se = per_seed.std(axis=0, ddof=1) / np.sqrt(S)
+        diff = value - gc.value
+        diff_se = (per_seed - gc.info["per_seed"]).std(axis=0, ddof=1) / np.sqrt(S)
+        for k, name in enumerate(names):
+            ratio = boot[:, k] / boot_c[:, k]
+            lo, hi = np.quantile(ratio, [0.05, 0.95])
+            lines.append(
+                f"| {name} | restarts T={rt} K={rk} s={rs} m={m} | {value[k]:.3f} +- {se[k]:.3f}"
+                f" | {cost:.0f} | {eff[k] / eff_c[k]:.2f} ({lo:.2f}-{hi:.2f}) | "
+                f"{diff[k]:+.3f} ({diff_se[k]:.3f}) |"
+            )
+    adv = gr.info["base_advances"]
+    one = adv.var(ddof=1)
+    lines += ["", "decorrelation of a pair: var(difference in cycle c) / (2 var(one cycle))"]
+    for k, name in enumerate(names):
+        h = steps[name]
+        d = pairs[k] * 2 * h  # the difference of the two sides' advances
+        ratios = [d[..., c].var(ddof=1) / (2 * one) for c in range(rm)]
+        lines.append(f"{name}: " + ", ".join(f"c={c + 1}: {r:.3f}" for c, r in enumerate(ratios)))
+    lines.append(f"one cycle's advance at theta: variance {one:.3g} over {adv.size} cycles")
+    argv = sys.argv[1:]
+    append_block(a.out, "gradients.py", argv, lines, ", " + a.machine)
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="cmd", required=True)
+    c = sub.add_parser("compare")
+    c.add_argument("--n", type=int, default=500)
+    c.add_argument("--increments", type=int, default=20)
+    c.add_argument("--solver", default="quasistatic")
+    c.add_argument("--sigma", type=float, default=0.004)
+    c.add_argument("--delta", type=float, default=0.1)
+    c.add_argument("--h-sigma", type=float, default=0.0005)
+    c.add_argument("--h-delta", type=float, default=0.01)
+    c.add_argument("--seeds", type=int, default=16)
+    c.add_argument("--central", default="2:6", help="T:C, transient and counted cycles")
+    c.add_argument("--restarts", default="4:4:2:4", help="T:K:s:M")
+    c.add_argument("--dir", required=True)
+    c.add_argument("--preparations")
+    c.add_argument("--out", type=Path, required=True)
+    c.add_argument("--machine", default="2-core x86-64 VM, CPU only")
+    a = p.parse_args()
+    compare(a)
+
+
+if __name__ == "__main__":
+    main()

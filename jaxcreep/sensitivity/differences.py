@@ -1,0 +1,330 @@
+"""Finite differences of the ensemble-mean creep rate: central (CRN) and coupled restarts.
+
+Both estimate d f / d theta_k of the mean creep rate f(theta) (the homogeneous
+delta eps per cycle, the layered surface advance per cycle) by central differences
+(f(theta + h e_k) - f(theta - h e_k)) / 2 h with common random numbers: the two sides of
+a difference start from the same state. They differ in where that state comes from.
+
+- :func:`central`: each seed's packing, prepared and loaded at theta +- h, cycled
+  ``transient + cycles`` cycles; a seed's difference is of its two rates after the
+  transient. The reference: an ensemble finite difference of the stationary rate.
+- :func:`restarts`: one run per seed at theta; after ``transient`` cycles its state is
+  taken every ``spacing`` cycles (``samples`` states); from each state a pair is loaded at
+  theta +- h and cycled ``cycles`` cycles. The pair starts from one state of the
+  stationary ensemble at theta, so the two sides follow the same plastic events until
+  one of them is triggered differently, and the difference of their advances stays
+  small for the first cycles; no transient is paid per difference. It estimates the
+  derivative of the rate over the first ``cycles`` cycles after the change, which
+  differs from the stationary derivative where the response relaxes over more cycles:
+  ``info["by_cycle"]`` holds the estimate cycle by cycle after the change, and
+  ``info["drift"]`` the late half's estimate minus the early half's (a bias check).
+
+The standard error is over seeds (the states along one seed's run are correlated):
+the scatter of the per-seed estimates over sqrt(S). Every run is a checkpointed sweep
+file named after a digest of its points, so an interrupted estimate resumes and a
+repeated one is free. ``benchmarks/gradients.py`` measures the variance and the cost of
+both on the same seeds.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import jax
+import numpy as np
+
+from .. import _checks, runner, sweep
+from .gradient import Gradient
+
+if TYPE_CHECKING:
+    from ..scene import Scene
+
+
+def _checked(scene, at, steps, seeds):
+    """``at`` completed with the scene's defaults, ``steps`` checked, the seeds as a list."""
+    for name in (*at, *steps):
+        _checks.choice("parameter", name, scene.grid_names)
+    if not steps:
+        raise ValueError(f"steps must name at least one of {list(scene.grid_names)}")
+    for name, h in steps.items():
+        _checks.positive(f"step of {name}", h)
+    at = {k: float(at.get(k, scene.DEFAULTS[k])) for k in scene.grid_names}
+    seeds = [int(k) for k in (range(seeds) if np.isscalar(seeds) else seeds)]
+    if len(seeds) < 2:
+        raise ValueError(f"seeds must give at least 2 seeds (the standard error); got {seeds}")
+    return at, seeds
+
+
+def _stencil(scene, at, steps, seeds, copies=1):
+    """The points of the differences: for each name, seed, copy and sign (+h, -h), in that
+    order; the columns of every grid parameter, the seeds, the signs."""
+    rows = [
+        (name, seed, sign)
+        for name in steps
+        for seed in seeds
+        for _ in range(copies)
+        for sign in (1.0, -1.0)
+    ]
+    cols = {k: np.full(len(rows), v) for k, v in at.items()}
+    for i, (name, _, sign) in enumerate(rows):
+        cols[name][i] += sign * steps[name]
+    return cols, np.array([r[1] for r in rows], np.int64)
+
+
+def _swept(directory, stem, scene, cols, seed, base, starts=None, **kwargs):
+    """One sweep of the points (``cols``, ``seed``) in ``directory``, its file named after a
+    digest of the points, the run's options and the starting states; (result, seconds).
+
+    Raises:
+      ValueError: naming the points that flowed or failed.
+    """
+    grid = sweep.points_grid(scene, seed, **cols)
+    h = hashlib.sha1()
+    for a in (*grid.params.values(), grid.seed):
+        h.update(np.ascontiguousarray(a).tobytes())
+    h.update(repr(sorted((k, repr(v)) for k, v in {**base, **kwargs}.items())).encode())
+    if starts is not None:
+        h.update(runner.starts_key(starts).encode())
+    Path(directory).mkdir(parents=True, exist_ok=True)
+    path = Path(directory) / f"{stem}_{h.hexdigest()[:12]}.h5"
+    t0 = time.perf_counter()
+    res = sweep.run(scene, path, points=grid, starts=starts, **base, **kwargs)
+    bad = np.flatnonzero(res["status"] != 0)
+    if bad.size:
+        where = ", ".join(
+            f"seed {int(grid.seed[i])} at "
+            + ", ".join(f"{k}={grid.params[k][i]:.4g}" for k in grid.params)
+            for i in bad[:3]
+        )
+        raise ValueError(
+            f"{bad.size} of {len(grid.seed)} runs flowed or failed ({where}; the status in "
+            f"{str(path)!r}): move the point away from sigma_c or lower the step"
+        )
+    return res, time.perf_counter() - t0
+
+
+def _per_cycle(scene, res, first):
+    """The advance in each cycle after ``first`` of every point (:meth:`Scene.advances`),
+    shape (P, C - first)."""
+    packing = runner.last_states(scene, res["path"]).packing
+    return scene.advances(res["cycles"], packing)[:, first:]
+
+
+def _over_seeds(per_seed):
+    """Mean over seeds (axis 0) and its standard error."""
+    per_seed = np.asarray(per_seed)
+    return per_seed.mean(axis=0), per_seed.std(axis=0, ddof=1) / np.sqrt(per_seed.shape[0])
+
+
+def central(
+    scene: Scene,
+    directory: str | os.PathLike[str],
+    at: Mapping[str, float],
+    steps: Mapping[str, float],
+    seeds: int | Sequence[int] = 8,
+    cycles: int = 8,
+    transient: int = 2,
+    base: Mapping | None = None,
+    **sweep_kwargs,
+) -> Gradient:
+    """Central differences of the mean rate with common random numbers, from fresh packings.
+
+    Args:
+      scene: the scene (:class:`jaxcreep.Homogeneous` or :class:`jaxcreep.Layered`).
+      directory: folder of the sweep files.
+      at: the point theta, ``{name: value}`` of grid parameters (the rest: the scene's
+        DEFAULTS), e.g. ``{"sigma": 0.004, "delta": 0.1}``.
+      steps: the half step h of each differentiated parameter, ``{name: h}`` (> 0).
+      seeds: number of seeds (0 .. S - 1) or a list (>= 2).
+      cycles: cycles of each run counted in its rate (after ``transient``).
+      transient: cycles left out at the start of each run.
+      base: any other Params field; ``**sweep_kwargs``: :func:`jaxcreep.sweep.run`'s
+        settings (solver, setup, progress, preparations, ...).
+
+    Returns:
+      :class:`Gradient` (``estimator="central"``): value and se per name (rate units per
+      parameter unit), ``info``: ``mean``/``mean_se`` (the rate at theta, the mean of the
+      two sides), ``per_seed`` (S, P), ``runs``, ``cycles_run``, ``seconds``.
+
+    Raises:
+      ValueError: bad arguments, or runs that flowed or failed.
+    """
+    at, seeds = _checked(scene, at, steps, seeds)
+    cycles = _checks.integer("cycles", cycles, lo=1)
+    transient = _checks.integer("transient", transient, lo=0)
+    cols, seed = _stencil(scene, at, steps, seeds)
+    res, seconds = _swept(
+        directory,
+        "central",
+        scene,
+        cols,
+        seed,
+        dict(base or {}),
+        cycles=transient + cycles,
+        transient=transient,
+        **sweep_kwargs,
+    )
+    rate = _per_cycle(scene, res, transient).mean(axis=1)
+    rate = rate.reshape(len(steps), len(seeds), 2)
+    h = np.array(list(steps.values()))
+    per_seed = ((rate[..., 0] - rate[..., 1]) / (2.0 * h[:, None])).T
+    value, se = _over_seeds(per_seed)
+    mean, mean_se = _over_seeds(rate.mean(axis=(0, 2)))
+    return Gradient(
+        "central",
+        f"mean rate over cycles {transient + 1}-{transient + cycles}, central differences "
+        f"(h = {dict(steps)}) with common packings",
+        tuple(steps),
+        value,
+        se,
+        dict(
+            mean=float(mean),
+            mean_se=float(mean_se),
+            per_seed=per_seed,
+            runs=len(seed),
+            cycles_run=len(seed) * (transient + cycles),
+            seconds=seconds,
+            path=res["path"],
+        ),
+    )
+
+
+def _snapshots(directory, scene, at, seeds, base, transient, samples, spacing, kwargs):
+    """The states of one run per seed at ``at`` after ``transient + j spacing`` cycles,
+    j = 0 .. samples - 1 (each read from the run's file as it is extended, and kept in
+    ``directory``); (list of :class:`jaxcreep.runner.Starts`, the base result, seconds)."""
+    cols = {k: np.full(len(seeds), v) for k, v in at.items()}
+    seed = np.array(seeds, np.int64)
+    kwargs = {**kwargs, "chunk": spacing, "transient": 0}
+    taken, res, seconds = [], None, 0.0
+    for j in range(samples):
+        res, s = _swept(
+            directory, "base", scene, cols, seed, base, cycles=transient + j * spacing, **kwargs
+        )
+        seconds += s
+        taken.append(runner.last_states(scene, res["path"]))
+    return taken, res, seconds
+
+
+def restarts(
+    scene: Scene,
+    directory: str | os.PathLike[str],
+    at: Mapping[str, float],
+    steps: Mapping[str, float],
+    seeds: int | Sequence[int] = 4,
+    transient: int = 4,
+    samples: int = 4,
+    spacing: int = 2,
+    cycles: int = 2,
+    base: Mapping | None = None,
+    **sweep_kwargs,
+) -> Gradient:
+    """Central differences of the rate from pairs restarted along one run per seed at theta.
+
+    Seed k runs ``transient + (samples - 1) spacing`` cycles at theta; its state after
+    cycle ``transient + j spacing`` (j = 0 .. samples - 1) starts a pair, each side loaded
+    at theta +- h e_name (the stress, the tilt applied from that state) and cycled
+    ``cycles`` cycles; the pair's difference of its mean advance per cycle over 2 h is one
+    estimate. Costs S (transient + (samples - 1) spacing) + 2 S samples cycles per name
+    in all (the base run is shared by every name).
+
+    Args:
+      scene, directory, at, steps, base, **sweep_kwargs: as :func:`central`.
+      seeds: number of seeds (0 .. S - 1) or a list (>= 2).
+      transient: cycles at theta before the first state is taken (>= 1).
+      samples: states taken per seed (>= 1).
+      spacing: cycles between the states (>= 1).
+      cycles: cycles of each side after its restart (>= 1).
+
+    Returns:
+      :class:`Gradient` (``estimator="restarts"``): value and se per name; ``info``:
+      ``mean``/``mean_se`` (the base runs' rate at theta after the transient; NaN for
+      one sample),
+      ``by_cycle``/``by_cycle_se`` (P, cycles): the estimate from each cycle after the
+      restart alone; ``drift``/``drift_se``: the estimate from the late half of the cycles
+      minus the early half's (nonzero where the response to the change has not relaxed
+      within ``cycles``; None for one cycle); ``per_seed`` (S, P); ``pairs`` (P, S,
+      samples, cycles): each pair's estimate from each cycle; ``base_advances`` (S, C):
+      the base runs' advance per cycle after the transient; ``runs``,
+      ``cycles_run``, ``seconds`` (base, pairs).
+
+    Raises:
+      ValueError: bad arguments, or runs that flowed or failed.
+    """
+    at, seeds = _checked(scene, at, steps, seeds)
+    transient = _checks.integer("transient", transient, lo=1)
+    samples = _checks.integer("samples", samples, lo=1)
+    spacing = _checks.integer("spacing", spacing, lo=1)
+    cycles = _checks.integer("cycles", cycles, lo=1)
+    base = dict(base or {})
+    taken, base_res, base_s = _snapshots(
+        directory, scene, at, seeds, base, transient, samples, spacing, sweep_kwargs
+    )
+    # the pairs' starts, in the stencil's order: name, seed, sample, sign
+    names, S = list(steps), len(seeds)
+    order = [(i, j) for _ in names for i in range(S) for j in range(samples) for _ in (1, -1)]
+    starts = runner.Starts(
+        *(
+            jax.tree.map(
+                lambda *a: np.stack([np.asarray(a[j])[i] for i, j in order]),
+                *[getattr(t, part) for t in taken],
+            )
+            for part in ("packing", "state")
+        )
+    )
+    cols, seed = _stencil(scene, at, steps, seeds, copies=samples)
+    res, pair_s = _swept(
+        directory,
+        "pairs",
+        scene,
+        cols,
+        seed,
+        base,
+        starts=starts,
+        cycles=cycles,
+        transient=0,
+        **sweep_kwargs,
+    )
+    adv = _per_cycle(scene, res, 0).reshape(len(names), S, samples, 2, cycles)
+    h = np.array(list(steps.values()))[:, None, None, None]
+    diff = (adv[:, :, :, 0] - adv[:, :, :, 1]) / (2.0 * h)  # (names, S, samples, cycles)
+    per_seed = diff.mean(axis=(2, 3)).T
+    value, se = _over_seeds(per_seed)
+    by_cycle, by_cycle_se = _over_seeds(diff.mean(axis=2).transpose(1, 0, 2))
+    drift = drift_se = None
+    if cycles > 1:
+        half = cycles // 2
+        late = diff[..., cycles - half :].mean(axis=(2, 3)) - diff[..., :half].mean(axis=(2, 3))
+        drift, drift_se = _over_seeds(late.T)
+    base_adv = _per_cycle(scene, base_res, transient)
+    mean = mean_se = np.nan  # one sample: no cycle after the transient
+    if base_adv.shape[1]:
+        mean, mean_se = _over_seeds(base_adv.mean(axis=1))
+    return Gradient(
+        "restarts",
+        f"mean rate over {cycles} cycle(s) after a change of {names} by +-h "
+        f"(h = {dict(steps)}) from states along runs at theta",
+        tuple(names),
+        value,
+        se,
+        dict(
+            mean=float(mean),
+            mean_se=float(mean_se),
+            by_cycle=by_cycle,
+            by_cycle_se=by_cycle_se,
+            drift=drift,
+            drift_se=drift_se,
+            per_seed=per_seed,
+            pairs=diff,
+            base_advances=base_adv,
+            runs=S + len(seed),
+            cycles_run=S * (transient + (samples - 1) * spacing) + len(seed) * cycles,
+            seconds=dict(base=base_s, pairs=pair_s),
+            path=res["path"],
+        ),
+    )
