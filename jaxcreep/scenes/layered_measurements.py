@@ -146,8 +146,9 @@ def top_advance(x, y, frozen, transient=0, fraction=0.2):
     Returns:
       (mean (P,), its standard error over cycles (P,), NaN with one cycle).
     """
-    per_cycle = top_advances(np.asarray(x)[:, transient:], np.asarray(y)[:, transient:], frozen,
-                             fraction)
+    per_cycle = top_advances(
+        np.asarray(x)[:, transient:], np.asarray(y)[:, transient:], frozen, fraction
+    )
     count = per_cycle.shape[1]
     err = per_cycle.std(axis=1, ddof=1) / np.sqrt(count) if count > 1 else np.nan * per_cycle[:, 0]
     return per_cycle.mean(axis=1), err
