@@ -110,8 +110,11 @@ def test_measurements_print_their_result_line(ran):
     assert 0.0 < sigma_c < 0.02  # below the default sigma_start: found from above
     ratio = float(last["rest_angle"].removeprefix("gx_over_gy = "))  # "=": the slope flowed
     assert 0.0 < ratio < 0.5
-    line = _ok(ran, "sensitivity")[-1]
-    assert line.startswith("smoothed (") and "d/dsigma = " in line and "d/ddelta = " in line
+    lines = _ok(ran, "sensitivity")
+    assert lines[-1].startswith("central (") and "d/dsigma = " in lines[-1]
+    assert "d/ddelta = " in lines[-1]
+    checks = [ln for ln in lines if ln.startswith("check d/d")]
+    assert [ln.split(" at ")[0] for ln in checks] == ["check d/dsigma", "check d/ddelta"]
 
 
 def test_plots_and_exports_write_their_files(ran):
@@ -147,6 +150,8 @@ def test_defaults_agree_across_commands():
         "rest-angle": _defaults(["rest-angle"]),
     }
     assert {a["n"] for a in (*runs.values(), *slopes.values())} == {500}
+    for name in ("sigma", "delta"):  # the gradient is taken where the run runs
+        assert runs["sensitivity"][name] == runs["homogeneous"][name]
     assert {(a["gy"], a["lx"], a["weight"]) for a in slopes.values()} == {(0.003, 31.25, "pi_r2")}
     gx = [slopes["layered"]["gx"], *map(float, slopes["sweep"]["gx"].split(","))]
     assert max(gx) / 0.003 < 0.7 * REST_ANGLE_AT_GY_0003

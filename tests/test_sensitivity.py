@@ -271,3 +271,52 @@ def test_finite_differences_refuse_bad_arguments(tmp_path):
             FD_SCENE, tmp_path, {"sigma": 0.05, "delta": 0.05}, {"sigma": 1e-3}, seeds=2,
             cycles=1, transient=0, **FD_RUN,
         )  # fmt: skip
+
+
+def test_gradient_checks_its_step_and_counts_its_cost(tmp_path):
+    """sensitivity.gradient: the default steps are 10 % of the point's values, the check is
+    the same estimator at the halved steps on the same seeds (its paired difference per seed),
+    and the cost counts both; a point at 0 without a step is refused, naming the parameter."""
+    kw = dict(seeds=[0, 1], cycles=2, transient=1, **FD_RUN)
+    g = sensitivity.gradient(FD_SCENE, tmp_path, at=FD_AT, **kw)
+    half = sensitivity.central(
+        FD_SCENE, tmp_path, FD_AT, {k: 0.05 * v for k, v in FD_AT.items()}, **kw
+    )
+    full = sensitivity.central(FD_SCENE, tmp_path, FD_AT, {k: 0.1 * v for k, v in FD_AT.items()},
+                               **kw)  # fmt: skip
+    np.testing.assert_allclose(g.value, full.value, rtol=1e-12)
+    np.testing.assert_allclose(g.info["check"]["value"], half.value, rtol=1e-12)
+    paired = full.info["per_seed"] - half.info["per_seed"]
+    np.testing.assert_allclose(g.info["check"]["difference"], paired.mean(axis=0), atol=1e-9)
+    assert g.info["check"]["steps"] == {"sigma": 0.0002, "delta": 0.006}
+    assert g.info["cost"]["runs"] == 16 and g.info["cost"]["cycles_run"] == 48
+    with pytest.raises(ValueError, match=r"steps: give the half step of \['sigma'\]"):
+        sensitivity.gradient(FD_SCENE, tmp_path, at={"delta": 0.1}, **kw)
+    with pytest.raises(ValueError, match="estimator must be one of"):
+        sensitivity.gradient(FD_SCENE, tmp_path, at=FD_AT, estimator="smoothed", **kw)
+
+
+def test_gradient_of_the_slope_is_its_surface_advance(tmp_path, layered_kwargs):
+    """The layered scene through the same call: d(surface advance)/d g_x by central
+    differences is the difference of single runs' top_du over 2 h."""
+    import jaxcreep
+
+    lk = dict(layered_kwargs)
+    scene, setup = lk.pop("scene"), lk.pop("setup")
+    at = {k: lk.pop(k) for k in ("gx", "delta0", "y0")}
+    h, seed = 1e-4, lk.pop("seed")
+    for k in ("cycles", "transient", "chunk", "progress"):
+        lk.pop(k)
+    g = sensitivity.gradient(
+        scene, tmp_path, at=at, steps={"gx": h}, seeds=[seed, seed + 1], check=False,
+        cycles=2, transient=1, setup=setup, **FD_RUN,
+    )  # fmt: skip
+    side = [
+        jaxcreep.run(
+            scene, tmp_path / f"l{sign}.h5", seed=seed, setup=setup, cycles=3, transient=1,
+            **dict(at, gx=at["gx"] + sign * h), **FD_RUN,
+        )["summary"]["top_du"]
+        for sign in (1, -1)
+    ]  # fmt: skip
+    assert abs(g.info["per_seed"][0, 0] - (side[0] - side[1]) / (2 * h)) < 1e-6
+    assert "check" not in g.info and g.info["cost"]["runs"] == 4

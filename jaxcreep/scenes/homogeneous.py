@@ -32,6 +32,8 @@ class Homogeneous(ShearBox):
     commands: ClassVar[str | None] = "jaxcreep.scenes.homogeneous_commands"
     views: ClassVar[str | None] = "jaxcreep.scenes.homogeneous_views"
     gradients: ClassVar[dict] = dict(
+        central="deps",
+        restarts="deps",
         smoothed="deps",
         implicit="equilibrium strain",
         pathwise="delta eps of one trajectory",

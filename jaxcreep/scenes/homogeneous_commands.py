@@ -71,36 +71,63 @@ def _critical_stress(a: argparse.Namespace) -> None:
 
 
 def _sensitivity_options(p: argparse.ArgumentParser) -> None:
-    from .homogeneous import Homogeneous
-
+    run = CLI_DEFAULTS["run"]
     p.add_argument(
         "--estimator",
-        choices=tuple(Homogeneous.gradients),
-        default="smoothed",
-        help="smoothed: the ensemble mean's (the creep rate's); implicit: the elastic "
-        "response; pathwise: one trajectory's (docs/sensitivity.md)",
+        choices=("central", "restarts", "implicit", "pathwise"),
+        default="central",
+        help="central: central differences of the creep rate on common packings, with the step "
+        "halved as a check; restarts: the rate's response over the first cycles after a change, "
+        "from states along one run per seed; implicit: the elastic response of one equilibrium; "
+        "pathwise: one trajectory's derivative (docs/sensitivity.md)",
     )
-    n = CLI_DEFAULTS["run"]["n"]
-    p.add_argument("--n", type=int, default=n, help="number of disks")
-    p.add_argument("--sigma", type=float, default=0.0013, help="applied shear stress")
-    p.add_argument("--delta", type=float, default=0.1, help="breathing amplitude Delta")
-    p.add_argument("--seed", type=int, default=0, help="packing (smoothed: direction seed)")
-    p.add_argument("--cycles", type=int, default=4, help="cycles per run (pathwise: through)")
-    p.add_argument("--transient", type=int, default=1, help="smoothed: cycles left out")
+    p.add_argument("--n", type=int, default=run["n"], help="number of disks")
+    p.add_argument("--sigma", type=float, default=run["sigma"], help="applied shear stress")
+    p.add_argument("--delta", type=float, default=run["delta"], help="breathing amplitude Delta")
+    p.add_argument("--h-sigma", type=float, help="central, restarts: half step in sigma "
+                   "(default: 10 %% of sigma)")  # fmt: skip
+    p.add_argument("--h-delta", type=float, help="central, restarts: half step in Delta "
+                   "(default: 10 %% of Delta)")  # fmt: skip
+    p.add_argument("--seeds", type=int, default=8, help="central, restarts: seeds 0 .. K-1")
+    p.add_argument("--seed", type=int, default=0, help="implicit, pathwise: the packing")
+    p.add_argument(
+        "--cycles",
+        type=int,
+        default=4,
+        help="central: counted cycles of each run; restarts: cycles after each restart; "
+        "pathwise: cycles differentiated through",
+    )
+    p.add_argument(
+        "--transient",
+        type=int,
+        default=2,
+        help="central: cycles left out of each run; restarts: cycles before the first state",
+    )
+    p.add_argument("--samples", type=int, default=4, help="restarts: states taken per seed")
+    p.add_argument("--spacing", type=int, default=2, help="restarts: cycles between the states")
+    p.add_argument("--no-check", action="store_true", help="central, restarts: skip the halved "
+                   "step")  # fmt: skip
     p.add_argument("--increments", type=int, default=20, help="increments per half cycle")
     p.add_argument("--steps", type=int, default=2000, help="pathwise: FIRE steps per increment")
-    p.add_argument("--pairs", type=int, default=16, help="smoothed: antithetic pairs")
-    p.add_argument("--width-sigma", type=float, default=0.0005, help="smoothed: width in sigma")
-    p.add_argument("--width-delta", type=float, default=0.015, help="smoothed: width in Delta")
-    p.add_argument("--out", default="sensitivity", help="smoothed: folder of its sweep files")
-    p.add_argument("--cpu-devices", type=int, default=0, help="smoothed: CPU devices (0: cores)")
+    p.add_argument(
+        "--out",
+        default="sensitivity",
+        help="central, restarts: folder of the sweep files, created if missing (a rerun reads "
+        "them back)",
+    )
+    p.add_argument(
+        "--cpu-devices",
+        type=int,
+        default=0,
+        help="central, restarts: CPU devices to shard the runs over (0: one per core)",
+    )
     p.add_argument("--force-tol", type=float, default=1e-8, help="force and stress tolerance")
     p.add_argument("--max-steps", type=int, default=100_000, help="FIRE steps per relaxation")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def _sensitivity(a: argparse.Namespace) -> None:
-    """The gradient of delta eps by the estimator asked for, printed with its run time."""
+    """The gradient of delta eps by the estimator asked for, printed with its cost."""
     from .. import protocol, sensitivity
     from ..status import SimulationError
     from .homogeneous import Homogeneous
@@ -108,14 +135,30 @@ def _sensitivity(a: argparse.Namespace) -> None:
     scene = Homogeneous(n=a.n, increments=a.increments, max_steps=a.max_steps)
     tol = dict(force_tol=a.force_tol, stress_tol=a.force_tol)
     t0 = time.perf_counter()
-    if a.estimator == "smoothed":
-        evaluate = sensitivity.homogeneous_rates(
-            a.out, scene, a.cycles, a.transient, {}, progress=not a.quiet, **tol
-        )
-        g = sensitivity.smoothed(
-            evaluate, [a.sigma, a.delta], [a.width_sigma, a.width_delta], a.pairs, a.seed
-        )
-        print(f"smoothed mean delta eps = {g.info['mean']:.5g} +- {g.info['mean_se']:.2g}")
+    if a.estimator in sensitivity.ESTIMATORS:
+        at = dict(sigma=a.sigma, delta=a.delta)
+        steps = {
+            k: 0.1 * abs(at[k]) if h is None else h
+            for k, h in (("sigma", a.h_sigma), ("delta", a.h_delta))
+        }
+        extra = dict(cycles=a.cycles, transient=a.transient)
+        if a.estimator == "restarts":
+            extra.update(samples=a.samples, spacing=a.spacing)
+        g = sensitivity.gradient(
+            scene, a.out, at, steps, a.estimator, a.seeds, check=not a.no_check,
+            base=tol, progress=not a.quiet, **extra,
+        )  # fmt: skip
+        cost = g.info["cost"]
+        print(f"mean delta eps = {g.info['mean']:.5g} +- {g.info['mean_se']:.2g}")
+        print(f"{cost['runs']} runs, {cost['cycles_run']} cycles, {cost['seconds']:.1f} s")
+        if "check" in g.info:
+            c = g.info["check"]
+            for k, name in enumerate(g.names):
+                print(
+                    f"check d/d{name} at h = {c['steps'][name]:.3g}: {c['value'][k]:.5g} +- "
+                    f"{c['se'][k]:.2g}; minus the full step's: {-c['difference'][k]:+.3g} +- "
+                    f"{c['difference_se'][k]:.2g}"
+                )
     else:
         params = scene.make_params(sigma=a.sigma, delta=a.delta, **tol)
         prep = scene.prepare(a.seed, params)
@@ -153,7 +196,8 @@ COMMANDS = {
         ),
     ),
     "sensitivity": cli_options.Command(
-        "d(delta eps)/d(sigma, Delta) by one of three estimators",
+        "d(delta eps)/d(sigma, Delta) with its standard error: central differences of the "
+        "creep rate by default, or one of three other estimators",
         _sensitivity_options,
         _sensitivity,
         scene_options=False,

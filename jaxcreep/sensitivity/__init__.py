@@ -21,17 +21,19 @@ smoothed one with an optax optimiser for inverse design.
 from __future__ import annotations
 
 from .design import Design, find_delta
-from .differences import central, restarts
-from .gradient import Gradient
+from .differences import ESTIMATORS, central, gradient, restarts
 from .implicit import implicit
 from .pathwise import pathwise
+from .result import Gradient
 from .smoothed import homogeneous_rates, layered_advances, smoothed
 
 __all__ = [
     "Design",
+    "ESTIMATORS",
     "central",
     "Gradient",
     "find_delta",
+    "gradient",
     "homogeneous_rates",
     "implicit",
     "layered_advances",

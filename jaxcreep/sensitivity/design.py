@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 from .. import _checks
-from .gradient import Gradient
+from .result import Gradient
 
 if TYPE_CHECKING:
     import optax

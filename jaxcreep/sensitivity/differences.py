@@ -38,8 +38,8 @@ from typing import TYPE_CHECKING
 import jax
 import numpy as np
 
-from .. import _checks, runner, sweep
-from .gradient import Gradient
+from .. import _checks, io, runner, sweep
+from .result import Gradient, require
 
 if TYPE_CHECKING:
     from ..scene import Scene
@@ -76,22 +76,30 @@ def _stencil(scene, at, steps, seeds, copies=1):
     return cols, np.array([r[1] for r in rows], np.int64)
 
 
-def _swept(directory, stem, scene, cols, seed, base, starts=None, **kwargs):
-    """One sweep of the points (``cols``, ``seed``) in ``directory``, its file named after a
-    digest of the points, the run's options and the starting states; (result, seconds).
+def _named(directory, stem, grid, options: dict, starts=None, extend=False) -> Path:
+    """The sweep file of ``grid`` in ``directory``: named after a digest of the points, the
+    run's ``options`` (``extend``: but ``cycles``, so that a call with more cycles extends the
+    file) and the starting states."""
+    h = hashlib.sha1()
+    for a in (*grid.params.values(), grid.seed):
+        h.update(np.ascontiguousarray(a).tobytes())
+    named = {k: v for k, v in options.items() if not (extend and k == "cycles")}
+    h.update(repr(sorted((k, repr(v)) for k, v in named.items())).encode())
+    if starts is not None:
+        h.update(runner.starts_key(starts).encode())
+    Path(directory).mkdir(parents=True, exist_ok=True)
+    return Path(directory) / f"{stem}_{h.hexdigest()[:12]}.h5"
+
+
+def _swept(directory, stem, scene, cols, seed, base, starts=None, extend=False, **kwargs):
+    """One sweep of the points (``cols``, ``seed``) in its file in ``directory``
+    (:func:`_named`); (result, seconds).
 
     Raises:
       ValueError: naming the points that flowed or failed.
     """
     grid = sweep.points_grid(scene, seed, **cols)
-    h = hashlib.sha1()
-    for a in (*grid.params.values(), grid.seed):
-        h.update(np.ascontiguousarray(a).tobytes())
-    h.update(repr(sorted((k, repr(v)) for k, v in {**base, **kwargs}.items())).encode())
-    if starts is not None:
-        h.update(runner.starts_key(starts).encode())
-    Path(directory).mkdir(parents=True, exist_ok=True)
-    path = Path(directory) / f"{stem}_{h.hexdigest()[:12]}.h5"
+    path = _named(directory, stem, grid, {**base, **kwargs}, starts, extend)
     t0 = time.perf_counter()
     res = sweep.run(scene, path, points=grid, starts=starts, **base, **kwargs)
     bad = np.flatnonzero(res["status"] != 0)
@@ -106,6 +114,11 @@ def _swept(directory, stem, scene, cols, seed, base, starts=None, **kwargs):
             f"{str(path)!r}): move the point away from sigma_c or lower the step"
         )
     return res, time.perf_counter() - t0
+
+
+def _steps_text(steps) -> str:
+    """The half steps in words: ``h_sigma = 0.0005, h_delta = 0.01``."""
+    return ", ".join(f"h_{k} = {h:.3g}" for k, h in steps.items())
 
 
 def _per_cycle(scene, res, first):
@@ -178,7 +191,7 @@ def central(
     return Gradient(
         "central",
         f"mean rate over cycles {transient + 1}-{transient + cycles}, central differences "
-        f"(h = {dict(steps)}) with common packings",
+        f"({_steps_text(steps)}) with common packings",
         tuple(steps),
         value,
         se,
@@ -196,19 +209,48 @@ def central(
 
 def _snapshots(directory, scene, at, seeds, base, transient, samples, spacing, kwargs):
     """The states of one run per seed at ``at`` after ``transient + j spacing`` cycles,
-    j = 0 .. samples - 1 (each read from the run's file as it is extended, and kept in
-    ``directory``); (list of :class:`jaxcreep.runner.Starts`, the base result, seconds)."""
+    j = 0 .. samples - 1, each read from the run's file as it is extended and kept beside it
+    (``<file>.cycle<c>.h5``: a later call with other steps, or more samples, reuses them);
+    (list of :class:`jaxcreep.runner.Starts`, the base result, seconds).
+
+    Raises:
+      ValueError: a base file extended past a state it did not keep (delete it to rerun).
+    """
     cols = {k: np.full(len(seeds), v) for k, v in at.items()}
     seed = np.array(seeds, np.int64)
     kwargs = {**kwargs, "chunk": spacing, "transient": 0}
-    taken, res, seconds = [], None, 0.0
+    path = _named(directory, "base", sweep.points_grid(scene, seed, **cols), {**base, **kwargs},
+                  extend=True)  # fmt: skip
+
+    def done():
+        return int(io.read(path)[0]["completed_cycles"]) if path.exists() else 0
+
+    taken, seconds = [], 0.0
     for j in range(samples):
-        res, s = _swept(
-            directory, "base", scene, cols, seed, base, cycles=transient + j * spacing, **kwargs
-        )
-        seconds += s
-        taken.append(runner.last_states(scene, res["path"]))
-    return taken, res, seconds
+        cycle = transient + j * spacing
+        kept = path.with_name(f"{path.stem}.cycle{cycle}.h5")
+        if not kept.exists():
+            if done() > cycle:
+                raise ValueError(
+                    f"{str(path)!r} ran past cycle {cycle} without keeping its state there: "
+                    "delete it to run the base runs again"
+                )
+            res, s = _swept(
+                directory, "base", scene, cols, seed, base, extend=True, cycles=cycle, **kwargs
+            )
+            seconds += s
+            st = runner.last_states(scene, res["path"])
+            datasets = {**io.fields_datasets("packing", st.packing)}
+            datasets.update(io.fields_datasets("state", st.state))
+            io.write_atomic(kept, {"cycle": cycle, "base": path.name}, datasets)
+        taken.append(runner.last_states(scene, kept))
+    last = transient + (samples - 1) * spacing
+    res, s = _swept(
+        directory, "base", scene, cols, seed, base, extend=True, cycles=max(last, done()),
+        **kwargs,
+    )  # fmt: skip
+    res["cycles"] = {k: v[:, : last + 1] for k, v in res["cycles"].items()}
+    return taken, res, seconds + s
 
 
 def restarts(
@@ -307,8 +349,8 @@ def restarts(
         mean, mean_se = _over_seeds(base_adv.mean(axis=1))
     return Gradient(
         "restarts",
-        f"mean rate over {cycles} cycle(s) after a change of {names} by +-h "
-        f"(h = {dict(steps)}) from states along runs at theta",
+        f"mean rate over {cycles} cycle(s) after a change by +-h "
+        f"({_steps_text(steps)}) from states along runs at theta",
         tuple(names),
         value,
         se,
@@ -328,3 +370,95 @@ def restarts(
             path=res["path"],
         ),
     )
+
+
+#: The finite-difference estimators :func:`gradient` offers, by name.
+ESTIMATORS = {"central": central, "restarts": restarts}
+
+
+def gradient(
+    scene: Scene,
+    directory: str | os.PathLike[str],
+    at: Mapping[str, float] | None = None,
+    steps: Mapping[str, float] | None = None,
+    estimator: str = "central",
+    seeds: int | Sequence[int] = 8,
+    check: bool = True,
+    **options,
+) -> Gradient:
+    """The derivatives of the scene's creep rate, each with its standard error and a bias check.
+
+    The rate is the scene's (the homogeneous delta eps per cycle, the layered surface advance
+    per cycle), by its default dynamics unless ``solver=`` says otherwise. The check runs the
+    same estimator with every step halved on the same seeds: the paired difference of the two
+    estimates (``info["check"]``) is the finite step's bias (O(h^2) for a smooth mean rate)
+    plus noise; a difference within two of its standard errors shows no bias at this
+    resolution.
+
+    Args:
+      scene: :class:`jaxcreep.Homogeneous` or :class:`jaxcreep.Layered`.
+      directory: folder of the sweep files (created; a repeated call reads them back).
+      at: the point, ``{name: value}`` of grid parameters (the rest: the scene's DEFAULTS).
+      steps: ``{name: h}``, the parameters to differentiate with their half steps (> 0);
+        default every grid parameter at 10 % of its value at ``at``.
+      estimator: ``"central"`` (:func:`central`: fresh packings at theta +- h, the
+        stationary rate's derivative; the default) or ``"restarts"`` (:func:`restarts`:
+        the derivative of the rate over the first cycles after a change).
+      seeds: number of seeds (0 .. S - 1) or a list (>= 2).
+      check: also run the halved steps.
+      **options: the estimator's arguments (cycles, transient, samples, ...), other Params
+        fields as ``base={...}``, and :func:`jaxcreep.sweep.run`'s settings (solver,
+        setup, progress, preparations).
+
+    Returns:
+      the estimator's :class:`Gradient`; ``info["check"]`` (with ``check``):
+      ``dict(steps, value, se, difference, difference_se)``, the halved steps' estimate and
+      the paired difference full - halved per name; ``info["cost"]``: ``dict(runs,
+      cycles_run, seconds)`` of everything run, the check included.
+
+    Raises:
+      ValueError: an estimator the scene does not declare, a parameter without a step at a
+        value of 0, bad arguments, or runs that flowed or failed.
+    """
+    _checks.choice("estimator", estimator, tuple(ESTIMATORS))
+    require(scene, estimator)
+    at = {k: float(v) for k, v in (at or {}).items()}
+    point = {k: at.get(k, float(scene.DEFAULTS[k])) for k in scene.grid_names}
+    if steps is None:
+        zero = [k for k, v in point.items() if v == 0.0]
+        if zero:
+            raise ValueError(
+                f"steps: give the half step of {zero} (the default, 10 % of the value, is 0 "
+                f"at {', '.join(f'{k}=0' for k in zero)}), or leave them out of steps"
+            )
+        steps = {k: 0.1 * abs(v) for k, v in point.items()}
+    fn = ESTIMATORS[estimator]
+    g = fn(scene, directory, at, steps, seeds, **options)
+    runs, cycles, seconds = g.info["runs"], g.info["cycles_run"], _seconds(g)
+    info = dict(g.info)
+    if check:
+        halved = {k: 0.5 * h for k, h in steps.items()}
+        c = fn(scene, directory, at, halved, seeds, **options)
+        difference, difference_se = _over_seeds(g.info["per_seed"] - c.info["per_seed"])
+        info["check"] = dict(
+            steps=halved,
+            value=c.value,
+            se=c.se,
+            difference=difference,
+            difference_se=difference_se,
+        )
+        if estimator == "restarts":  # the halved steps' pairs start from the same base runs
+            runs += c.info["runs"] - len(c.info["per_seed"])
+            cycles += 2 * c.info["pairs"].size
+        else:
+            runs += c.info["runs"]
+            cycles += c.info["cycles_run"]
+        seconds += _seconds(c)
+    info["cost"] = dict(runs=runs, cycles_run=cycles, seconds=seconds)
+    return g._replace(info=info)
+
+
+def _seconds(g: Gradient) -> float:
+    """The wall seconds an estimate's sweeps took (the restart's base and pairs together)."""
+    s = g.info["seconds"]
+    return float(sum(s.values()) if isinstance(s, dict) else s)

@@ -33,7 +33,7 @@ import numpy as np
 
 from .. import disks
 from ..relax import tree_dot
-from .gradient import Gradient, require
+from .result import Gradient, require
 
 if TYPE_CHECKING:
     from ..scene import Scene

@@ -30,7 +30,7 @@ import numpy as np
 
 from .. import boxes, disks, relax, schedules
 from ..status import Status, describe
-from .gradient import Gradient, require
+from .result import Gradient, require
 
 if TYPE_CHECKING:
     from ..scene import Scene

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .. import _checks, sweep
-from .gradient import Gradient, require
+from .result import Gradient, require
 
 if TYPE_CHECKING:
     from ..scene import Scene
