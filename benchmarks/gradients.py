@@ -1,24 +1,26 @@
 """Variance times cost of the finite-difference estimators of the creep rate's gradient, on
 the same seeds and point: central differences with common packings (CRN, fresh packings,
-``jaxcreep.sensitivity.central``) against coupled restarts (pairs started from states
-along one run per seed, ``jaxcreep.sensitivity.restarts``).
+``jaxcreep.sensitivity.central``) against the two-level factorial stencil on the same
+packings (``jaxcreep.sensitivity.factorial``) and coupled restarts (pairs started from
+states along one run per seed, ``jaxcreep.sensitivity.restarts``).
 
 Usage:
   python benchmarks/gradients.py compare --n 500 --seeds 16 --dir RUNS/grad500 \\
       --out benchmarks/results/gradients_n500.txt
 
-compare: at (sigma, Delta) both estimators on seeds 0 .. S-1 for d/dsigma and d/dDelta
-(half steps --h-sigma, --h-delta). The central one runs transient + cycles cycles per side
-(--central T:C). The restart one (--restarts T:K:s:M) runs T + (K - 1) s cycles per seed
-at theta and K pairs of M cycles per name and seed; its estimate over the first m <= M
-cycles after the restart is the same pairs' first m cycles, so one run gives m = 1 .. M,
-each with the cost it would have alone (the base plus 2 K m cycles per name and seed).
-Efficiency of an estimator: 1 / (se^2 x cycles run); the table gives each one's over the
-central one's (the runs' wall seconds beside, for the whole call), with a 90 % bootstrap
-interval over the seeds (paired: the same seeds in both), and the restart estimate minus
-the central one (the bias of a short restart, with the combined s.e.). The decorrelation
-of a pair: the variance of its difference in cycle c after the restart over twice the
-variance of one cycle's advance at theta (1: two independent runs).
+compare: at (sigma, Delta) the three estimators on seeds 0 .. S-1 for d/dsigma and
+d/dDelta (half steps --h-sigma, --h-delta). The central one runs transient + cycles cycles
+per side (--central T:C), the factorial one the same at the four corners (sigma +- h,
+Delta +- k). The restart one (--restarts T:K:s:M) runs T + (K - 1) s cycles per seed at
+theta and K pairs of M cycles per name and seed; its estimate over the first m <= M cycles
+after the restart is the same pairs' first m cycles, so one run gives m = 1 .. M, each with
+the cost it would have alone (the base plus 2 K m cycles per name and seed). Efficiency of
+an estimator: 1 / (se^2 x cycles run); the table gives each one's over the central one's
+(the runs' wall seconds beside, for the whole call), with a 90 % bootstrap interval over
+the seeds (paired: the same seeds in all), and its estimate minus the central one (with the
+paired s.e.; for the restarts, the bias of a short restart). The decorrelation of a pair:
+the variance of its difference in cycle c after the restart over twice the variance of one
+cycle's advance at theta (1: two independent runs).
 """
 
 import argparse
@@ -38,7 +40,7 @@ import numpy as np  # noqa: E402
 from _results import append_block  # noqa: E402
 
 from jaxcreep import Homogeneous  # noqa: E402
-from jaxcreep.sensitivity import central, restarts  # noqa: E402
+from jaxcreep.sensitivity import central, factorial, restarts  # noqa: E402
 
 
 def _ints(text, count):
@@ -71,6 +73,9 @@ def compare(a):
     gc = central(scene, a.dir, at, steps, seeds, cycles=cc, transient=ct, **kw)
     t_central = time.perf_counter() - t0
     t0 = time.perf_counter()
+    gf = factorial(scene, a.dir, at, steps, seeds, cycles=cc, transient=ct, **kw)
+    t_factorial = time.perf_counter() - t0
+    t0 = time.perf_counter()
     gr = restarts(
         scene, a.dir, at, steps, seeds, transient=rt, samples=rk, spacing=rs, cycles=rm, **kw
     )
@@ -84,6 +89,8 @@ def compare(a):
         f"h_sigma={a.h_sigma} h_Delta={a.h_delta} seeds=0-{S - 1}",
         f"central: {ct} transient + {cc} counted cycles per side, {gc.info['runs']} runs, "
         f"{gc.info['cycles_run']} cycles, {t_central:.0f} s",
+        f"factorial: the {2 ** len(names)} corners, the same cycles, {gf.info['runs']} runs, "
+        f"{gf.info['cycles_run']} cycles, {t_factorial:.0f} s",
         f"restarts: base {rt} + ({rk} - 1) x {rs} cycles per seed, {rk} pairs of up to {rm} "
         f"cycles per name and seed, {gr.info['runs']} runs, {gr.info['cycles_run']} cycles, "
         f"{t_restarts:.0f} s (base {gr.info['seconds']['base']:.0f} s, pairs "
@@ -99,6 +106,16 @@ def compare(a):
         lines.append(
             f"| {name} | central T={ct} C={cc} | {gc.value[k]:.3f} +- {gc.se[k]:.3f} | "
             f"{cost_c:.0f} | 1 | 0 |"
+        )
+    cost_f = gf.info["cycles_run"] / S
+    eff_f, boot_f = _efficiency(gf.info["per_seed"], cost_f, np.random.default_rng(1))
+    diff_f = (gf.info["per_seed"] - gc.info["per_seed"]).std(axis=0, ddof=1) / np.sqrt(S)
+    for k, name in enumerate(names):
+        lo, hi = np.quantile(boot_f[:, k] / boot_c[:, k], [0.05, 0.95])
+        lines.append(
+            f"| {name} | factorial T={ct} C={cc} | {gf.value[k]:.3f} +- {gf.se[k]:.3f} | "
+            f"{cost_f:.0f} | {eff_f[k] / eff_c[k]:.2f} ({lo:.2f}-{hi:.2f}) | "
+            f"{gf.value[k] - gc.value[k]:+.3f} ({diff_f[k]:.3f}) |"
         )
     pairs = gr.info["pairs"]  # (names, S, K, M)
     for m in range(1, rm + 1):
@@ -126,6 +143,11 @@ def compare(a):
         ratios = [d[..., c].var(ddof=1) / (2 * one) for c in range(rm)]
         lines.append(f"{name}: " + ", ".join(f"c={c + 1}: {r:.3f}" for c, r in enumerate(ratios)))
     lines.append(f"one cycle's advance at theta: variance {one:.3g} over {adv.size} cycles")
+    ((pair, m),) = gf.info["mixed"].items()
+    lines.append(
+        f"factorial's mixed derivative d2/d{pair[0]} d{pair[1]}: {m:.3g} +- "
+        f"{gf.info['mixed_se'][pair]:.2g}"
+    )
     argv = sys.argv[1:]
     append_block(a.out, "gradients.py", argv, lines, ", " + a.machine)
 

@@ -32,6 +32,7 @@ class Homogeneous(ShearBox):
     commands: ClassVar[str | None] = "jaxcreep.scenes.homogeneous_commands"
     views: ClassVar[str | None] = "jaxcreep.scenes.homogeneous_views"
     gradients: ClassVar[dict] = dict(
+        factorial="deps",
         central="deps",
         restarts="deps",
         smoothed="deps",

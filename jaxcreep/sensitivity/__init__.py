@@ -21,7 +21,7 @@ smoothed one with an optax optimiser for inverse design.
 from __future__ import annotations
 
 from .design import Design, find_delta
-from .differences import ESTIMATORS, central, gradient, restarts
+from .differences import ESTIMATORS, central, factorial, gradient, restarts
 from .implicit import implicit
 from .pathwise import pathwise
 from .result import Gradient
@@ -31,6 +31,7 @@ __all__ = [
     "Design",
     "ESTIMATORS",
     "central",
+    "factorial",
     "Gradient",
     "find_delta",
     "gradient",

@@ -29,6 +29,7 @@ both on the same seeds.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import os
 import time
 from collections.abc import Mapping, Sequence
@@ -207,6 +208,90 @@ def central(
     )
 
 
+def factorial(
+    scene: Scene,
+    directory: str | os.PathLike[str],
+    at: Mapping[str, float],
+    steps: Mapping[str, float],
+    seeds: int | Sequence[int] = 8,
+    cycles: int = 8,
+    transient: int = 2,
+    base: Mapping | None = None,
+    **sweep_kwargs,
+) -> Gradient:
+    """Every derivative of the mean rate from one two-level factorial stencil on common packings.
+
+    Each seed's packing runs at the 2^P corners theta + sum_k s_k h_k e_k (s_k = +-1) of
+    the P parameters in ``steps``; the derivative in parameter k is the contrast
+    sum_corners s_k f / (2^P h_k). Every run enters every derivative, so at the same number
+    of runs the variance of each derivative is 1/P of the central differences' (2 P runs
+    per seed there, two for each parameter), and the bias is of the same order (odd terms
+    and the mixed second derivatives cancel; O(h^2) terms remain). The same runs give the
+    mixed derivatives d^2 f / d theta_j d theta_k (``info["mixed"]``). With one parameter
+    it is :func:`central`.
+
+    Args:
+      scene, directory, at, steps, seeds, cycles, transient, base, **sweep_kwargs: as
+        :func:`central`.
+
+    Returns:
+      :class:`Gradient` (``estimator="factorial"``): value and se per name; ``info``:
+      ``mean``/``mean_se`` (the mean over the corners, f(theta) + O(h^2)), ``mixed`` and
+      ``mixed_se`` ``{(name_j, name_k): value}``, ``per_seed`` (S, P), ``runs``,
+      ``cycles_run``, ``seconds``.
+
+    Raises:
+      ValueError: bad arguments, or runs that flowed or failed.
+    """
+    at, seeds = _checked(scene, at, steps, seeds)
+    cycles = _checks.integer("cycles", cycles, lo=1)
+    transient = _checks.integer("transient", transient, lo=0)
+    names, h = list(steps), np.array(list(steps.values()))
+    signs = np.array(list(itertools.product((1.0, -1.0), repeat=len(names))))  # (2^P, P)
+    cols = {k: np.tile(np.full(len(signs), v), len(seeds)) for k, v in at.items()}
+    for k, name in enumerate(names):
+        cols[name] = cols[name] + np.tile(signs[:, k] * h[k], len(seeds))
+    seed = np.repeat(np.array(seeds, np.int64), len(signs))
+    res, seconds = _swept(
+        directory,
+        "factorial",
+        scene,
+        cols,
+        seed,
+        dict(base or {}),
+        cycles=transient + cycles,
+        transient=transient,
+        **sweep_kwargs,
+    )
+    rate = _per_cycle(scene, res, transient).mean(axis=1).reshape(len(seeds), len(signs))
+    per_seed = rate @ signs / (len(signs) * h)
+    value, se = _over_seeds(per_seed)
+    mixed, mixed_se = {}, {}
+    for j, k in itertools.combinations(range(len(names)), 2):
+        m, e = _over_seeds(rate @ (signs[:, j] * signs[:, k]) / (len(signs) * h[j] * h[k]))
+        mixed[(names[j], names[k])], mixed_se[(names[j], names[k])] = float(m), float(e)
+    mean, mean_se = _over_seeds(rate.mean(axis=1))
+    return Gradient(
+        "factorial",
+        f"mean rate over cycles {transient + 1}-{transient + cycles}, a {len(signs)}-corner "
+        f"factorial stencil ({_steps_text(steps)}) on common packings",
+        tuple(names),
+        value,
+        se,
+        dict(
+            mean=float(mean),
+            mean_se=float(mean_se),
+            mixed=mixed,
+            mixed_se=mixed_se,
+            per_seed=per_seed,
+            runs=len(seed),
+            cycles_run=len(seed) * (transient + cycles),
+            seconds=seconds,
+            path=res["path"],
+        ),
+    )
+
+
 def _snapshots(directory, scene, at, seeds, base, transient, samples, spacing, kwargs):
     """The states of one run per seed at ``at`` after ``transient + j spacing`` cycles,
     j = 0 .. samples - 1, each read from the run's file as it is extended and kept beside it
@@ -373,7 +458,7 @@ def restarts(
 
 
 #: The finite-difference estimators :func:`gradient` offers, by name.
-ESTIMATORS = {"central": central, "restarts": restarts}
+ESTIMATORS = {"factorial": factorial, "central": central, "restarts": restarts}
 
 
 def gradient(
