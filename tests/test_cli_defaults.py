@@ -111,7 +111,7 @@ def test_measurements_print_their_result_line(ran):
     ratio = float(last["rest_angle"].removeprefix("gx_over_gy = "))  # "=": the slope flowed
     assert 0.0 < ratio < 0.5
     lines = _ok(ran, "sensitivity")
-    assert lines[-1].startswith("central (") and "d/dsigma = " in lines[-1]
+    assert lines[-1].startswith("factorial (") and "d/dsigma = " in lines[-1]
     assert "d/ddelta = " in lines[-1]
     checks = [ln for ln in lines if ln.startswith("check d/d")]
     assert [ln.split(" at ")[0] for ln in checks] == ["check d/dsigma", "check d/ddelta"]

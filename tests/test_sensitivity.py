@@ -276,9 +276,10 @@ def test_finite_differences_refuse_bad_arguments(tmp_path):
 def test_gradient_checks_its_step_and_counts_its_cost(tmp_path):
     """sensitivity.gradient: the default steps are 10 % of the point's values, the check is
     the same estimator at the halved steps on the same seeds (its paired difference per seed),
-    and the cost counts both; a point at 0 without a step is refused, naming the parameter."""
+    and the cost counts both; a point at 0 without a step is refused, naming the parameter;
+    the default estimator is the factorial stencil."""
     kw = dict(seeds=[0, 1], cycles=2, transient=1, **FD_RUN)
-    g = sensitivity.gradient(FD_SCENE, tmp_path, at=FD_AT, **kw)
+    g = sensitivity.gradient(FD_SCENE, tmp_path, at=FD_AT, estimator="central", **kw)
     half = sensitivity.central(
         FD_SCENE, tmp_path, FD_AT, {k: 0.05 * v for k, v in FD_AT.items()}, **kw
     )
@@ -294,6 +295,11 @@ def test_gradient_checks_its_step_and_counts_its_cost(tmp_path):
         sensitivity.gradient(FD_SCENE, tmp_path, at={"delta": 0.1}, **kw)
     with pytest.raises(ValueError, match="estimator must be one of"):
         sensitivity.gradient(FD_SCENE, tmp_path, at=FD_AT, estimator="smoothed", **kw)
+    default = sensitivity.gradient(FD_SCENE, tmp_path, at=FD_AT, check=False, **kw)
+    steps = {k: 0.1 * v for k, v in FD_AT.items()}
+    corners = sensitivity.factorial(FD_SCENE, tmp_path, FD_AT, steps, **kw)
+    assert default.estimator == "factorial"
+    np.testing.assert_array_equal(default.info["per_seed"], corners.info["per_seed"])
 
 
 def test_gradient_of_the_slope_is_its_surface_advance(tmp_path, layered_kwargs):
@@ -320,3 +326,38 @@ def test_gradient_of_the_slope_is_its_surface_advance(tmp_path, layered_kwargs):
     ]  # fmt: skip
     assert abs(g.info["per_seed"][0, 0] - (side[0] - side[1]) / (2 * h)) < 1e-6
     assert "check" not in g.info and g.info["cost"]["runs"] == 4
+
+
+def test_factorial_is_the_contrast_of_its_corners(tmp_path):
+    """sensitivity.factorial at P = 2: each derivative is the signed mean of the four corners'
+    rates over h (single runs of the same seed, a separate path), the mixed one the product
+    contrast; at P = 1 it is sensitivity.central to round-off."""
+    import itertools
+
+    import jaxcreep
+
+    steps = {"sigma": 0.0005, "delta": 0.01}
+    kw = dict(cycles=2, transient=1, **FD_RUN)
+    g = sensitivity.factorial(FD_SCENE, tmp_path, FD_AT, steps, seeds=[0, 1], **kw)
+    corners = list(itertools.product((1, -1), repeat=2))
+    rate = np.array([
+        [
+            jaxcreep.run(
+                FD_SCENE, tmp_path / f"f{seed}{a}{b}.h5", seed=seed, cycles=3, transient=1,
+                sigma=FD_AT["sigma"] + a * steps["sigma"],
+                delta=FD_AT["delta"] + b * steps["delta"], **FD_RUN,
+            )["summary"]["deps"]
+            for a, b in corners
+        ]
+        for seed in (0, 1)
+    ])  # fmt: skip
+    s = np.array(corners, float)
+    hand = rate @ s / (4 * np.array(list(steps.values())))
+    np.testing.assert_allclose(g.info["per_seed"], hand, rtol=1e-10, atol=1e-9)
+    assert np.any(np.abs(hand) > 1.0)  # the corners differ: the test can fail
+    mixed = (rate @ (s[:, 0] * s[:, 1]) / (4 * 0.0005 * 0.01)).mean()
+    assert abs(g.info["mixed"][("sigma", "delta")] - mixed) < 1e-6 * max(1.0, abs(mixed))
+    one = sensitivity.factorial(FD_SCENE, tmp_path, FD_AT, {"sigma": 0.0005}, seeds=[0, 1], **kw)
+    two = sensitivity.central(FD_SCENE, tmp_path, FD_AT, {"sigma": 0.0005}, seeds=[0, 1], **kw)
+    np.testing.assert_allclose(one.info["per_seed"], two.info["per_seed"], rtol=1e-12)
+    assert g.info["runs"] == 8 and g.info["cycles_run"] == 24

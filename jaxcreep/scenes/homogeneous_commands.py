@@ -74,52 +74,56 @@ def _sensitivity_options(p: argparse.ArgumentParser) -> None:
     run = CLI_DEFAULTS["run"]
     p.add_argument(
         "--estimator",
-        choices=("central", "restarts", "implicit", "pathwise"),
-        default="central",
-        help="central: central differences of the creep rate on common packings, with the step "
-        "halved as a check; restarts: the rate's response over the first cycles after a change, "
-        "from states along one run per seed; implicit: the elastic response of one equilibrium; "
-        "pathwise: one trajectory's derivative (docs/sensitivity.md)",
+        choices=("factorial", "central", "restarts", "implicit", "pathwise"),
+        default="factorial",
+        help="factorial: both derivatives of the creep rate from runs at the four corners "
+        "(sigma +- h, Delta +- k) on common packings, with the steps halved as a check; "
+        "central: central differences, one pair of runs per parameter; restarts: the rate's "
+        "response over the first cycles after a change, from states along one run per seed; "
+        "implicit: the elastic response of one equilibrium; pathwise: one trajectory's "
+        "derivative (docs/sensitivity.md)",
     )
     p.add_argument("--n", type=int, default=run["n"], help="number of disks")
     p.add_argument("--sigma", type=float, default=run["sigma"], help="applied shear stress")
     p.add_argument("--delta", type=float, default=run["delta"], help="breathing amplitude Delta")
-    p.add_argument("--h-sigma", type=float, help="central, restarts: half step in sigma "
+    p.add_argument("--h-sigma", type=float, help="half step in sigma "
                    "(default: 10 %% of sigma)")  # fmt: skip
-    p.add_argument("--h-delta", type=float, help="central, restarts: half step in Delta "
+    p.add_argument("--h-delta", type=float, help="half step in Delta "
                    "(default: 10 %% of Delta)")  # fmt: skip
-    p.add_argument("--seeds", type=int, default=8, help="central, restarts: seeds 0 .. K-1")
+    p.add_argument("--seeds", type=int, default=8, help="seeds 0 .. K-1 (not implicit, pathwise)")
     p.add_argument("--seed", type=int, default=0, help="implicit, pathwise: the packing")
     p.add_argument(
         "--cycles",
         type=int,
         default=4,
-        help="central: counted cycles of each run; restarts: cycles after each restart; "
+        help="factorial, central: counted cycles of each run; restarts: cycles after each "
+        "restart; "
         "pathwise: cycles differentiated through",
     )
     p.add_argument(
         "--transient",
         type=int,
         default=2,
-        help="central: cycles left out of each run; restarts: cycles before the first state",
+        help="factorial, central: cycles left out of each run; restarts: cycles before the "
+        "first state",
     )
     p.add_argument("--samples", type=int, default=4, help="restarts: states taken per seed")
     p.add_argument("--spacing", type=int, default=2, help="restarts: cycles between the states")
-    p.add_argument("--no-check", action="store_true", help="central, restarts: skip the halved "
-                   "step")  # fmt: skip
+    p.add_argument("--no-check", action="store_true", help="skip the halved steps "
+                   "(not implicit, pathwise)")  # fmt: skip
     p.add_argument("--increments", type=int, default=20, help="increments per half cycle")
     p.add_argument("--steps", type=int, default=2000, help="pathwise: FIRE steps per increment")
     p.add_argument(
         "--out",
         default="sensitivity",
-        help="central, restarts: folder of the sweep files, created if missing (a rerun reads "
-        "them back)",
+        help="folder of the sweep files, created if missing (a rerun reads them back; not "
+        "implicit, pathwise)",
     )
     p.add_argument(
         "--cpu-devices",
         type=int,
         default=0,
-        help="central, restarts: CPU devices to shard the runs over (0: one per core)",
+        help="CPU devices to shard the runs over (0: one per core; not implicit, pathwise)",
     )
     p.add_argument("--force-tol", type=float, default=1e-8, help="force and stress tolerance")
     p.add_argument("--max-steps", type=int, default=100_000, help="FIRE steps per relaxation")
@@ -196,8 +200,8 @@ COMMANDS = {
         ),
     ),
     "sensitivity": cli_options.Command(
-        "d(delta eps)/d(sigma, Delta) with its standard error: central differences of the "
-        "creep rate by default, or one of three other estimators",
+        "d(delta eps)/d(sigma, Delta) with standard errors and a check of the step: a "
+        "factorial stencil of runs by default, or one of four other estimators",
         _sensitivity_options,
         _sensitivity,
         scene_options=False,

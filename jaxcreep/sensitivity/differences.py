@@ -466,7 +466,7 @@ def gradient(
     directory: str | os.PathLike[str],
     at: Mapping[str, float] | None = None,
     steps: Mapping[str, float] | None = None,
-    estimator: str = "central",
+    estimator: str = "factorial",
     seeds: int | Sequence[int] = 8,
     check: bool = True,
     **options,
@@ -486,9 +486,11 @@ def gradient(
       at: the point, ``{name: value}`` of grid parameters (the rest: the scene's DEFAULTS).
       steps: ``{name: h}``, the parameters to differentiate with their half steps (> 0);
         default every grid parameter at 10 % of its value at ``at``.
-      estimator: ``"central"`` (:func:`central`: fresh packings at theta +- h, the
-        stationary rate's derivative; the default) or ``"restarts"`` (:func:`restarts`:
-        the derivative of the rate over the first cycles after a change).
+      estimator: ``"factorial"`` (:func:`factorial`: every derivative from the 2^P corners
+        on common packings; the default: at the same runs 1/P of the central differences'
+        variance), ``"central"`` (:func:`central`: a pair of runs per parameter) or
+        ``"restarts"`` (:func:`restarts`: the derivative of the rate over the first cycles
+        after a change).
       seeds: number of seeds (0 .. S - 1) or a list (>= 2).
       check: also run the halved steps.
       **options: the estimator's arguments (cycles, transient, samples, ...), other Params
