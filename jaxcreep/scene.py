@@ -138,9 +138,10 @@ class Scene(abc.ABC):
       default_solver: the one a run or sweep uses unless told otherwise: the solver that
         gives the paper's dynamics at an affordable cost (docs/solvers.md).
       gradients: the gradient estimators (:mod:`jaxcreep.sensitivity`) the scene serves,
-        ``{estimator: observable}``; for ``"smoothed"`` the observable is the name of the
-        per-point summary entry it differentiates. An estimator not listed refuses the
-        scene at its call.
+        ``{estimator: observable}``; for the finite differences (``"factorial"``,
+        ``"central"``, ``"restarts"``) the observable is the per-point summary entry whose
+        per-cycle advances :meth:`advances` gives. An estimator not listed refuses the scene
+        at its call.
       commands: the module (dotted name) of the scene's measurement commands, whose
         ``COMMANDS`` maps a command name to a :class:`jaxcreep.options.Command`; None: none.
       keeps_top: whether the record needs the state at maximum expansion.

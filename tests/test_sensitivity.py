@@ -1,5 +1,6 @@
 """Gradients: implicit and pathwise against central differences on an elastic branch; the
-smoothed estimator against a finite difference of the ensemble mean."""
+finite differences of the ensemble mean (factorial, central, restarts, the one call) against
+single runs and sweeps rebuilt by hand; find_delta on a known rate curve."""
 
 import jax
 import numpy as np
@@ -83,62 +84,6 @@ def test_pathwise_refuses_a_truncated_relaxation(branch):
         sensitivity.pathwise(scene, x0, nb, packing, params, steps=20, phases=[1.0])
 
 
-def test_smoothed_is_unbiased_for_the_smoothed_gradient():
-    """A known function with replica-to-replica scatter (a random phase per replica, the
-    analogue of a packing): f_m(t) = sin(3 t) + t^2 + 0.3 sin(7 t + phi_m). The smoothed
-    estimator targets d/dt E_xi E_m f(t + w xi) = 3 cos(3 t) exp(-9 w^2 / 2) + 2 t; at
-    200 pairs it must land within 3 standard errors at each point, and the errors must be
-    small enough to resolve the slope."""
-    phases = np.random.default_rng(1).uniform(0, 2 * np.pi, 200)
-
-    def evaluate(points, replicas):
-        t = points[:, 0]
-        return np.sin(3 * t) + t**2 + 0.3 * np.sin(7 * t + phases[replicas])
-
-    w = 0.2
-    for t in (-0.7, 0.1, 0.9):
-        g = sensitivity.smoothed(evaluate, [t], [w], pairs=200, seed=2, names=("t",))
-        exact = 3 * np.cos(3 * t) * np.exp(-9 * w**2 / 2) + 2 * t
-        assert abs(g.value[0] - exact) < 3 * g.se[0], (t, g.value, g.se, exact)
-        assert g.se[0] < 0.2 * abs(exact)
-
-
-def test_smoothed_matches_the_ensemble_finite_difference(tmp_path):
-    """d<delta eps>/d sigma at three points of the creep-rate curve (N = 64, Delta = 0.1,
-    5 cycles after one transient): the smoothed estimate (16 antithetic pairs on seeds 0-15,
-    width 0.0005) against a central difference of the ensemble mean over sigma +- 0.001 on 16
-    independent seeds (1000-1015, each seed on both sides), within two combined standard
-    errors. (At this size both are noisy, of order 5 per unit sigma; the benchmark
-    benchmarks/sensitivity.py resolves the slopes at N = 200.) The runs are FIRE's, on which
-    benchmarks/sensitivity.py measured the estimator's bias (docs/sensitivity.md)."""
-    scene = Homogeneous(n=64, increments=6)
-    rates = sensitivity.homogeneous_rates(
-        tmp_path, scene, 6, 1, {"delta": 0.1}, names=("sigma",), progress=False, solver="fire"
-    )
-    h, pairs = 0.001, 16
-    seeds = np.concatenate([np.arange(pairs), np.arange(pairs)]) + 1000
-    for sigma in (0.001, 0.002, 0.003):
-        g = sensitivity.smoothed(rates, [sigma], [0.0005], pairs=pairs, names=("sigma",))
-        v = rates(np.array([[sigma + h]] * pairs + [[sigma - h]] * pairs), seeds)
-        per_seed = (v[:pairs] - v[pairs:]) / (2 * h)
-        fd, fd_se = per_seed.mean(), per_seed.std(ddof=1) / np.sqrt(pairs)
-        assert np.isfinite(fd) and g.se[0] > 0 and fd_se > 0
-        assert abs(g.value[0] - fd) < 2 * np.hypot(g.se[0], fd_se), (sigma, g.value, fd, fd_se)
-
-
-def test_smoothed_refuses_flowing_points(tmp_path):
-    scene = Homogeneous(n=64, increments=6)
-    rates = sensitivity.homogeneous_rates(
-        tmp_path, scene, 2, 0, {"delta": 0.05}, names=("sigma",), progress=False
-    )
-    with pytest.raises(ValueError, match="flowed or failed"):
-        sensitivity.smoothed(rates, [0.05], [0.001], pairs=2, names=("sigma",))
-    with pytest.raises(ValueError, match="width of sigma must be"):
-        sensitivity.smoothed(rates, [0.004], [0.0], pairs=2, names=("sigma",))
-    with pytest.raises(ValueError, match="one value per name"):
-        sensitivity.smoothed(rates, [0.004], [0.001], pairs=2)
-
-
 def test_sensitivity_cli_prints_the_gradient(capsys, small):
     """`jaxcreep sensitivity --estimator implicit` on the tests' packing size: the elastic
     compliance d eps/d sigma (positive) and 0 for Delta at a cycle boundary."""
@@ -154,20 +99,31 @@ def test_sensitivity_cli_prints_the_gradient(capsys, small):
 
 def test_estimators_refuse_a_scene_that_does_not_declare_them(tmp_path):
     """The implicit and pathwise estimators serve the scenes whose ``gradients`` list them;
-    the layered scene (smoothed only) is refused at the call, naming what it declares, and
-    each smoothed evaluator refuses the other scene's observable."""
+    the layered scene (finite differences only) is refused at the call, naming what it
+    declares."""
     from jaxcreep.scenes.layered import Layered
 
     slope = Layered(n=120)
     for estimator in (sensitivity.implicit, sensitivity.pathwise):
         with pytest.raises(
-            ValueError, match="not declared by the layered scene .*smoothed: top_du"
+            ValueError, match="not declared by the layered scene .*factorial: top_du"
         ):
             estimator(slope, None, None, None, None)
-    with pytest.raises(ValueError, match="differentiates 'deps'; the layered scene's"):
-        sensitivity.homogeneous_rates(tmp_path, slope, 2, 0, {}, names=("gx",))
-    with pytest.raises(ValueError, match="differentiates 'top_du'; the homogeneous scene's"):
-        sensitivity.layered_advances(tmp_path, Homogeneous(n=100), 2, {}, names=("sigma",))
+
+
+def test_find_delta_reaches_the_target_of_a_known_rate_curve():
+    """find_delta with Adam on a rate curve f(Delta) = 2 Delta^2 whose estimator returns
+    the exact rate and slope: from Delta = 0.05 it lands on f = 0.02 (Delta = 0.1) within
+    1e-3, inside the bounds, the history one row per iteration."""
+
+    def exact(delta):
+        d = float(delta[0])
+        return sensitivity.Gradient("exact", "f", ("delta",), np.array([4 * d]), np.zeros(1),
+                                    dict(mean=2 * d * d, mean_se=0.0))  # fmt: skip
+
+    design = sensitivity.find_delta(exact, 0.02, 0.05, iterations=400)
+    assert abs(design.delta[-1] - 0.1) < 1e-3 and design.delta.shape == (400,)
+    assert abs(design.rate[-1] - 0.02) < 5e-4 and np.all(design.delta <= 0.15)
 
 
 #: The finite-difference estimators' tests: N = 64 at a point where its packings creep.

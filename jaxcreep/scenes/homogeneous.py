@@ -35,7 +35,6 @@ class Homogeneous(ShearBox):
         factorial="deps",
         central="deps",
         restarts="deps",
-        smoothed="deps",
         implicit="equilibrium strain",
         pathwise="delta eps of one trajectory",
     )

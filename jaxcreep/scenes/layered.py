@@ -29,9 +29,7 @@ class Layered(Slope):
     ``increments``, ``max_steps``, ``radius_ratio``, ``max_delta``, ``skin``,
     ``capacity_multiplier``, ``surface_bins``, ``weight``)."""
 
-    gradients: ClassVar[dict] = dict(
-        factorial="top_du", central="top_du", restarts="top_du", smoothed="top_du"
-    )
+    gradients: ClassVar[dict] = dict(factorial="top_du", central="top_du", restarts="top_du")
     commands: ClassVar[str | None] = "jaxcreep.scenes.layered_commands"
     views: ClassVar[str | None] = "jaxcreep.scenes.layered_views"
 

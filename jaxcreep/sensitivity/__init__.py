@@ -1,21 +1,29 @@
 """Gradients of the creep observables with respect to the protocol parameters.
 
-Three estimators, named for what they differentiate:
+The creep rate (the homogeneous delta eps per cycle, the layered surface advance per cycle)
+is an ensemble mean over trajectories that are smooth between plastic events and jump at
+them; its derivatives are finite differences of ensemble means on common packings
+(:mod:`jaxcreep.sensitivity.differences`):
 
-- :func:`implicit`: the elastic response of one equilibrium, d(strain)/d(sigma, Delta),
-  by the implicit function theorem (Hessian-vector products and conjugate gradients);
-  exact on an elastic branch, blind to plastic events.
-- :func:`pathwise`: ``jax.grad`` through a fixed number of rematerialised FIRE steps
-  per quasistatic increment: the derivative of one trajectory, which also sees only
-  the elastic branches between its plastic events.
-- :func:`smoothed`: the derivative of the ensemble-mean creep rate, smoothed over a
-  Gaussian of given width in parameter space, from antithetic pairs of runs with
-  common random numbers, with its standard error. This is the one that measures how
-  the rate of plastic events, which is what creep is made of, changes.
+- :func:`gradient`: the one call, every requested derivative with its standard error and
+  the step halved as a bias check, by the scene's default dynamics; by default from
+- :func:`factorial`: the 2^P corners theta +- h of the P parameters on each seed's
+  packing, every run in every derivative;
+- :func:`central`: a pair of runs theta +- h e_k per parameter and seed;
+- :func:`restarts`: pairs started from states along one run per seed at theta: the rate's
+  response over the first cycles after a change.
 
-All three return a :class:`Gradient`. ``benchmarks/sensitivity.py`` compares them
-with finite differences along the creep-rate curve. :func:`find_delta` uses the
-smoothed one with an optax optimiser for inverse design.
+Two estimators answer another question, the elastic response, exactly:
+
+- :func:`implicit`: of one equilibrium, d(strain)/d(sigma, Delta), by the implicit function
+  theorem (Hessian-vector products and conjugate gradients); blind to plastic events.
+- :func:`pathwise`: ``jax.grad`` through a fixed number of rematerialised FIRE steps per
+  quasistatic increment: the derivative of one trajectory, which also sees only the elastic
+  branches between its plastic events.
+
+All return a :class:`Gradient`. ``benchmarks/gradients.py`` measures the finite
+differences' variance against their cost. :func:`find_delta` runs an optax optimiser on
+:func:`gradient` for inverse design.
 """
 
 from __future__ import annotations
@@ -25,7 +33,6 @@ from .differences import ESTIMATORS, central, factorial, gradient, restarts
 from .implicit import implicit
 from .pathwise import pathwise
 from .result import Gradient
-from .smoothed import homogeneous_rates, layered_advances, smoothed
 
 __all__ = [
     "Design",
@@ -35,10 +42,7 @@ __all__ = [
     "Gradient",
     "find_delta",
     "gradient",
-    "homogeneous_rates",
     "implicit",
-    "layered_advances",
     "pathwise",
     "restarts",
-    "smoothed",
 ]

@@ -2,8 +2,8 @@
 
 The loss (f(Delta) - target)^2 of the mean creep rate f has the gradient
 2 (f - target) df/dDelta; one call of a gradient estimator (such as
-:func:`jaxcreep.sensitivity.smoothed`, from the same antithetic pairs) estimates both
-factors, and an optax optimiser takes the step. Every evaluation is a sweep file, so an interrupted
+:func:`jaxcreep.sensitivity.gradient`, from the same runs) estimates both factors, and an
+optax optimiser takes the step. Every evaluation is a sweep file, so an interrupted
 design resumes from the files already written.
 """
 
@@ -26,7 +26,7 @@ class Design(NamedTuple):
 
     Attributes:
       delta: the amplitude evaluated at each iteration.
-      rate, rate_se: smoothed mean creep rate there and its standard error.
+      rate, rate_se: the estimator's mean creep rate there and its standard error.
       grad, grad_se: d rate / d Delta and its standard error.
     """
 
@@ -50,9 +50,9 @@ def find_delta(
     Args:
       gradient: ``Delta (1,) -> Gradient`` of the creep rate in Delta, with the rate
         itself and its standard error in ``info["mean"]`` and ``info["mean_se"]``, e.g.
-        ``lambda d: smoothed(evaluate, d, width, pairs, names=("delta",))`` over
-        ``homogeneous_rates(..., names=("delta",), base={"sigma": s})`` (the same
-        replicas every iteration: common random numbers along the path).
+        ``lambda d: gradient(scene, folder, {"sigma": s, "delta": float(d[0])},
+        {"delta": h}, check=False)`` (the same seeds every iteration: common packings
+        along the path).
       target: creep rate delta eps per cycle to reach.
       delta0: starting amplitude.
       iterations: optimiser steps.

@@ -29,7 +29,8 @@ class Gradient(NamedTuple):
     """A gradient estimate on the host.
 
     Attributes:
-      estimator: ``"implicit"``, ``"pathwise"`` or ``"smoothed"``.
+      estimator: ``"factorial"``, ``"central"``, ``"restarts"``, ``"implicit"`` or
+        ``"pathwise"``.
       observable: what was differentiated, in words.
       names: parameter names, e.g. ``("sigma", "delta")``.
       value: the gradient, shape (P,), observable units per parameter unit.
