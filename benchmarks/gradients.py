@@ -76,9 +76,7 @@ def compare(a):
     gf = factorial(scene, a.dir, at, steps, seeds, cycles=cc, transient=ct, **kw)
     t_factorial = time.perf_counter() - t0
     t0 = time.perf_counter()
-    gr = restarts(
-        scene, a.dir, at, steps, seeds, transient=rt, samples=rk, spacing=rs, cycles=rm, **kw
-    )
+    gr = restarts(scene, a.dir, at, steps, seeds, cycles=rm, states=(rt, rk, rs), **kw)
     t_restarts = time.perf_counter() - t0
     S = len(seeds)
     cost_c = gc.info["cycles_run"] / S  # cycles per seed, both names

@@ -185,8 +185,8 @@ def test_restarts_are_pairs_started_from_the_base_runs(tmp_path):
 
     h = 0.0005
     g = sensitivity.restarts(
-        FD_SCENE, tmp_path / "r", FD_AT, {"sigma": h}, seeds=[0, 1], transient=1, samples=2,
-        spacing=1, cycles=2, **FD_RUN,
+        FD_SCENE, tmp_path / "r", FD_AT, {"sigma": h}, seeds=[0, 1], cycles=2, states=(1, 2, 1),
+        **FD_RUN,
     )  # fmt: skip
     grid = sweep.points_grid(FD_SCENE, [0, 1], **{k: [v, v] for k, v in FD_AT.items()})
     hand = np.zeros((2, 2, 2))  # seed, sample, cycle

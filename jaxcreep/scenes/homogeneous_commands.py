@@ -145,9 +145,9 @@ def _sensitivity(a: argparse.Namespace) -> None:
             k: 0.1 * abs(at[k]) if h is None else h
             for k, h in (("sigma", a.h_sigma), ("delta", a.h_delta))
         }
-        extra = dict(cycles=a.cycles, transient=a.transient)
+        extra: dict = dict(cycles=a.cycles, transient=a.transient)
         if a.estimator == "restarts":
-            extra.update(samples=a.samples, spacing=a.spacing)
+            extra = dict(cycles=a.cycles, states=(a.transient, a.samples, a.spacing))
         g = sensitivity.gradient(
             scene, a.out, at, steps, a.estimator, a.seeds, check=not a.no_check,
             base=tol, progress=not a.quiet, **extra,

@@ -32,7 +32,7 @@ import hashlib
 import itertools
 import os
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -55,10 +55,13 @@ def _checked(scene, at, steps, seeds):
     for name, h in steps.items():
         _checks.positive(f"step of {name}", h)
     at = {k: float(at.get(k, scene.DEFAULTS[k])) for k in scene.grid_names}
-    seeds = [int(k) for k in (range(seeds) if np.isscalar(seeds) else seeds)]
-    if len(seeds) < 2:
+    if isinstance(seeds, int | np.integer):
+        seed_list = list(range(int(seeds)))
+    else:
+        seed_list = [int(k) for k in seeds]
+    if len(seed_list) < 2:
         raise ValueError(f"seeds must give at least 2 seeds (the standard error); got {seeds}")
-    return at, seeds
+    return at, seed_list
 
 
 def _stencil(scene, at, steps, seeds, copies=1):
@@ -168,10 +171,10 @@ def central(
     Raises:
       ValueError: bad arguments, or runs that flowed or failed.
     """
-    at, seeds = _checked(scene, at, steps, seeds)
+    at, seed_list = _checked(scene, at, steps, seeds)
     cycles = _checks.integer("cycles", cycles, lo=1)
     transient = _checks.integer("transient", transient, lo=0)
-    cols, seed = _stencil(scene, at, steps, seeds)
+    cols, seed = _stencil(scene, at, steps, seed_list)
     res, seconds = _swept(
         directory,
         "central",
@@ -184,7 +187,7 @@ def central(
         **sweep_kwargs,
     )
     rate = _per_cycle(scene, res, transient).mean(axis=1)
-    rate = rate.reshape(len(steps), len(seeds), 2)
+    rate = rate.reshape(len(steps), len(seed_list), 2)
     h = np.array(list(steps.values()))
     per_seed = ((rate[..., 0] - rate[..., 1]) / (2.0 * h[:, None])).T
     value, se = _over_seeds(per_seed)
@@ -243,53 +246,47 @@ def factorial(
     Raises:
       ValueError: bad arguments, or runs that flowed or failed.
     """
-    at, seeds = _checked(scene, at, steps, seeds)
+    at, seed_list = _checked(scene, at, steps, seeds)
     cycles = _checks.integer("cycles", cycles, lo=1)
     transient = _checks.integer("transient", transient, lo=0)
     names, h = list(steps), np.array(list(steps.values()))
     signs = np.array(list(itertools.product((1.0, -1.0), repeat=len(names))))  # (2^P, P)
-    cols = {k: np.tile(np.full(len(signs), v), len(seeds)) for k, v in at.items()}
+    S, C = len(seed_list), len(signs)
+    cols = {k: np.full(S * C, v) for k, v in at.items()}
     for k, name in enumerate(names):
-        cols[name] = cols[name] + np.tile(signs[:, k] * h[k], len(seeds))
-    seed = np.repeat(np.array(seeds, np.int64), len(signs))
+        cols[name] = cols[name] + np.tile(signs[:, k] * h[k], S)
+    seed = np.repeat(np.array(seed_list, np.int64), C)
     res, seconds = _swept(
-        directory,
-        "factorial",
-        scene,
-        cols,
-        seed,
-        dict(base or {}),
-        cycles=transient + cycles,
-        transient=transient,
-        **sweep_kwargs,
-    )
-    rate = _per_cycle(scene, res, transient).mean(axis=1).reshape(len(seeds), len(signs))
-    per_seed = rate @ signs / (len(signs) * h)
+        directory, "factorial", scene, cols, seed, dict(base or {}), cycles=transient + cycles,
+        transient=transient, **sweep_kwargs,
+    )  # fmt: skip
+    rate = _per_cycle(scene, res, transient).mean(axis=1).reshape(S, C)
+    per_seed = rate @ signs / (C * h)
     value, se = _over_seeds(per_seed)
+    mean, mean_se = _over_seeds(rate.mean(axis=1))
+    info = dict(mean=float(mean), mean_se=float(mean_se), **_mixed(rate, signs, names, h))
+    info.update(
+        per_seed=per_seed,
+        runs=len(seed),
+        cycles_run=len(seed) * (transient + cycles),
+        seconds=seconds,
+        path=res["path"],
+    )
+    description = (
+        f"mean rate over cycles {transient + 1}-{transient + cycles}, a {C}-corner factorial "
+        f"stencil ({_steps_text(steps)}) on common packings"
+    )
+    return Gradient("factorial", description, tuple(names), value, se, info)
+
+
+def _mixed(rate, signs, names, h) -> dict:
+    """The mixed derivatives d^2 f / d theta_j d theta_k (j < k) of the corners' rates
+    (S, 2^P), with their standard errors over seeds: ``dict(mixed, mixed_se)``."""
     mixed, mixed_se = {}, {}
     for j, k in itertools.combinations(range(len(names)), 2):
         m, e = _over_seeds(rate @ (signs[:, j] * signs[:, k]) / (len(signs) * h[j] * h[k]))
         mixed[(names[j], names[k])], mixed_se[(names[j], names[k])] = float(m), float(e)
-    mean, mean_se = _over_seeds(rate.mean(axis=1))
-    return Gradient(
-        "factorial",
-        f"mean rate over cycles {transient + 1}-{transient + cycles}, a {len(signs)}-corner "
-        f"factorial stencil ({_steps_text(steps)}) on common packings",
-        tuple(names),
-        value,
-        se,
-        dict(
-            mean=float(mean),
-            mean_se=float(mean_se),
-            mixed=mixed,
-            mixed_se=mixed_se,
-            per_seed=per_seed,
-            runs=len(seed),
-            cycles_run=len(seed) * (transient + cycles),
-            seconds=seconds,
-            path=res["path"],
-        ),
-    )
+    return dict(mixed=mixed, mixed_se=mixed_se)
 
 
 def _snapshots(directory, scene, at, seeds, base, transient, samples, spacing, kwargs):
@@ -338,64 +335,11 @@ def _snapshots(directory, scene, at, seeds, base, transient, samples, spacing, k
     return taken, res, seconds + s
 
 
-def restarts(
-    scene: Scene,
-    directory: str | os.PathLike[str],
-    at: Mapping[str, float],
-    steps: Mapping[str, float],
-    seeds: int | Sequence[int] = 4,
-    transient: int = 4,
-    samples: int = 4,
-    spacing: int = 2,
-    cycles: int = 2,
-    base: Mapping | None = None,
-    **sweep_kwargs,
-) -> Gradient:
-    """Central differences of the rate from pairs restarted along one run per seed at theta.
-
-    Seed k runs ``transient + (samples - 1) spacing`` cycles at theta; its state after
-    cycle ``transient + j spacing`` (j = 0 .. samples - 1) starts a pair, each side loaded
-    at theta +- h e_name (the stress, the tilt applied from that state) and cycled
-    ``cycles`` cycles; the pair's difference of its mean advance per cycle over 2 h is one
-    estimate. Costs S (transient + (samples - 1) spacing) + 2 S samples cycles per name
-    in all (the base run is shared by every name).
-
-    Args:
-      scene, directory, at, steps, base, **sweep_kwargs: as :func:`central`.
-      seeds: number of seeds (0 .. S - 1) or a list (>= 2).
-      transient: cycles at theta before the first state is taken (>= 1).
-      samples: states taken per seed (>= 1).
-      spacing: cycles between the states (>= 1).
-      cycles: cycles of each side after its restart (>= 1).
-
-    Returns:
-      :class:`Gradient` (``estimator="restarts"``): value and se per name; ``info``:
-      ``mean``/``mean_se`` (the base runs' rate at theta after the transient; NaN for
-      one sample),
-      ``by_cycle``/``by_cycle_se`` (P, cycles): the estimate from each cycle after the
-      restart alone; ``drift``/``drift_se``: the estimate from the late half of the cycles
-      minus the early half's (nonzero where the response to the change has not relaxed
-      within ``cycles``; None for one cycle); ``per_seed`` (S, P); ``pairs`` (P, S,
-      samples, cycles): each pair's estimate from each cycle; ``base_advances`` (S, C):
-      the base runs' advance per cycle after the transient; ``runs``,
-      ``cycles_run``, ``seconds`` (base, pairs).
-
-    Raises:
-      ValueError: bad arguments, or runs that flowed or failed.
-    """
-    at, seeds = _checked(scene, at, steps, seeds)
-    transient = _checks.integer("transient", transient, lo=1)
-    samples = _checks.integer("samples", samples, lo=1)
-    spacing = _checks.integer("spacing", spacing, lo=1)
-    cycles = _checks.integer("cycles", cycles, lo=1)
-    base = dict(base or {})
-    taken, base_res, base_s = _snapshots(
-        directory, scene, at, seeds, base, transient, samples, spacing, sweep_kwargs
-    )
-    # the pairs' starts, in the stencil's order: name, seed, sample, sign
-    names, S = list(steps), len(seeds)
-    order = [(i, j) for _ in names for i in range(S) for j in range(samples) for _ in (1, -1)]
-    starts = runner.Starts(
+def _pair_starts(taken, names, seeds: int, samples: int) -> runner.Starts:
+    """The pairs' starting states in the stencil's order (name, seed, sample, sign), from
+    the states ``taken[j]`` (leading axis: the seeds) of each sample j."""
+    order = [(i, j) for _ in names for i in range(seeds) for j in range(samples) for _ in "+-"]
+    return runner.Starts(
         *(
             jax.tree.map(
                 lambda *a: np.stack([np.asarray(a[j])[i] for i, j in order]),
@@ -404,61 +348,106 @@ def restarts(
             for part in ("packing", "state")
         )
     )
-    cols, seed = _stencil(scene, at, steps, seeds, copies=samples)
-    res, pair_s = _swept(
-        directory,
-        "pairs",
-        scene,
-        cols,
-        seed,
-        base,
-        starts=starts,
-        cycles=cycles,
-        transient=0,
-        **sweep_kwargs,
+
+
+def _by_cycle(diff: np.ndarray) -> dict:
+    """The restart estimates cycle by cycle after the change, and the late half's minus the
+    early half's (None for one cycle), from ``diff`` (P, S, samples, cycles)."""
+    by_cycle, by_cycle_se = _over_seeds(diff.mean(axis=2).transpose(1, 0, 2))
+    drift = drift_se = None
+    cycles = diff.shape[-1]
+    if cycles > 1:
+        half = cycles // 2
+        late = diff[..., cycles - half :].mean(axis=(2, 3)) - diff[..., :half].mean(axis=(2, 3))
+        drift, drift_se = _over_seeds(late.T)
+    return dict(by_cycle=by_cycle, by_cycle_se=by_cycle_se, drift=drift, drift_se=drift_se)
+
+
+def restarts(
+    scene: Scene,
+    directory: str | os.PathLike[str],
+    at: Mapping[str, float],
+    steps: Mapping[str, float],
+    seeds: int | Sequence[int] = 4,
+    cycles: int = 2,
+    states: tuple[int, int, int] = (4, 4, 2),
+    base: Mapping | None = None,
+    **sweep_kwargs,
+) -> Gradient:
+    """Central differences of the rate from pairs restarted along one run per seed at theta.
+
+    With ``states = (T, K, s)``, seed k runs T + (K - 1) s cycles at theta; its state after
+    cycle T + j s (j = 0 .. K - 1) starts a pair, each side loaded at theta +- h e_name (the
+    stress, the tilt applied from that state) and cycled ``cycles`` cycles; the pair's
+    difference of its mean advance per cycle over 2 h is one estimate. Costs
+    S (T + (K - 1) s) + 2 S K cycles per name in all (the base run is shared by every name).
+
+    Args:
+      scene, directory, at, steps, base, **sweep_kwargs: as :func:`central`.
+      seeds: number of seeds (0 .. S - 1) or a list (>= 2).
+      cycles: cycles of each side after its restart (>= 1).
+      states: (T, K, s): cycles at theta before the first state is taken (>= 1), states
+        taken per seed (>= 1), cycles between them (>= 1).
+
+    Returns:
+      :class:`Gradient` (``estimator="restarts"``): value and se per name; ``info``:
+      ``mean``/``mean_se`` (the base runs' rate at theta after T; NaN for K = 1),
+      ``by_cycle``/``by_cycle_se`` (P, cycles): the estimate from each cycle after the
+      restart alone; ``drift``/``drift_se``: the estimate from the late half of the cycles
+      minus the early half's (nonzero where the response to the change has not relaxed
+      within ``cycles``; None for one cycle); ``per_seed`` (S, P); ``pairs`` (P, S, K,
+      cycles): each pair's estimate from each cycle; ``base_advances`` (S, C): the base
+      runs' advance per cycle after T; ``runs``, ``cycles_run``, ``seconds`` (base, pairs).
+
+    Raises:
+      ValueError: bad arguments, or runs that flowed or failed.
+    """
+    at, seed_list = _checked(scene, at, steps, seeds)
+    transient = _checks.integer("states[0] (transient)", states[0], lo=1)
+    samples = _checks.integer("states[1] (samples)", states[1], lo=1)
+    spacing = _checks.integer("states[2] (spacing)", states[2], lo=1)
+    cycles = _checks.integer("cycles", cycles, lo=1)
+    base = dict(base or {})
+    taken, base_res, base_s = _snapshots(
+        directory, scene, at, seed_list, base, transient, samples, spacing, sweep_kwargs
     )
+    names, S = list(steps), len(seed_list)
+    cols, seed = _stencil(scene, at, steps, seed_list, copies=samples)
+    res, pair_s = _swept(
+        directory, "pairs", scene, cols, seed, base, starts=_pair_starts(taken, names, S, samples),
+        cycles=cycles, transient=0, **sweep_kwargs,
+    )  # fmt: skip
     adv = _per_cycle(scene, res, 0).reshape(len(names), S, samples, 2, cycles)
     h = np.array(list(steps.values()))[:, None, None, None]
     diff = (adv[:, :, :, 0] - adv[:, :, :, 1]) / (2.0 * h)  # (names, S, samples, cycles)
     per_seed = diff.mean(axis=(2, 3)).T
     value, se = _over_seeds(per_seed)
-    by_cycle, by_cycle_se = _over_seeds(diff.mean(axis=2).transpose(1, 0, 2))
-    drift = drift_se = None
-    if cycles > 1:
-        half = cycles // 2
-        late = diff[..., cycles - half :].mean(axis=(2, 3)) - diff[..., :half].mean(axis=(2, 3))
-        drift, drift_se = _over_seeds(late.T)
     base_adv = _per_cycle(scene, base_res, transient)
     mean = mean_se = np.nan  # one sample: no cycle after the transient
     if base_adv.shape[1]:
         mean, mean_se = _over_seeds(base_adv.mean(axis=1))
-    return Gradient(
-        "restarts",
-        f"mean rate over {cycles} cycle(s) after a change by +-h "
-        f"({_steps_text(steps)}) from states along runs at theta",
-        tuple(names),
-        value,
-        se,
-        dict(
-            mean=float(mean),
-            mean_se=float(mean_se),
-            by_cycle=by_cycle,
-            by_cycle_se=by_cycle_se,
-            drift=drift,
-            drift_se=drift_se,
-            per_seed=per_seed,
-            pairs=diff,
-            base_advances=base_adv,
-            runs=S + len(seed),
-            cycles_run=S * (transient + (samples - 1) * spacing) + len(seed) * cycles,
-            seconds=dict(base=base_s, pairs=pair_s),
-            path=res["path"],
-        ),
+    info = dict(mean=float(mean), mean_se=float(mean_se), **_by_cycle(diff), per_seed=per_seed)
+    info.update(
+        pairs=diff,
+        base_advances=base_adv,
+        runs=S + len(seed),
+        cycles_run=S * (transient + (samples - 1) * spacing) + len(seed) * cycles,
+        seconds=dict(base=base_s, pairs=pair_s),
+        path=res["path"],
     )
+    description = (
+        f"mean rate over {cycles} cycle(s) after a change by +-h ({_steps_text(steps)}) from "
+        "states along runs at theta"
+    )
+    return Gradient("restarts", description, tuple(names), value, se, info)
 
 
 #: The finite-difference estimators :func:`gradient` offers, by name.
-ESTIMATORS = {"factorial": factorial, "central": central, "restarts": restarts}
+ESTIMATORS: dict[str, Callable[..., Gradient]] = {
+    "factorial": factorial,
+    "central": central,
+    "restarts": restarts,
+}
 
 
 def gradient(
@@ -493,7 +482,7 @@ def gradient(
         after a change).
       seeds: number of seeds (0 .. S - 1) or a list (>= 2).
       check: also run the halved steps.
-      **options: the estimator's arguments (cycles, transient, samples, ...), other Params
+      **options: the estimator's arguments (cycles, transient; states for restarts), other Params
         fields as ``base={...}``, and :func:`jaxcreep.sweep.run`'s settings (solver,
         setup, progress, preparations).
 
@@ -510,15 +499,7 @@ def gradient(
     _checks.choice("estimator", estimator, tuple(ESTIMATORS))
     require(scene, estimator)
     at = {k: float(v) for k, v in (at or {}).items()}
-    point = {k: at.get(k, float(scene.DEFAULTS[k])) for k in scene.grid_names}
-    if steps is None:
-        zero = [k for k, v in point.items() if v == 0.0]
-        if zero:
-            raise ValueError(
-                f"steps: give the half step of {zero} (the default, 10 % of the value, is 0 "
-                f"at {', '.join(f'{k}=0' for k in zero)}), or leave them out of steps"
-            )
-        steps = {k: 0.1 * abs(v) for k, v in point.items()}
+    steps = _default_steps(scene, at) if steps is None else steps
     fn = ESTIMATORS[estimator]
     g = fn(scene, directory, at, steps, seeds, **options)
     runs, cycles, seconds = g.info["runs"], g.info["cycles_run"], _seconds(g)
@@ -528,12 +509,9 @@ def gradient(
         c = fn(scene, directory, at, halved, seeds, **options)
         difference, difference_se = _over_seeds(g.info["per_seed"] - c.info["per_seed"])
         info["check"] = dict(
-            steps=halved,
-            value=c.value,
-            se=c.se,
-            difference=difference,
+            steps=halved, value=c.value, se=c.se, difference=difference,
             difference_se=difference_se,
-        )
+        )  # fmt: skip
         if estimator == "restarts":  # the halved steps' pairs start from the same base runs
             runs += c.info["runs"] - len(c.info["per_seed"])
             cycles += 2 * c.info["pairs"].size
@@ -543,6 +521,22 @@ def gradient(
         seconds += _seconds(c)
     info["cost"] = dict(runs=runs, cycles_run=cycles, seconds=seconds)
     return g._replace(info=info)
+
+
+def _default_steps(scene, at: dict) -> dict:
+    """Every grid parameter's half step at 10 % of its value at ``at`` (else its default).
+
+    Raises:
+      ValueError: naming the parameters whose value is 0.
+    """
+    point = {k: at.get(k, float(scene.DEFAULTS[k])) for k in scene.grid_names}
+    zero = [k for k, v in point.items() if v == 0.0]
+    if zero:
+        raise ValueError(
+            f"steps: give the half step of {zero} (the default, 10 % of the value, is 0 at "
+            f"{', '.join(f'{k}=0' for k in zero)}), or leave them out of steps"
+        )
+    return {k: 0.1 * abs(v) for k, v in point.items()}
 
 
 def _seconds(g: Gradient) -> float:
