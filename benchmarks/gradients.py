@@ -14,7 +14,8 @@ per side (--central T:C), the factorial one the same at the four corners (sigma 
 Delta +- k). The restart one (--restarts T:K:s:M) runs T + (K - 1) s cycles per seed at
 theta and K pairs of M cycles per name and seed; its estimate over the first m <= M cycles
 after the restart is the same pairs' first m cycles, so one run gives m = 1 .. M, each with
-the cost it would have alone (the base plus 2 K m cycles per name and seed). Efficiency of
+the cost it would have alone (the base plus 2 K m cycles per name and seed); --restarts none
+leaves them out. Efficiency of
 an estimator: 1 / (se^2 x cycles run); the table gives each one's over the central one's
 (the runs' wall seconds beside, for the whole call), with a 90 % bootstrap interval over
 the seeds (paired: the same seeds in all), and its estimate minus the central one (with the
@@ -60,6 +61,49 @@ def _efficiency(per_seed, cost, rng, draws=4000):
     return 1.0 / (var * cost), 1.0 / (boot * cost)
 
 
+def _row(name, label, value, se, cost, eff, boot, eff_c, boot_c, diff, diff_se):
+    lo, hi = np.quantile(boot / boot_c, [0.05, 0.95])
+    return (
+        f"| {name} | {label} | {value:.3f} +- {se:.3f} | {cost:.0f} | {eff / eff_c:.2f} "
+        f"({lo:.2f}-{hi:.2f}) | {diff:+.3f} ({diff_se:.3f}) |"
+    )
+
+
+def _restart_lines(gr, gc, spec, steps, eff_c, boot_c):
+    """The restart rows for m = 1 .. M cycles after the restart, and the pairs'
+    decorrelation."""
+    rt, rk, rs, rm = spec
+    names, S = list(steps), gc.info["per_seed"].shape[0]
+    pairs = gr.info["pairs"]  # (names, S, K, M)
+    rows = []
+    for m in range(1, rm + 1):
+        per_seed = pairs[..., :m].mean(axis=(2, 3)).T  # (S, names)
+        cost = rt + (rk - 1) * rs + 2 * len(names) * rk * m
+        eff, boot = _efficiency(per_seed, cost, np.random.default_rng(1))
+        value, se = per_seed.mean(axis=0), per_seed.std(axis=0, ddof=1) / np.sqrt(S)
+        diff_se = (per_seed - gc.info["per_seed"]).std(axis=0, ddof=1) / np.sqrt(S)
+        for k, name in enumerate(names):
+            label = f"restarts T={rt} K={rk} s={rs} m={m}"
+            rows.append(_row(name, label, value[k], se[k], cost, eff[k], boot[:, k], eff_c[k],
+                             boot_c[:, k], value[k] - gc.value[k], diff_se[k]))  # fmt: skip
+    adv = gr.info["base_advances"]
+    one = adv.var(ddof=1)
+    rows += ["", "decorrelation of a pair: var(difference in cycle c) / (2 var(one cycle))"]
+    for k, name in enumerate(names):
+        d = pairs[k] * 2 * steps[name]  # the difference of the two sides' advances
+        ratios = [d[..., c].var(ddof=1) / (2 * one) for c in range(rm)]
+        rows.append(f"{name}: " + ", ".join(f"c={c + 1}: {r:.3f}" for c, r in enumerate(ratios)))
+    rows.append(f"one cycle's advance at theta: variance {one:.3g} over {adv.size} cycles")
+    head = (
+        f"restarts: base {rt} + ({rk} - 1) x {rs} cycles per seed, {rk} pairs of up to {rm} "
+        f"cycles per name and seed, {gr.info['runs']} runs, {gr.info['cycles_run']} cycles, "
+        f"{sum(gr.info['seconds'].values()):.0f} s (base {gr.info['seconds']['base']:.0f} s, "
+        f"pairs {gr.info['seconds']['pairs']:.0f} s); its base rate at theta "
+        f"{gr.info['mean']:.4f} +- {gr.info['mean_se']:.4f}"
+    )
+    return head, rows
+
+
 def compare(a):
     scene = Homogeneous(n=a.n, increments=a.increments)
     at = dict(sigma=a.sigma, delta=a.delta)
@@ -67,7 +111,6 @@ def compare(a):
     names = list(steps)
     kw = dict(progress=False, solver=a.solver, preparations=a.preparations)
     ct, cc = _ints(a.central, 2)
-    rt, rk, rs, rm = _ints(a.restarts, 4)
     seeds = list(range(a.seeds))
     t0 = time.perf_counter()
     gc = central(scene, a.dir, at, steps, seeds, cycles=cc, transient=ct, **kw)
@@ -75,13 +118,30 @@ def compare(a):
     t0 = time.perf_counter()
     gf = factorial(scene, a.dir, at, steps, seeds, cycles=cc, transient=ct, **kw)
     t_factorial = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    gr = restarts(scene, a.dir, at, steps, seeds, cycles=rm, states=(rt, rk, rs), **kw)
-    t_restarts = time.perf_counter() - t0
     S = len(seeds)
-    cost_c = gc.info["cycles_run"] / S  # cycles per seed, both names
-    base = rt + (rk - 1) * rs
+    cost_c, cost_f = gc.info["cycles_run"] / S, gf.info["cycles_run"] / S  # per seed
     eff_c, boot_c = _efficiency(gc.info["per_seed"], cost_c, np.random.default_rng(1))
+    eff_f, boot_f = _efficiency(gf.info["per_seed"], cost_f, np.random.default_rng(1))
+    diff_f = (gf.info["per_seed"] - gc.info["per_seed"]).std(axis=0, ddof=1) / np.sqrt(S)
+    table = []
+    for k, name in enumerate(names):
+        table.append(
+            f"| {name} | central T={ct} C={cc} | {gc.value[k]:.3f} +- {gc.se[k]:.3f} | "
+            f"{cost_c:.0f} | 1 | 0 |"
+        )
+    for k, name in enumerate(names):
+        table.append(_row(name, f"factorial T={ct} C={cc}", gf.value[k], gf.se[k], cost_f,
+                          eff_f[k], boot_f[:, k], eff_c[k], boot_c[:, k],
+                          gf.value[k] - gc.value[k], diff_f[k]))  # fmt: skip
+    heads, tail = [], []
+    if a.restarts != "none":
+        spec = _ints(a.restarts, 4)
+        gr = restarts(scene, a.dir, at, steps, seeds, cycles=spec[3], states=spec[:3], **kw)
+        head, rows = _restart_lines(gr, gc, spec, steps, eff_c, boot_c)
+        heads.append(head)
+        table += [r for r in rows if r.startswith("| ")]
+        tail = [r for r in rows if not r.startswith("| ")]
+    ((pair, m),) = gf.info["mixed"].items()
     lines = [
         f"N={a.n} increments={a.increments} solver={a.solver} sigma={a.sigma} Delta={a.delta} "
         f"h_sigma={a.h_sigma} h_Delta={a.h_delta} seeds=0-{S - 1}",
@@ -89,65 +149,19 @@ def compare(a):
         f"{gc.info['cycles_run']} cycles, {t_central:.0f} s",
         f"factorial: the {2 ** len(names)} corners, the same cycles, {gf.info['runs']} runs, "
         f"{gf.info['cycles_run']} cycles, {t_factorial:.0f} s",
-        f"restarts: base {rt} + ({rk} - 1) x {rs} cycles per seed, {rk} pairs of up to {rm} "
-        f"cycles per name and seed, {gr.info['runs']} runs, {gr.info['cycles_run']} cycles, "
-        f"{t_restarts:.0f} s (base {gr.info['seconds']['base']:.0f} s, pairs "
-        f"{gr.info['seconds']['pairs']:.0f} s)",
+        *heads,
         f"rate at theta: central sides {gc.info['mean']:.4f} +- {gc.info['mean_se']:.4f}; "
-        f"restart base {gr.info['mean']:.4f} +- {gr.info['mean_se']:.4f}",
+        f"factorial corners {gf.info['mean']:.4f} +- {gf.info['mean_se']:.4f}",
         "",
         "| name | estimator | value +- s.e. | cycles per seed | efficiency / central's "
         "(90 % bootstrap) | minus central (s.e.) |",
         "|---|---|---|---|---|---|",
-    ]
-    for k, name in enumerate(names):
-        lines.append(
-            f"| {name} | central T={ct} C={cc} | {gc.value[k]:.3f} +- {gc.se[k]:.3f} | "
-            f"{cost_c:.0f} | 1 | 0 |"
-        )
-    cost_f = gf.info["cycles_run"] / S
-    eff_f, boot_f = _efficiency(gf.info["per_seed"], cost_f, np.random.default_rng(1))
-    diff_f = (gf.info["per_seed"] - gc.info["per_seed"]).std(axis=0, ddof=1) / np.sqrt(S)
-    for k, name in enumerate(names):
-        lo, hi = np.quantile(boot_f[:, k] / boot_c[:, k], [0.05, 0.95])
-        lines.append(
-            f"| {name} | factorial T={ct} C={cc} | {gf.value[k]:.3f} +- {gf.se[k]:.3f} | "
-            f"{cost_f:.0f} | {eff_f[k] / eff_c[k]:.2f} ({lo:.2f}-{hi:.2f}) | "
-            f"{gf.value[k] - gc.value[k]:+.3f} ({diff_f[k]:.3f}) |"
-        )
-    pairs = gr.info["pairs"]  # (names, S, K, M)
-    for m in range(1, rm + 1):
-        per_seed = pairs[..., :m].mean(axis=(2, 3)).T  # (S, names)
-        cost = base + 2 * len(names) * rk * m
-        eff, boot = _efficiency(per_seed, cost, np.random.default_rng(1))
-        value = per_seed.mean(axis=0)
-        se = per_seed.std(axis=0, ddof=1) / np.sqrt(S)
-        diff = value - gc.value
-        diff_se = (per_seed - gc.info["per_seed"]).std(axis=0, ddof=1) / np.sqrt(S)
-        for k, name in enumerate(names):
-            ratio = boot[:, k] / boot_c[:, k]
-            lo, hi = np.quantile(ratio, [0.05, 0.95])
-            lines.append(
-                f"| {name} | restarts T={rt} K={rk} s={rs} m={m} | {value[k]:.3f} +- {se[k]:.3f}"
-                f" | {cost:.0f} | {eff[k] / eff_c[k]:.2f} ({lo:.2f}-{hi:.2f}) | "
-                f"{diff[k]:+.3f} ({diff_se[k]:.3f}) |"
-            )
-    adv = gr.info["base_advances"]
-    one = adv.var(ddof=1)
-    lines += ["", "decorrelation of a pair: var(difference in cycle c) / (2 var(one cycle))"]
-    for k, name in enumerate(names):
-        h = steps[name]
-        d = pairs[k] * 2 * h  # the difference of the two sides' advances
-        ratios = [d[..., c].var(ddof=1) / (2 * one) for c in range(rm)]
-        lines.append(f"{name}: " + ", ".join(f"c={c + 1}: {r:.3f}" for c, r in enumerate(ratios)))
-    lines.append(f"one cycle's advance at theta: variance {one:.3g} over {adv.size} cycles")
-    ((pair, m),) = gf.info["mixed"].items()
-    lines.append(
+        *table,
+        *tail,
         f"factorial's mixed derivative d2/d{pair[0]} d{pair[1]}: {m:.3g} +- "
-        f"{gf.info['mixed_se'][pair]:.2g}"
-    )
-    argv = sys.argv[1:]
-    append_block(a.out, "gradients.py", argv, lines, ", " + a.machine)
+        f"{gf.info['mixed_se'][pair]:.2g}",
+    ]
+    append_block(a.out, "gradients.py", sys.argv[1:], lines, ", " + a.machine)
 
 
 def main():
@@ -163,7 +177,7 @@ def main():
     c.add_argument("--h-delta", type=float, default=0.01)
     c.add_argument("--seeds", type=int, default=16)
     c.add_argument("--central", default="2:6", help="T:C, transient and counted cycles")
-    c.add_argument("--restarts", default="4:4:2:4", help="T:K:s:M")
+    c.add_argument("--restarts", default="4:4:2:4", help="T:K:s:M, or none")
     c.add_argument("--dir", required=True)
     c.add_argument("--preparations")
     c.add_argument("--out", type=Path, required=True)
