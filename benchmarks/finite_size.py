@@ -644,6 +644,48 @@ def report(a) -> None:
     _pooled_tables(sweeps, a.tail)
 
 
+def survival(a) -> None:
+    """Lock times as survival curves at matched distance to sigma_c: each locking sweep's
+    points binned by (sigma_c - sigma) / s, s the standard deviation of sigma_c over the
+    file's seeds (its size's seed spread); per bin the points that flowed (and when) and, of
+    those that held, the fraction still creeping (not locked) after t cycles; a held point
+    not locked when the file ends is censored there (counted as creeping to the end, no
+    further)."""
+    print(header())
+    times = [1, 2, 5, 10, 20, 50, 100, 200]
+    edges = [float(x) for x in a.bands.split(",")]
+    print(
+        "\n| solver | N | Delta | seed spread s | (sigma_c - sigma) / s | points | flowed (cycles) "
+        "| held | " + " | ".join(f"creeping after {t}" for t in times) + " | censored at |"
+    )
+    print("|---|---|---|---|---|---|---|---|" + "---|" * len(times) + "---|")
+    for _path, attrs, rows in _sweeps(a):
+        done = int(attrs["completed_cycles"])
+        sc = {r["seed"]: r["sigma"] + r["k"] * float(a.step) for r in rows if r["k"] >= 0}
+        spread = float(np.std(list(sc.values()), ddof=1))
+        for d in sorted({r["delta"] for r in rows}):
+            group = [r for r in rows if r["delta"] == d and r["k"] >= 0]
+            for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+                band = [r for r in group if lo < r["k"] * float(a.step) / spread <= hi]
+                if not band:
+                    continue
+                flowed = sorted(r["failed"] for r in band if r["status"])
+                held = [r for r in band if not r["status"]]
+                cells = []
+                for t in times:
+                    if t > done:
+                        cells.append("-")
+                        continue
+                    still = sum(1 for r in held if not (r["locked"] and r["cycle"] <= t))
+                    cells.append(f"{still}/{len(held)}" if held else "-")
+                censored = sum(1 for r in held if not r["locked"])
+                print(
+                    f"| {attrs['solver']} | {attrs['n']} | {d:g} | {spread:.5f} | {lo:g}-{hi:g} | "
+                    f"{len(band)} | {len(flowed)} ({','.join(map(str, flowed)) or '-'}) | "
+                    f"{len(held)} | " + " | ".join(cells) + f" | {censored} at {done} |"
+                )
+
+
 def _pooled_tables(sweeps, tail: int) -> None:
     """The locked fraction and delta eps against N, pooled over the files of a size."""
     locked, rates = _pooled(sweeps, tail)
@@ -724,6 +766,15 @@ def main():
     r.add_argument("--critical-solver", help="whose sigma_c (default: each file's descent)")
     r.add_argument("--window", type=int, default=20, help="cycles per window of the histories")
     r.set_defaults(func=report)
+    sv = sub.add_parser("survival")
+    sv.add_argument("files", nargs="+", help="locking sweeps")
+    sv.add_argument("--critical", required=True, help="the critical command's CSV")
+    sv.add_argument("--critical-solver", help="whose sigma_c (default: each file's descent)")
+    sv.add_argument("--step", type=float, default=0.0002, help="the fine step of k")
+    sv.add_argument("--bands", default="0,1,3,100", help="edges in units of the seed spread")
+    sv.add_argument("--tail", type=int, default=10)
+    sv.add_argument("--zero", type=float, default=1e-9)
+    sv.set_defaults(func=survival)
     st = sub.add_parser("starts")
     st.add_argument("--critical", required=True, help="the critical CSV")
     st.set_defaults(func=starts)
