@@ -12,10 +12,11 @@ packing; implicit (one equilibrium); pathwise (one cycle, 2000 FIRE steps per in
 factorial stencil of the one call (sensitivity.gradient: 8 seeds, 4 corners, the steps
 halved as the check; C cycles after 2 transient). sigma = 0.004, Delta = 0.1.
 
-design: find_delta with optax.adam toward a target creep rate at fixed sigma, the gradient
-from sensitivity.gradient (central differences in Delta on common packings, 8 seeds, the
+design: find_delta with optax.sgd toward a target creep rate at fixed sigma, the gradient
+from sensitivity.gradient (central differences in Delta on common packings, 6 seeds, the
 same seeds every iteration), then the sweep curve delta eps(Delta) on the same seeds, to
-check where the target lies.
+check where the target lies (the defaults are notebooks/sensitivity.ipynb's design: the
+same sweeps, so a --dir holding its nb_design folder reads them back).
 """
 
 import argparse
@@ -104,11 +105,11 @@ def design(a):
 
     d = sensitivity.find_delta(
         gradient, a.target, a.delta0, iterations=a.iterations,
-        optimizer=__import__("optax").adam(a.rate),
+        optimizer=__import__("optax").sgd(a.rate),
     )  # fmt: skip
     lines = [
         f"N={a.n} sigma={a.sigma} target={a.target} delta0={a.delta0} seeds=0-{a.seeds - 1} "
-        f"cycles={a.cycles} (after 2 transient) h_Delta={a.h} adam({a.rate}), "
+        f"cycles={a.cycles} (after 2 transient) h_Delta={a.h} sgd({a.rate}), "
         f"{a.iterations} iterations in {time.perf_counter() - t0:.0f} s",
         "| iteration | Delta | rate +- s.e. | d rate / d Delta +- s.e. |",
         "|---|---|---|---|",
@@ -163,10 +164,10 @@ def main():
     d.add_argument("--target", type=float, default=0.1)
     d.add_argument("--delta0", type=float, default=0.06)
     d.add_argument("--h", type=float, default=0.01, help="half step in Delta")
-    d.add_argument("--seeds", type=int, default=8)
-    d.add_argument("--cycles", type=int, default=4)
-    d.add_argument("--rate", type=float, default=0.01, help="Adam's learning rate")
-    d.add_argument("--iterations", type=int, default=6)
+    d.add_argument("--seeds", type=int, default=6)
+    d.add_argument("--cycles", type=int, default=6)
+    d.add_argument("--rate", type=float, default=0.05, help="gradient descent's learning rate")
+    d.add_argument("--iterations", type=int, default=5)
     d.add_argument("--curve", type=float, nargs=3, default=[0.04, 0.12, 5])
     d.add_argument("--dir", default="RUNS/design")
     d.add_argument("--out", type=Path, required=True)
