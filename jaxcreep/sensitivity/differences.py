@@ -171,43 +171,8 @@ def central(
     Raises:
       ValueError: bad arguments, or runs that flowed or failed.
     """
-    at, seed_list = _checked(scene, at, steps, seeds)
-    cycles = _checks.integer("cycles", cycles, lo=1)
-    transient = _checks.integer("transient", transient, lo=0)
-    cols, seed = _stencil(scene, at, steps, seed_list)
-    res, seconds = _swept(
-        directory,
-        "central",
-        scene,
-        cols,
-        seed,
-        dict(base or {}),
-        cycles=transient + cycles,
-        transient=transient,
-        **sweep_kwargs,
-    )
-    rate = _per_cycle(scene, res, transient).mean(axis=1)
-    rate = rate.reshape(len(steps), len(seed_list), 2)
-    h = np.array(list(steps.values()))
-    per_seed = ((rate[..., 0] - rate[..., 1]) / (2.0 * h[:, None])).T
-    value, se = _over_seeds(per_seed)
-    mean, mean_se = _over_seeds(rate.mean(axis=(0, 2)))
-    return Gradient(
-        "central",
-        f"mean rate over cycles {transient + 1}-{transient + cycles}, central differences "
-        f"({_steps_text(steps)}) with common packings",
-        tuple(steps),
-        value,
-        se,
-        dict(
-            mean=float(mean),
-            mean_se=float(mean_se),
-            per_seed=per_seed,
-            runs=len(seed),
-            cycles_run=len(seed) * (transient + cycles),
-            seconds=seconds,
-            path=res["path"],
-        ),
+    return _contrasts(
+        scene, directory, "central", at, steps, seeds, (cycles, transient), base, sweep_kwargs
     )
 
 
@@ -246,37 +211,51 @@ def factorial(
     Raises:
       ValueError: bad arguments, or runs that flowed or failed.
     """
+    return _contrasts(
+        scene, directory, "factorial", at, steps, seeds, (cycles, transient), base, sweep_kwargs
+    )
+
+
+def _corners(kind: str, p: int) -> np.ndarray:
+    """The stencil's corners in units of the steps, shape (C, P): the 2^P sign combinations
+    (factorial), or +e_k and -e_k for each parameter in turn (central)."""
+    if kind == "factorial":
+        return np.array(list(itertools.product((1.0, -1.0), repeat=p)))
+    return np.repeat(np.eye(p), 2, axis=0) * np.tile([1.0, -1.0], p)[:, None]
+
+
+def _contrasts(scene, directory, kind, at, steps, seeds, window, base, sweep_kwargs) -> Gradient:
+    """:func:`central` or :func:`factorial` (``kind``): every seed's packing run at each
+    corner of the stencil (one sweep), each derivative the contrast of the corners' rates
+    over the seeds; ``window`` is (counted cycles, transient)."""
     at, seed_list = _checked(scene, at, steps, seeds)
-    cycles = _checks.integer("cycles", cycles, lo=1)
-    transient = _checks.integer("transient", transient, lo=0)
+    cycles = _checks.integer("cycles", window[0], lo=1)
+    transient = _checks.integer("transient", window[1], lo=0)
     names, h = list(steps), np.array(list(steps.values()))
-    signs = np.array(list(itertools.product((1.0, -1.0), repeat=len(names))))  # (2^P, P)
-    S, C = len(seed_list), len(signs)
+    corners = _corners(kind, len(names))
+    S, C = len(seed_list), len(corners)
     cols = {k: np.full(S * C, v) for k, v in at.items()}
     for k, name in enumerate(names):
-        cols[name] = cols[name] + np.tile(signs[:, k] * h[k], S)
+        cols[name] = cols[name] + np.tile(corners[:, k] * h[k], S)
     seed = np.repeat(np.array(seed_list, np.int64), C)
     res, seconds = _swept(
-        directory, "factorial", scene, cols, seed, dict(base or {}), cycles=transient + cycles,
+        directory, kind, scene, cols, seed, dict(base or {}), cycles=transient + cycles,
         transient=transient, **sweep_kwargs,
     )  # fmt: skip
     rate = _per_cycle(scene, res, transient).mean(axis=1).reshape(S, C)
-    per_seed = rate @ signs / (C * h)
+    per_seed = rate @ corners / (np.abs(corners).sum(axis=0) * h)
     value, se = _over_seeds(per_seed)
     mean, mean_se = _over_seeds(rate.mean(axis=1))
-    info = dict(mean=float(mean), mean_se=float(mean_se), **_mixed(rate, signs, names, h))
-    info.update(
-        per_seed=per_seed,
-        runs=len(seed),
-        cycles_run=len(seed) * (transient + cycles),
-        seconds=seconds,
-        path=res["path"],
-    )
+    info = dict(mean=float(mean), mean_se=float(mean_se), per_seed=per_seed, runs=len(seed))
+    info.update(cycles_run=len(seed) * (transient + cycles), seconds=seconds, path=res["path"])
+    if kind == "factorial":
+        info.update(_mixed(rate, corners, names, h))
+    stencil = f"a {C}-corner factorial stencil" if kind == "factorial" else "central differences"
     description = (
-        f"mean rate over cycles {transient + 1}-{transient + cycles}, a {C}-corner factorial "
-        f"stencil ({_steps_text(steps)}) on common packings"
+        f"mean rate over cycles {transient + 1}-{transient + cycles}, {stencil} "
+        f"({_steps_text(steps)}) on common packings"
     )
-    return Gradient("factorial", description, tuple(names), value, se, info)
+    return Gradient(kind, description, tuple(names), value, se, info)
 
 
 def _mixed(rate, signs, names, h) -> dict:
