@@ -439,10 +439,10 @@ class Scene(abc.ABC):
           ``{name: array}`` shared by every point.
         """
 
-    @abc.abstractmethod
     def advances(self, rows: dict, packing):
         """The creep observable's advance in each cycle (host side, numpy): what the scene's
         rate is the mean of (the homogeneous strain increase, the layered surface advance).
+        Optional: the finite-difference gradients (:mod:`jaxcreep.sensitivity`) need it.
 
         Args:
           rows: record fields, each (P, C + 1, ...).
@@ -450,7 +450,13 @@ class Scene(abc.ABC):
 
         Returns:
           shape (P, C): cycle c's advance in column c - 1.
+
+        Raises:
+          NotImplementedError: in a scene that does not define it.
         """
+        raise NotImplementedError(
+            f"the {self.name} scene defines no advances: the finite-difference gradients need it"
+        )
 
     # ------------------------------------------------------------------ helpers
 
