@@ -70,7 +70,9 @@ def _cost_child(kind, n, cycles, folder):
             scene, folder, {"sigma": SIGMA, "delta": DELTA}, seeds=8, cycles=cycles,
             transient=2, progress=False,
         )  # fmt: skip
-        extra = dict(g.info["cost"], value=g.value.tolist(), se=g.se.tolist())
+        cost = g.info["cost"]
+        extra = dict(runs=cost["runs"], cycles_run=cost["cycles_run"], value=g.value.tolist())
+        extra.update(se=g.se.tolist())
     seconds = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(json.dumps(dict(kind=kind, seconds=seconds, peak_mib=peak, before_mib=base, **extra)))
