@@ -71,10 +71,12 @@ def _critical_stress(a: argparse.Namespace) -> None:
 
 
 def _sensitivity_options(p: argparse.ArgumentParser) -> None:
+    from .homogeneous import Homogeneous
+
     run = CLI_DEFAULTS["run"]
     p.add_argument(
         "--estimator",
-        choices=("factorial", "central", "restarts", "implicit", "pathwise"),
+        choices=tuple(Homogeneous.gradients),
         default="factorial",
         help="factorial: both derivatives of the creep rate from runs at the four corners "
         "(sigma +- h, Delta +- k) on common packings, with the steps halved as a check; "
@@ -141,10 +143,10 @@ def _sensitivity(a: argparse.Namespace) -> None:
     t0 = time.perf_counter()
     if a.estimator in sensitivity.ESTIMATORS:
         at = dict(sigma=a.sigma, delta=a.delta)
-        steps = {
-            k: 0.1 * abs(at[k]) if h is None else h
-            for k, h in (("sigma", a.h_sigma), ("delta", a.h_delta))
-        }
+        given = {"sigma": a.h_sigma, "delta": a.h_delta}
+        steps = sensitivity.default_steps(scene, at, [k for k, h in given.items() if h is None])
+        steps.update({k: h for k, h in given.items() if h is not None})
+        steps = {k: steps[k] for k in given}  # sigma first, as the estimators print them
         extra: dict = dict(cycles=a.cycles, transient=a.transient)
         if a.estimator == "restarts":
             extra = dict(cycles=a.cycles, states=(a.transient, a.samples, a.spacing))

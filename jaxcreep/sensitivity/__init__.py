@@ -29,7 +29,7 @@ differences' variance against their cost. :func:`find_delta` runs an optax optim
 from __future__ import annotations
 
 from .design import Design, find_delta
-from .differences import ESTIMATORS, central, factorial, gradient, restarts
+from .differences import ESTIMATORS, central, default_steps, factorial, gradient, restarts
 from .implicit import implicit
 from .pathwise import pathwise
 from .result import Gradient
@@ -38,6 +38,7 @@ __all__ = [
     "Design",
     "ESTIMATORS",
     "central",
+    "default_steps",
     "factorial",
     "Gradient",
     "find_delta",

@@ -478,7 +478,7 @@ def gradient(
     _checks.choice("estimator", estimator, tuple(ESTIMATORS))
     require(scene, estimator)
     at = {k: float(v) for k, v in (at or {}).items()}
-    steps = _default_steps(scene, at) if steps is None else steps
+    steps = default_steps(scene, at) if steps is None else steps
     fn = ESTIMATORS[estimator]
     g = fn(scene, directory, at, steps, seeds, **options)
     runs, cycles, seconds = g.info["runs"], g.info["cycles_run"], _seconds(g)
@@ -502,13 +502,17 @@ def gradient(
     return g._replace(info=info)
 
 
-def _default_steps(scene, at: dict) -> dict:
-    """Every grid parameter's half step at 10 % of its value at ``at`` (else its default).
+def default_steps(
+    scene: Scene, at: Mapping[str, float], names: Sequence[str] | None = None
+) -> dict:
+    """The half step of each of ``names`` (default: every grid parameter) at 10 % of its
+    value at ``at`` (else its default).
 
     Raises:
       ValueError: naming the parameters whose value is 0.
     """
-    point = {k: at.get(k, float(scene.DEFAULTS[k])) for k in scene.grid_names}
+    names = scene.grid_names if names is None else names
+    point = {k: at.get(k, float(scene.DEFAULTS[k])) for k in names}
     zero = [k for k, v in point.items() if v == 0.0]
     if zero:
         raise ValueError(
