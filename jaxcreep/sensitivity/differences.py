@@ -290,7 +290,9 @@ def _snapshots(directory, scene, at, seeds, base, transient, samples, spacing, k
     for j in range(samples):
         cycle = transient + j * spacing
         kept = path.with_name(f"{path.stem}.cycle{cycle}.h5")
-        if not kept.exists():
+        if kept.exists():
+            taken.append(runner.last_states(scene, kept))
+        else:
             if done() > cycle:
                 raise ValueError(
                     f"{str(path)!r} ran past cycle {cycle} without keeping its state there: "
@@ -304,7 +306,7 @@ def _snapshots(directory, scene, at, seeds, base, transient, samples, spacing, k
             datasets = {**io.fields_datasets("packing", st.packing)}
             datasets.update(io.fields_datasets("state", st.state))
             io.write_atomic(kept, {"cycle": cycle, "base": path.name}, datasets)
-        taken.append(runner.last_states(scene, kept))
+            taken.append(st)
     last = transient + (samples - 1) * spacing
     res, s = _swept(
         directory, "base", scene, cols, seed, base, extend=True, cycles=max(last, done()),
