@@ -41,7 +41,7 @@ import numpy as np  # noqa: E402
 from _results import append_block  # noqa: E402
 
 from jaxcreep import Homogeneous  # noqa: E402
-from jaxcreep.sensitivity import central, factorial, restarts  # noqa: E402
+from jaxcreep.sensitivity import central, factorial, gradient, restarts  # noqa: E402
 
 
 def _ints(text, count):
@@ -164,6 +164,110 @@ def compare(a):
     append_block(a.out, "gradients.py", sys.argv[1:], lines, ", " + a.machine)
 
 
+def _table_slope(rows, at, name, delta_name="delta"):
+    """The sweep table's central difference in ``name`` between the grid neighbours of ``at``
+    (same seeds on both sides: the per-seed differences' mean and s.e.), the neighbours, and
+    the table's rate at ``at`` (mean, s.e.); None where the table lacks them."""
+    other = delta_name if name == "sigma" else "sigma"
+    line = [r for r in rows if abs(float(r[other]) - at[other]) < 1e-12 and r["status"] == "0"]
+    values = sorted({float(r[name]) for r in line})
+    below = [v for v in values if v < at[name] - 1e-12]
+    above = [v for v in values if v > at[name] + 1e-12]
+    if not below or not above:
+        return None
+    lo, hi = below[-1], above[0]
+    by = {(float(r[name]), r["seed"]): float(r["deps"]) for r in line}
+    seeds = sorted({r["seed"] for r in line if (lo, r["seed"]) in by and (hi, r["seed"]) in by})
+    d = np.array([(by[(hi, k)] - by[(lo, k)]) / (hi - lo) for k in seeds])
+    centre = np.array([by[(at[name], k)] for k in seeds if (at[name], k) in by])
+    rate = (centre.mean(), centre.std(ddof=1) / np.sqrt(centre.size)) if centre.size > 1 else None
+    return d.mean(), d.std(ddof=1) / np.sqrt(d.size), (lo, hi), len(seeds), rate
+
+
+def _elasticity(theta, g, g_se, f, f_se):
+    """d ln f / d ln theta = theta g / f and its s.e. (relative errors in quadrature: the
+    gradient and the rate treated as independent)."""
+    e = theta * g / f
+    return e, abs(e) * np.hypot(g_se / g, f_se / f)
+
+
+def _check_point(a, scene, at, steps, tables, kw):
+    """One point of ``check``: the lines of its block."""
+    ct, cc = _ints(a.central, 2)
+    S = a.seeds
+    g = gradient(scene, a.dir, at, steps, "factorial", list(range(S)), check=True,
+                 cycles=cc, transient=ct, **kw)  # fmt: skip
+    r = central(scene, a.dir, at, steps, list(range(S, 2 * S)), cycles=cc, transient=ct, **kw)
+    c, cost = g.info["check"], g.info["cost"]
+    f, f_se = g.info["mean"], g.info["mean_se"]
+    lines = [
+        f"N={a.n} increments={a.increments} solver={a.solver} sigma={at['sigma']} "
+        f"Delta={at['delta']} h_sigma={steps['sigma']} h_Delta={steps['delta']}",
+        f"estimator: gradient(factorial, check=True), seeds 0-{S - 1}, {ct} transient + {cc} "
+        f"counted cycles, {cost['runs']} runs, {cost['cycles_run']} cycles, "
+        f"{cost['seconds']:.0f} s; rate at the corners {f:.4f} +- {f_se:.4f}",
+        f"reference: central differences on seeds {S}-{2 * S - 1} (not used by the "
+        f"estimator), the same steps and cycles, {r.info['runs']} runs, "
+        f"{r.info['cycles_run']} cycles, {r.info['seconds']:.0f} s; rate at its sides "
+        f"{r.info['mean']:.4f} +- {r.info['mean_se']:.4f}",
+        "",
+        "| name | factorial | halved steps | full - halved | central, other seeds | "
+        "factorial - central (s.e.) | sweep table slope [neighbours, seeds] | elasticity "
+        "(factorial) | elasticity (both pooled) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for k, name in enumerate(g.names):
+        diff = g.value[k] - r.value[k]
+        diff_se = np.hypot(g.se[k], r.se[k])
+        slope = "none in the tables"
+        for label, rows in tables:
+            t = _table_slope(rows, at, name)
+            if t is not None:
+                slope = f"{t[0]:.3f} +- {t[1]:.3f} [{t[2][0]:g}, {t[2][1]:g}; {t[3]}] ({label})"
+        w = np.array([1 / g.se[k] ** 2, 1 / r.se[k] ** 2])
+        pooled, pooled_se = (w @ [g.value[k], r.value[k]]) / w.sum(), 1 / np.sqrt(w.sum())
+        rate = (f / f_se**2 + r.info["mean"] / r.info["mean_se"] ** 2) / (
+            1 / f_se**2 + 1 / r.info["mean_se"] ** 2
+        )
+        rate_se = 1 / np.sqrt(1 / f_se**2 + 1 / r.info["mean_se"] ** 2)
+        e, e_se = _elasticity(at[name], g.value[k], g.se[k], f, f_se)
+        ep, ep_se = _elasticity(at[name], pooled, pooled_se, rate, rate_se)
+        lines.append(
+            f"| {name} | {g.value[k]:.3f} +- {g.se[k]:.3f} | {c['value'][k]:.3f} +- "
+            f"{c['se'][k]:.3f} | {c['difference'][k]:+.3f} +- {c['difference_se'][k]:.3f} | "
+            f"{r.value[k]:.3f} +- {r.se[k]:.3f} | {diff:+.3f} ({diff_se:.3f}) | {slope} | "
+            f"{e:.3f} +- {e_se:.3f} ({100 * e_se / abs(e):.0f} %) | {ep:.3f} +- {ep_se:.3f} "
+            f"({100 * ep_se / abs(ep):.0f} %) |"
+        )
+    for label, rows in tables:
+        for name in g.names:
+            t = _table_slope(rows, at, name)
+            if t is not None and t[4] is not None:
+                lines.append(f"sweep table ({label}) rate at the point: {t[4][0]:.4f} +- "
+                             f"{t[4][1]:.4f} over {t[3]} seeds")  # fmt: skip
+                break
+    return lines
+
+
+def check(a):
+    import csv
+
+    scene = Homogeneous(n=a.n, increments=a.increments)
+    steps = dict(sigma=a.h_sigma, delta=a.h_delta)
+    kw = dict(progress=False, solver=a.solver, preparations=a.preparations)
+    tables = []
+    for path in a.table:
+        with open(path) as f:
+            tables.append((Path(path).name, list(csv.DictReader(f))))
+    for sigma in a.sigmas:
+        at = dict(sigma=sigma, delta=a.delta)
+        try:
+            lines = _check_point(a, scene, at, steps, tables, kw)
+        except ValueError as err:
+            lines = [f"N={a.n} sigma={sigma} Delta={a.delta}: not estimated: {err}"]
+        append_block(a.out, "gradients.py", sys.argv[1:], lines, ", " + a.machine)
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -182,8 +286,26 @@ def main():
     c.add_argument("--preparations")
     c.add_argument("--out", type=Path, required=True)
     c.add_argument("--machine", default="2-core x86-64 VM, CPU only")
+    k = sub.add_parser("check")
+    k.add_argument("--n", type=int, default=2000)
+    k.add_argument("--increments", type=int, default=20)
+    k.add_argument("--solver", default="quasistatic")
+    k.add_argument("--sigmas", type=float, nargs="+", default=[0.004, 0.002, 0.006])
+    k.add_argument("--delta", type=float, default=0.098)
+    k.add_argument("--h-sigma", type=float, default=0.0005)
+    k.add_argument("--h-delta", type=float, default=0.01)
+    k.add_argument("--seeds", type=int, default=8, help="S: the estimator on 0..S-1, the "
+                   "reference on S..2S-1")  # fmt: skip
+    k.add_argument("--central", default="2:6", help="T:C, transient and counted cycles")
+    k.add_argument("--table", nargs="*", default=[
+        "benchmarks/results/creep_rate_n2000_qs_row.csv",
+        "benchmarks/results/creep_rate_n2000_qs_col.csv"])  # fmt: skip
+    k.add_argument("--dir", required=True)
+    k.add_argument("--preparations")
+    k.add_argument("--out", type=Path, required=True)
+    k.add_argument("--machine", default="2-core x86-64 VM, CPU only")
     a = p.parse_args()
-    compare(a)
+    {"compare": compare, "check": check}[a.cmd](a)
 
 
 if __name__ == "__main__":
