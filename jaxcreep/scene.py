@@ -142,6 +142,8 @@ class Scene(abc.ABC):
         ``"central"``, ``"restarts"``) the observable is the per-point summary entry whose
         per-cycle advances :meth:`advances` gives. An estimator not listed refuses the scene
         at its call.
+      materials: the float fields of ``Setup`` that set a property of the material, in
+        which :func:`jaxcreep.sensitivity.preparation` differentiates; () : none.
       commands: the module (dotted name) of the scene's measurement commands, whose
         ``COMMANDS`` maps a command name to a :class:`jaxcreep.options.Command`; None: none.
       keeps_top: whether the record needs the state at maximum expansion.
@@ -169,6 +171,7 @@ class Scene(abc.ABC):
     sweep_records: ClassVar[tuple]
     dynamics_fields: ClassVar[tuple]
     gradients: ClassVar[dict] = {}
+    materials: ClassVar[tuple] = ()
     commands: ClassVar[str | None] = None
     default_solver: ClassVar[str] = "fire"
     keeps_top: ClassVar[bool] = False

@@ -317,3 +317,56 @@ def test_factorial_is_the_contrast_of_its_corners(tmp_path):
     two = sensitivity.central(FD_SCENE, tmp_path, FD_AT, {"sigma": 0.0005}, seeds=[0, 1], **kw)
     np.testing.assert_allclose(one.info["per_seed"], two.info["per_seed"], rtol=1e-12)
     assert g.info["runs"] == 8 and g.info["cycles_run"] == 24
+
+
+def test_preparation_is_the_difference_of_single_runs_at_two_packing_fractions(tmp_path, capsys):
+    """sensitivity.preparation in the packing fraction: per seed (deps(phi + h) - deps(phi - h))
+    / 2 h of single runs prepared at the two settings (jaxcreep.run with its setup, a separate
+    path), to round-off; gradient with a grid and a material step gives the factorial's grid
+    derivatives and the preparation's, the check halving both, and so does `jaxcreep
+    sensitivity --h-packing-fraction`; restarts and names that are neither are refused."""
+    import dataclasses
+
+    import jaxcreep
+    from jaxcreep.cli import main
+
+    h, phi = 0.01, FD_SCENE.Setup().packing_fraction
+    kw = dict(seeds=[0, 1], cycles=2, transient=1, **FD_RUN)
+    g = sensitivity.preparation(FD_SCENE, tmp_path, FD_AT, {"packing_fraction": h}, **kw)
+    per_seed = []
+    for seed in (0, 1):
+        side = [
+            jaxcreep.run(
+                FD_SCENE, tmp_path / f"s{seed}_{sign}.h5", seed=seed, cycles=3, transient=1,
+                setup=dataclasses.replace(FD_SCENE.Setup(), packing_fraction=phi + sign * h),
+                **FD_AT, **FD_RUN,
+            )["summary"]["deps"]
+            for sign in (1, -1)
+        ]  # fmt: skip
+        per_seed.append((side[0] - side[1]) / (2 * h))
+    assert np.ptp(per_seed) > 0 and np.all(np.abs(per_seed) > 1e-3)  # the sides differ
+    np.testing.assert_allclose(g.info["per_seed"][:, 0], per_seed, rtol=1e-10, atol=1e-12)
+    assert abs(g.se[0] - np.std(per_seed, ddof=1) / np.sqrt(2)) < 1e-9
+    assert g.names == ("packing_fraction",) and g.info["runs"] == 4
+    both = sensitivity.gradient(
+        FD_SCENE, tmp_path, FD_AT, {"sigma": 0.0005, "packing_fraction": h}, **kw
+    )
+    grid = sensitivity.factorial(FD_SCENE, tmp_path, FD_AT, {"sigma": 0.0005}, **kw)
+    halved = sensitivity.preparation(FD_SCENE, tmp_path, FD_AT, {"packing_fraction": h / 2}, **kw)
+    assert both.names == ("sigma", "packing_fraction")
+    np.testing.assert_allclose(both.value, [grid.value[0], g.value[0]], rtol=1e-12)
+    np.testing.assert_allclose(both.info["check"]["value"][1], halved.value[0], rtol=1e-12)
+    assert both.info["cost"]["runs"] == 2 * (4 + 4)
+    cli = ["sensitivity", "--n", "64", "--increments", "6", "--sigma", "0.004", "--delta",
+           "0.12", "--h-sigma", "0.0005", "--h-packing-fraction", str(h), "--seeds", "2",
+           "--cycles", "2", "--transient", "1", "--out", str(tmp_path), "--quiet"]  # fmt: skip
+    assert main(cli) == 0
+    printed = capsys.readouterr().out.strip().splitlines()
+    assert printed[-1].endswith(f"d/dpacking_fraction = {g.value[0]:.6g} +- {g.se[0]:.2g}")
+    with pytest.raises(ValueError, match="restarts estimator takes grid parameters only"):
+        sensitivity.gradient(FD_SCENE, tmp_path, FD_AT, {"packing_fraction": h},
+                             estimator="restarts", **kw)  # fmt: skip
+    with pytest.raises(ValueError, match="steps must be one of"):
+        sensitivity.gradient(FD_SCENE, tmp_path, FD_AT, {"radius_ratio": 0.1}, **kw)
+    with pytest.raises(ValueError, match="packing_fraction"):
+        sensitivity.preparation(FD_SCENE, tmp_path, FD_AT, {"packing_fraction": 2.0}, **kw)

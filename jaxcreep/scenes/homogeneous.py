@@ -38,6 +38,7 @@ class Homogeneous(ShearBox):
         implicit="equilibrium strain",
         pathwise="delta eps of one trajectory",
     )
+    materials: ClassVar[tuple] = ("packing_fraction",)
 
     # ------------------------------------------------------------------ preparation (host)
 

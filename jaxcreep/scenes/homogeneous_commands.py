@@ -92,6 +92,9 @@ def _sensitivity_options(p: argparse.ArgumentParser) -> None:
                    "(default: 10 %% of sigma)")  # fmt: skip
     p.add_argument("--h-delta", type=float, help="half step in Delta "
                    "(default: 10 %% of Delta)")  # fmt: skip
+    p.add_argument("--h-packing-fraction", type=float, help="factorial, central: also the "
+                   "derivative in the packing fraction (a property of the material) at this "
+                   "half step, two more runs per seed (default: not taken)")  # fmt: skip
     p.add_argument("--seeds", type=int, default=8, help="seeds 0 .. K-1 (not implicit, pathwise)")
     p.add_argument("--seed", type=int, default=0, help="implicit, pathwise: the packing")
     p.add_argument(
@@ -147,6 +150,8 @@ def _sensitivity(a: argparse.Namespace) -> None:
         steps = sensitivity.default_steps(scene, at, [k for k, h in given.items() if h is None])
         steps.update({k: h for k, h in given.items() if h is not None})
         steps = {k: steps[k] for k in given}  # sigma first, as the estimators print them
+        if a.h_packing_fraction is not None:
+            steps["packing_fraction"] = a.h_packing_fraction
         extra: dict = dict(cycles=a.cycles, transient=a.transient)
         if a.estimator == "restarts":
             extra = dict(cycles=a.cycles, states=(a.transient, a.samples, a.spacing))

@@ -3,7 +3,8 @@
 The creep rate (the homogeneous delta eps per cycle, the layered surface advance per cycle)
 is an ensemble mean over trajectories that are smooth between plastic events and jump at
 them; its derivatives are finite differences of ensemble means on common packings
-(:mod:`jaxcreep.sensitivity.differences`):
+(:mod:`jaxcreep.sensitivity.differences`, :mod:`jaxcreep.sensitivity.preparation`;
+:func:`gradient` in :mod:`jaxcreep.sensitivity.estimate`):
 
 - :func:`gradient`: the one call, every requested derivative with its standard error and
   the step halved as a bias check, by the scene's default dynamics; by default from
@@ -11,7 +12,9 @@ them; its derivatives are finite differences of ensemble means on common packing
   packing, every run in every derivative;
 - :func:`central`: a pair of runs theta +- h e_k per parameter and seed;
 - :func:`restarts`: pairs started from states along one run per seed at theta: the rate's
-  response over the first cycles after a change.
+  response over the first cycles after a change;
+- :func:`preparation`: central differences in a setting of the preparation, a property
+  of the material (the homogeneous ``packing_fraction``), on common seeds.
 
 Two estimators answer another question, the elastic response, exactly:
 
@@ -29,9 +32,11 @@ differences' variance against their cost. :func:`find_delta` runs an optax optim
 from __future__ import annotations
 
 from .design import Design, find_delta
-from .differences import ESTIMATORS, central, default_steps, factorial, gradient, restarts
+from .differences import central, factorial, restarts
+from .estimate import ESTIMATORS, default_steps, gradient
 from .implicit import implicit
 from .pathwise import pathwise
+from .preparation import preparation
 from .result import Gradient
 
 __all__ = [
@@ -45,5 +50,6 @@ __all__ = [
     "gradient",
     "implicit",
     "pathwise",
+    "preparation",
     "restarts",
 ]

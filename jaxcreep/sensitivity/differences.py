@@ -32,7 +32,7 @@ import hashlib
 import itertools
 import os
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -40,17 +40,18 @@ import jax
 import numpy as np
 
 from .. import _checks, io, runner, sweep
-from .result import Gradient, require
+from .result import Gradient
 
 if TYPE_CHECKING:
     from ..scene import Scene
 
 
-def _checked(scene, at, steps, seeds):
-    """``at`` completed with the scene's defaults, ``steps`` checked, the seeds as a list."""
+def _checked(scene, at, steps, seeds, need_steps=True):
+    """``at`` completed with the scene's defaults, ``steps`` checked (at least one unless
+    ``need_steps`` is False), the seeds as a list."""
     for name in (*at, *steps):
         _checks.choice("parameter", name, scene.grid_names)
-    if not steps:
+    if need_steps and not steps:
         raise ValueError(f"steps must name at least one of {list(scene.grid_names)}")
     for name, h in steps.items():
         _checks.positive(f"step of {name}", h)
@@ -421,110 +422,3 @@ def restarts(
         "states along runs at theta"
     )
     return Gradient("restarts", description, tuple(names), value, se, info)
-
-
-#: The finite-difference estimators :func:`gradient` offers, by name.
-ESTIMATORS: dict[str, Callable[..., Gradient]] = {
-    "factorial": factorial,
-    "central": central,
-    "restarts": restarts,
-}
-
-
-def gradient(
-    scene: Scene,
-    directory: str | os.PathLike[str],
-    at: Mapping[str, float] | None = None,
-    steps: Mapping[str, float] | None = None,
-    estimator: str = "factorial",
-    seeds: int | Sequence[int] = 8,
-    check: bool = True,
-    **options,
-) -> Gradient:
-    """The derivatives of the scene's creep rate, each with its standard error and a bias check.
-
-    The rate is the scene's (the homogeneous delta eps per cycle, the layered surface advance
-    per cycle), by its default dynamics unless ``solver=`` says otherwise. The check runs the
-    same estimator with every step halved on the same seeds: the paired difference of the two
-    estimates (``info["check"]``) is the finite step's bias (O(h^2) for a smooth mean rate)
-    plus noise; a difference within two of its standard errors shows no bias at this
-    resolution.
-
-    Args:
-      scene: :class:`jaxcreep.Homogeneous` or :class:`jaxcreep.Layered`.
-      directory: folder of the sweep files (created; a repeated call reads them back).
-      at: the point, ``{name: value}`` of grid parameters (the rest: the scene's DEFAULTS).
-      steps: ``{name: h}``, the parameters to differentiate with their half steps (> 0);
-        default every grid parameter at 10 % of its value at ``at``.
-      estimator: ``"factorial"`` (:func:`factorial`: every derivative from the 2^P corners
-        on common packings; the default: at the same runs 1/P of the central differences'
-        variance), ``"central"`` (:func:`central`: a pair of runs per parameter) or
-        ``"restarts"`` (:func:`restarts`: the derivative of the rate over the first cycles
-        after a change).
-      seeds: number of seeds (0 .. S - 1) or a list (>= 2).
-      check: also run the halved steps.
-      **options: the estimator's arguments (cycles, transient; states for restarts), other Params
-        fields as ``base={...}``, and :func:`jaxcreep.sweep.run`'s settings (solver,
-        setup, progress, preparations).
-
-    Returns:
-      the estimator's :class:`Gradient`; ``info["check"]`` (with ``check``):
-      ``dict(steps, value, se, difference, difference_se)``, the halved steps' estimate and
-      the paired difference full - halved per name; ``info["cost"]``: ``dict(runs,
-      cycles_run, seconds)`` of everything run, the check included.
-
-    Raises:
-      ValueError: an estimator the scene does not declare, a parameter without a step at a
-        value of 0, bad arguments, or runs that flowed or failed.
-    """
-    _checks.choice("estimator", estimator, tuple(ESTIMATORS))
-    require(scene, estimator)
-    at = {k: float(v) for k, v in (at or {}).items()}
-    steps = default_steps(scene, at) if steps is None else steps
-    fn = ESTIMATORS[estimator]
-    g = fn(scene, directory, at, steps, seeds, **options)
-    runs, cycles, seconds = g.info["runs"], g.info["cycles_run"], _seconds(g)
-    info = dict(g.info)
-    if check:
-        halved = {k: 0.5 * h for k, h in steps.items()}
-        c = fn(scene, directory, at, halved, seeds, **options)
-        difference, difference_se = _over_seeds(g.info["per_seed"] - c.info["per_seed"])
-        info["check"] = dict(
-            steps=halved, value=c.value, se=c.se, difference=difference,
-            difference_se=difference_se,
-        )  # fmt: skip
-        if estimator == "restarts":  # the halved steps' pairs start from the same base runs
-            runs += c.info["runs"] - len(c.info["per_seed"])
-            cycles += 2 * c.info["pairs"].size
-        else:
-            runs += c.info["runs"]
-            cycles += c.info["cycles_run"]
-        seconds += _seconds(c)
-    info["cost"] = dict(runs=runs, cycles_run=cycles, seconds=seconds)
-    return g._replace(info=info)
-
-
-def default_steps(
-    scene: Scene, at: Mapping[str, float], names: Sequence[str] | None = None
-) -> dict:
-    """The half step of each of ``names`` (default: every grid parameter) at 10 % of its
-    value at ``at`` (else its default).
-
-    Raises:
-      ValueError: naming the parameters whose value is 0.
-    """
-    names = scene.grid_names if names is None else names
-    point = {k: at.get(k, float(scene.DEFAULTS[k])) for k in names}
-    zero = [k for k, v in point.items() if v == 0.0]
-    if zero:
-        raise ValueError(
-            f"steps: give the half step of {zero} (the default, 10 % of the value, is 0 at "
-            f"{', '.join(f'{k}=0' for k in zero)}), or leave them out of steps"
-        )
-    return {k: 0.1 * abs(v) for k, v in point.items()}
-
-
-def _seconds(g: Gradient) -> float:
-    """The wall seconds an estimate's sweeps took (the restart's base and pairs together)."""
-    s = g.info["seconds"]
-    return float(sum(s.values()) if isinstance(s, dict) else s)
