@@ -197,18 +197,22 @@ def _check_point(a, scene, at, steps, tables, kw):
     S = a.seeds
     g = gradient(scene, a.dir, at, steps, "factorial", list(range(S)), check=True,
                  cycles=cc, transient=ct, **kw)  # fmt: skip
-    r = central(scene, a.dir, at, steps, list(range(S, 2 * S)), cycles=cc, transient=ct, **kw)
+    r = gradient(scene, a.dir, at, steps, "central", list(range(S, 2 * S)), check=False,
+                 cycles=cc, transient=ct, **kw)  # fmt: skip
+    value = {**at, **{k: getattr(scene.Setup(), k) for k in scene.materials}}
     c, cost = g.info["check"], g.info["cost"]
     f, f_se = g.info["mean"], g.info["mean_se"]
     lines = [
         f"N={a.n} increments={a.increments} solver={a.solver} sigma={at['sigma']} "
-        f"Delta={at['delta']} h_sigma={steps['sigma']} h_Delta={steps['delta']}",
+        f"Delta={at['delta']} "
+        + " ".join(f"h_{k}={h}" for k, h in steps.items())
+        + "".join(f" {k}={value[k]}" for k in steps if k in scene.materials),
         f"estimator: gradient(factorial, check=True), seeds 0-{S - 1}, {ct} transient + {cc} "
         f"counted cycles, {cost['runs']} runs, {cost['cycles_run']} cycles, "
         f"{cost['seconds']:.0f} s; rate at the corners {f:.4f} +- {f_se:.4f}",
         f"reference: central differences on seeds {S}-{2 * S - 1} (not used by the "
         f"estimator), the same steps and cycles, {r.info['runs']} runs, "
-        f"{r.info['cycles_run']} cycles, {r.info['seconds']:.0f} s; rate at its sides "
+        f"{r.info['cycles_run']} cycles, {r.info['seconds']:.0f} s; rate at the grid sides "
         f"{r.info['mean']:.4f} +- {r.info['mean_se']:.4f}",
         "",
         "| name | factorial | halved steps | full - halved | central, other seeds | "
@@ -220,7 +224,7 @@ def _check_point(a, scene, at, steps, tables, kw):
         diff = g.value[k] - r.value[k]
         diff_se = np.hypot(g.se[k], r.se[k])
         slope = "none in the tables"
-        for label, rows in tables:
+        for label, rows in tables if name in at else ():
             t = _table_slope(rows, at, name)
             if t is not None:
                 slope = f"{t[0]:.3f} +- {t[1]:.3f} [{t[2][0]:g}, {t[2][1]:g}; {t[3]}] ({label})"
@@ -230,8 +234,8 @@ def _check_point(a, scene, at, steps, tables, kw):
             1 / f_se**2 + 1 / r.info["mean_se"] ** 2
         )
         rate_se = 1 / np.sqrt(1 / f_se**2 + 1 / r.info["mean_se"] ** 2)
-        e, e_se = _elasticity(at[name], g.value[k], g.se[k], f, f_se)
-        ep, ep_se = _elasticity(at[name], pooled, pooled_se, rate, rate_se)
+        e, e_se = _elasticity(value[name], g.value[k], g.se[k], f, f_se)
+        ep, ep_se = _elasticity(value[name], pooled, pooled_se, rate, rate_se)
         lines.append(
             f"| {name} | {g.value[k]:.3f} +- {g.se[k]:.3f} | {c['value'][k]:.3f} +- "
             f"{c['se'][k]:.3f} | {c['difference'][k]:+.3f} +- {c['difference_se'][k]:.3f} | "
@@ -240,7 +244,7 @@ def _check_point(a, scene, at, steps, tables, kw):
             f"({100 * ep_se / abs(ep):.0f} %) |"
         )
     for label, rows in tables:
-        for name in g.names:
+        for name in at:
             t = _table_slope(rows, at, name)
             if t is not None and t[4] is not None:
                 lines.append(f"sweep table ({label}) rate at the point: {t[4][0]:.4f} +- "
@@ -254,6 +258,8 @@ def check(a):
 
     scene = Homogeneous(n=a.n, increments=a.increments)
     steps = dict(sigma=a.h_sigma, delta=a.h_delta)
+    if a.h_packing_fraction:
+        steps["packing_fraction"] = a.h_packing_fraction
     kw = dict(progress=False, solver=a.solver, preparations=a.preparations)
     tables = []
     for path in a.table:
@@ -265,6 +271,9 @@ def check(a):
             lines = _check_point(a, scene, at, steps, tables, kw)
         except ValueError as err:
             lines = [f"N={a.n} sigma={sigma} Delta={a.delta}: not estimated: {err}"]
+            grid = {k: h for k, h in steps.items() if k in scene.grid_names}
+            if grid != steps:  # the grid derivatives alone (their runs are kept)
+                lines += _check_point(a, scene, at, grid, tables, kw)
         append_block(a.out, "gradients.py", sys.argv[1:], lines, ", " + a.machine)
 
 
@@ -294,6 +303,7 @@ def main():
     k.add_argument("--delta", type=float, default=0.098)
     k.add_argument("--h-sigma", type=float, default=0.0005)
     k.add_argument("--h-delta", type=float, default=0.01)
+    k.add_argument("--h-packing-fraction", type=float, default=0.01, help="0: not taken")
     k.add_argument("--seeds", type=int, default=8, help="S: the estimator on 0..S-1, the "
                    "reference on S..2S-1")  # fmt: skip
     k.add_argument("--central", default="2:6", help="T:C, transient and counted cycles")
