@@ -18,6 +18,8 @@ Usage:
   python benchmarks/finite_size.py starts --critical critical.csv
   python benchmarks/finite_size.py figure sweep.h5 [sweep.h5 ...] --critical critical.csv
       --png finite_size.png
+  python benchmarks/finite_size.py figure --reports benchmarks/results/finite_size_*.txt
+      --png docs/finite_size.png
 
 ``critical`` measures sigma_c of seeds 0 .. K-1 (or ``--seed-list``) by the
 descending-stress protocol (the paper's,
@@ -48,13 +50,17 @@ failed); for creep sweeps the mean delta eps per (N, sigma / sigma_c, Delta) ove
 ``starts`` compares, seed by seed, sigma_c of the descents of one N from two starts.
 ``time`` times a few cycles of each solver at N (seed 0, after compilation); ``figure`` draws
 sigma_c, the locked fraction of held points per Delta and delta eps against N, per solver
-and start of the descent.
+and start of the descent, from the sweep files and the CSV or, with ``--reports``, from
+text files instead: ``report``'s outputs (each sweep file's latest block, one per h5 name,
+N and solver, however many files repeat it) and sigma_c rows (the ``critical`` command's
+printed lines or the CSV's, each seed's once).
 """
 
 import argparse
 import csv
 import datetime
 import platform
+import re
 import sys
 import time
 from pathlib import Path
@@ -170,6 +176,7 @@ def _ints(text: str) -> list:
 
 
 def _rows(path: Path) -> list:
+    """The rows of a CSV file as dicts (none where it does not exist)."""
     return list(csv.DictReader(path.open(newline=""))) if path.exists() else []
 
 
@@ -370,6 +377,7 @@ def _binomial(k: int, n: int) -> tuple:
 
 
 def _fraction(k: int, n: int) -> str:
+    """k / n with its Wilson score interval (:func:`_binomial`) as text."""
     p, lo, hi = _binomial(k, n)
     return f"{k}/{n} = {p:.2f} ({lo:.2f}-{hi:.2f})"
 
@@ -423,18 +431,32 @@ def _decided(attrs, tail: int) -> bool:
     return done > (tail if attrs["transient"] == 0 else int(attrs["transient"]))
 
 
-def _pooled(sweeps, tail: int) -> tuple:
-    """The sweeps' points pooled per size, over files (a size's seeds may be split):
-    locking {(solver, start, Delta): {N: [locked, held]}} and creep
+def _block(attrs, rows, tail: int) -> dict:
+    """A sweep file's points (:func:`_point_rows`, with ``ratio``) as :func:`_pooled` takes
+    them: its N, solver, the start of its descent, whether it is a creep sweep (one with a
+    transient) and whether it has cycles enough for its numbers (:func:`_decided`)."""
+    return dict(
+        n=int(attrs["n"]),
+        solver=attrs["solver"],
+        start=_start(attrs),
+        creep=int(attrs["transient"]) != 0,
+        decided=_decided(attrs, tail),
+        rows=rows,
+    )
+
+
+def _pooled(blocks) -> tuple:
+    """The sweeps' points (:func:`_block`) pooled per size, over files (a size's seeds may be
+    split): locking {(solver, start, Delta): {N: [locked, held]}} and creep
     {(solver, start, sigma / sigma_c, Delta): {N: [delta eps of each held point]}}, start
-    the descent's that prepared the points."""
+    the descent's that prepared the points; a sweep without cycles enough is left out."""
     locked: dict = {}
     rates: dict = {}
-    for _, attrs, rows in sweeps:
-        n, solver, start = int(attrs["n"]), attrs["solver"], _start(attrs)
-        if not _decided(attrs, tail):
+    for b in blocks:
+        n, solver, start, rows = b["n"], b["solver"], b["start"], b["rows"]
+        if not b["decided"]:
             continue
-        if attrs["transient"] == 0:
+        if not b["creep"]:
             for d, held, lk in _locked_by_delta(rows):
                 pair = locked.setdefault((solver, start, d), {}).setdefault(n, [0, 0])
                 pair[0] += lk
@@ -448,81 +470,319 @@ def _pooled(sweeps, tail: int) -> tuple:
     return locked, rates
 
 
+def _descents(rows) -> dict:
+    """sigma_c of each seed per descent and size, {(solver, start): {N: [sigma_c, ...]}},
+    from rows of the critical CSV (or of its text, :func:`_critical_lines`)."""
+    by: dict = {}
+    for r in rows:
+        key = (r["solver"], float(r["start"]))
+        by.setdefault(key, {}).setdefault(int(r["n"]), []).append(float(r["sigma_c"]))
+    return by
+
+
+_SIGMA_C_KEYS = {"n", "seed", "solver", "start", "sigma_c"}
+_PAIR = re.compile(r"(\w+)=([^,\s]+)")
+_BLOCK = re.compile(
+    r"^## (?P<h5>\S+\.h5): N = (?P<n>\d+), solver (?P<solver>[\w-]+),"
+    r"(?: descent from (?P<start>[0-9.e-]+),)? (?P<cycles>\d+) cycles"
+)
+
+
+def _critical_lines(lines) -> list:
+    """The sigma_c rows in a text file's lines, each a dict of strings as the CSV's: the
+    ``critical`` command's printed rows (``n=500, seed=0, solver=..., sigma_c=...``) and the
+    CSV's rows under its header line (``n,seed,solver,...``), commented out (#) or not."""
+    rows, fields = [], None
+    for line in lines:
+        text = line.lstrip("#").strip()
+        pairs = dict(_PAIR.findall(text))
+        values = [v.strip() for v in text.split(",")]
+        if _SIGMA_C_KEYS <= pairs.keys():
+            rows.append(pairs)
+        elif _SIGMA_C_KEYS <= set(values):
+            fields = values  # a CSV's header: its rows follow
+            continue
+        elif fields and len(values) == len(fields) and values[0].isdigit():
+            rows.append(dict(zip(fields, values, strict=True)))
+            continue
+        fields = None
+    return rows
+
+
+def _point_of(line: str) -> dict:
+    """A point of a report's per-seed table (``| seed | sigma | k | Delta | status | locked
+    | ... | deps | ... |``): seed, sigma, k, Delta, status, locked (None where the report had
+    too few cycles for it) and delta eps after the transient (nan where it did not hold)."""
+    c = [v.strip() for v in line.strip().strip("|").split("|")]
+    return dict(
+        seed=int(c[0]),
+        sigma=float(c[1]),
+        k=int(c[2]),
+        delta=float(c[3]),
+        status=int(c[4].split()[0]),
+        locked={"yes": True, "no": False}.get(c[5]),
+        deps=float(c[9]),
+    )
+
+
+def _report_blocks(lines) -> list:
+    """The blocks of ``report`` in a text file's lines, one per sweep file reported (its
+    header ``## F.h5: N = ..., solver ..., descent from ..., C cycles``): the h5 file's name,
+    N, solver, start, cycles, its points (:func:`_point_of`; ``text``: their table's lines)
+    and, for a creep sweep, its table per (sigma / sigma_c, Delta) as ``summary`` [(ratio,
+    Delta, deps, held)]; a line starting with # other than a header ends a block."""
+    blocks, b, table = [], None, None
+    for line in lines:
+        m = _BLOCK.match(line)
+        if m:
+            start = float(m["start"] or io.IMPLIED["critical_start"])
+            b = dict(name=Path(m["h5"]).name, n=int(m["n"]), solver=m["solver"], start=start)
+            b.update(cycles=int(m["cycles"]), rows=[], text=[], summary=[], creep=False)
+            blocks.append(b)
+        elif line.startswith("#"):
+            b = None
+        elif b is None:
+            continue
+        elif line.startswith("| seed | sigma | k | Delta | status |"):
+            table = "points"
+        elif line.startswith("| sigma/sigma_c | Delta |"):
+            table, b["creep"] = "summary", True
+        elif not line.startswith("|"):
+            table = None
+            transient = re.search(r"more than the transient (\d+)", line)
+            b["creep"] = b["creep"] or bool(transient and int(transient[1]))
+        elif line.startswith("|---") or table is None:
+            continue
+        elif table == "points":
+            b["rows"].append(_point_of(line))
+            b["text"].append(line.strip())
+        else:
+            c = [v.strip() for v in line.strip().strip("|").split("|")]
+            b["summary"].append((float(c[0]), float(c[1]), c[2], c[3]))
+    for b in blocks:
+        b["decided"] = bool(b["rows"]) and all(r["locked"] is not None for r in b["rows"])
+    return blocks
+
+
+def _latest(blocks) -> list:
+    """One block per sweep file (its name, N and solver): of its blocks (in several files,
+    or twice in one: a sweep reported when stopped and again later) the one of the most
+    cycles, of those the last read; one dropped at the same cycles with other points is
+    printed."""
+    kept: dict = {}
+    for b in blocks:
+        key = (b["name"], b["n"], b["solver"])
+        old = kept.get(key)
+        if old is not None:
+            if old["cycles"] == b["cycles"] and old["text"] != b["text"]:
+                print(
+                    f"{key[0]} at {b['cycles']} cycles: other points in {b['file']} than in "
+                    f"{old['file']}: {b['file']}'s kept"
+                )
+            if old["cycles"] > b["cycles"]:
+                continue
+        kept[key] = b
+    print(f"{len(blocks)} report blocks read, {len(kept)} sweep files kept (the latest of each)")
+    return list(kept.values())
+
+
+def _ratios(b, crit: dict) -> None:
+    """Each point's ``ratio`` sigma / sigma_c (to 2 decimals, as :func:`_sweeps`) by its
+    seed's sigma_c in ``crit`` {(N, solver, start, seed): row} of the block's descent (where
+    it has none: the ratio of its Delta in the report's table, printed); the points whose k
+    disagrees with that sigma_c and, in a creep block, a (ratio, Delta) whose held points or
+    mean delta eps (to 0.1 %: the points' are rounded) differ from the report's own table
+    are printed."""
+    table = {d: ratio for ratio, d, _, _ in b["summary"]}  # a creep sweep's one ratio per Delta
+    for r in b["rows"]:
+        row = crit.get((b["n"], b["solver"], b["start"], r["seed"]))
+        sc = float(row["sigma_c"]) if row else np.nan
+        r["ratio"] = round(r["sigma"] / sc, 2) if row else table.get(r["delta"], np.nan)
+        if not row:
+            print(
+                f"{b['name']}: no sigma_c of seed {r['seed']}; sigma / sigma_c {r['ratio']:g} "
+                "from the report's table, by Delta"
+            )
+        if row and "step" in row and round((sc - r["sigma"]) / float(row["step"])) != r["k"]:
+            print(
+                f"{b['name']}: seed {r['seed']}, sigma {r['sigma']}: k {r['k']} in the "
+                f"report, not that of sigma_c {sc}"
+            )
+    if not b["creep"] or not b["decided"]:
+        return
+    mine = {(r["ratio"], r["delta"]) for r in b["rows"]}
+    if mine != {(ratio, d) for ratio, d, _, _ in b["summary"]}:
+        print(f"{b['name']}: points at (sigma/sigma_c, Delta) {sorted(mine)}, not the table's")
+    for ratio, d, text, held in b["summary"]:
+        g = [r for r in b["rows"] if (r["ratio"], r["delta"]) == (ratio, d)]
+        v = [r["deps"] for r in g if r["status"] == 0]
+        mean = "{:.4g} +- {:.2g}".format(*_mean_err(v)) if v else "flows"
+        table = float(text.split()[0]) if text != "flows" else np.nan
+        same = text == mean or (bool(v) and np.isclose(_mean_err(v)[0], table, rtol=1e-3))
+        if not same or f"{len(v)}/{len(g)}" != held:  # the table's from unrounded rates
+            print(
+                f"{b['name']}: at {ratio:g} sigma_c, Delta {d:g}: {mean} ({len(v)}/{len(g)} "
+                f"held) from the points, {text} ({held}) in the table"
+            )
+
+
+def _read_reports(paths) -> tuple:
+    """The sigma_c rows (:func:`_critical_lines`) and the report blocks (:func:`_report_blocks`)
+    of text files: each seed's sigma_c once per (N, solver, start) (a row printed twice, as
+    the command's line and the CSV's, or in two files, counted once), the latest block of
+    each sweep file (:func:`_latest`) with its points' sigma / sigma_c (:func:`_ratios`);
+    a file with neither and a seed's sigma_c that differs between rows are printed."""
+    crit: dict = {}
+    blocks = []
+    for path in paths:
+        lines = Path(path).read_text().splitlines()
+        found = _critical_lines(lines)
+        for r in found:
+            key = (int(r["n"]), r["solver"], float(r["start"]), int(r["seed"]))
+            if key in crit and float(crit[key]["sigma_c"]) != float(r["sigma_c"]):
+                print(
+                    f"{path}: sigma_c {r['sigma_c']} of (N, solver, start, seed) {key}, "
+                    f"before {crit[key]['sigma_c']}: the first kept"
+                )
+            crit.setdefault(key, r)
+        got = _report_blocks(lines)
+        blocks += [dict(b, file=path) for b in got]
+        if not found and not got:
+            print(f"{path}: no sigma_c rows and no report blocks, not used")
+    blocks = _latest(blocks)
+    for b in blocks:
+        _ratios(b, crit)
+    return list(crit.values()), blocks
+
+
+def _figure_data(a) -> tuple:
+    """The figure's numbers, from the sweep files ``a.files`` and the critical CSV or from
+    the text files ``a.reports`` (``report``'s outputs and sigma_c rows): sigma_c per descent
+    and size (:func:`_descents`), then the locked counts and the rates of :func:`_pooled`."""
+    if a.reports:
+        if a.files or a.critical:
+            raise SystemExit("figure: sweep files with --critical, or --reports, not both")
+        crit, blocks = _read_reports(a.reports)
+        return _descents(crit), *_pooled(blocks)
+    if not a.critical:
+        raise SystemExit("figure: sweep files with --critical, or --reports")
+    blocks = [_block(attrs, rows, a.tail) for _, attrs, rows in _sweeps(a)]
+    return _descents(_rows(Path(a.critical))), *_pooled(blocks)
+
+
+def _label(solver: str, start: float) -> str:
+    """A descent's name in the legends: its solver (the scenes' default marked) and start."""
+    default = " (default)" if solver == Homogeneous.default_solver else ""
+    return f"{solver}{default} from {start:g}"
+
+
+_STYLES = (("s", ":"), ("o", "-"), ("^", "--"), ("D", "-."), ("v", (0, (1, 3))))
+
+
+def _draw_critical(ax, by: dict, colour: dict) -> None:
+    """sigma_c against N per descent (solver, start): each seed's (dots) and their mean +-
+    its standard error."""
+    for i, ((solver, start), sizes) in enumerate(sorted(by.items())):
+        ns = sorted(sizes)
+        stats = [_mean_err(sizes[n]) for n in ns]
+        c = colour[solver, start]
+        label = _label(solver, start)
+        apart = 1.05 ** (i - (len(by) - 1) / 2)  # the descents' seeds side by side
+        ax.errorbar(
+            [n * apart for n in ns],
+            [m for m, _ in stats],
+            [e for _, e in stats],
+            marker="o",
+            capsize=3,
+            color=c,
+            label=label,
+        )
+        for n in ns:
+            ax.plot([n * apart] * len(sizes[n]), sizes[n], ".", color=c, alpha=0.4)
+    ax.set(xlabel="N", ylabel="sigma_c (descent from above)")
+    ax.set_title("sigma_c: seeds (dots), mean +- s.e.")
+
+
+def _draw_locking(ax, locked: dict, colour: dict) -> None:
+    """The locked fraction of the held points against N (Wilson 68 % interval), per descent
+    (colour) and Delta (marker), the sizes with a held point; the series side by side, their
+    counts (N: locked / held) in the legend."""
+    pts = {key: sorted((n, *v) for n, v in by_n.items() if v[1]) for key, by_n in locked.items()}
+    pts = {key: p for key, p in sorted(pts.items()) if p}  # the sizes with a held point
+    deltas = sorted({d for _, _, d in pts})
+    for i, ((solver, start, d), p) in enumerate(pts.items()):
+        frac, lo, hi = np.array([_binomial(lk, held) for _, lk, held in p]).T
+        x = [q[0] * 1.08 ** (i - (len(pts) - 1) / 2) for q in p]  # apart, not on top
+        marker, line = _STYLES[deltas.index(d) % len(_STYLES)]
+        counts = ", ".join(f"{n}: {lk}/{held}" for n, lk, held in p)
+        label = f"{_label(solver, start)}, Delta {d:g}: {counts}"
+        ax.errorbar(
+            x,
+            frac,
+            (frac - lo, hi - frac),
+            marker=marker,
+            ls=line,
+            capsize=3,
+            color=colour[solver, start],
+            label=label,
+        )
+    ax.set(xlabel="N", ylabel="locked / held (every k; Wilson 68 % interval)", ylim=(-0.05, 1.05))
+    ax.set_title("periodic locking of the held points")
+
+
+def _draw_rates(ax, rates: dict, colour: dict) -> None:
+    """delta eps per cycle against N (mean +- s.e. over the held seeds, the sizes with two
+    of them) per descent (colour) and point (sigma / sigma_c, Delta; marker)."""
+    pts = {
+        key: sorted((n, *_mean_err(v)) for n, v in by_n.items() if len(v) > 1)
+        for key, by_n in sorted(rates.items())
+    }
+    pts = {key: p for key, p in pts.items() if p}  # the points with two held seeds at a size
+    ratios = sorted({ratio for _, _, ratio, _ in pts})
+    for i, ((solver, start, ratio, d), p) in enumerate(pts.items()):
+        apart = 1.03 ** (i - (len(pts) - 1) / 2)  # the error bars side by side
+        marker, line = _STYLES[ratios.index(ratio) % len(_STYLES)]
+        label = f"{_label(solver, start)}, {ratio:g} sigma_c, Delta {d:g}"
+        ax.errorbar(
+            [q[0] * apart for q in p],
+            [q[1] for q in p],
+            [q[2] for q in p],
+            marker=marker,
+            ls=line,
+            capsize=3,
+            color=colour[solver, start],
+            label=label,
+        )
+    ax.set(
+        yscale="log",  # the rates at 0.9 sigma_c, Delta 0.15 are ten times the others
+        xlabel="N",
+        ylabel="delta eps per cycle (mean +- s.e. over seeds)",
+    )
+    ax.set_title("creep rate at fixed sigma / sigma_c")
+
+
 def figure(a) -> None:
-    """sigma_c, the locked fraction of held points and delta eps against N, per solver."""
+    """sigma_c, the locked fraction of held points and delta eps against N, per descent
+    (solver and start), from the sweep files and the critical CSV or from the text files of
+    ``--reports`` (:func:`_figure_data`), in one drawing."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax_c, ax_l, ax_r) = plt.subplots(1, 3, figsize=(14, 4.2))
-    by = {}
-    for r in _rows(Path(a.critical)):
-        key = (r["solver"], float(r["start"]))
-        by.setdefault(key, {}).setdefault(int(r["n"]), []).append(float(r["sigma_c"]))
-    for (solver, start), sizes in sorted(by.items()):
-        ns = sorted(sizes)
-        stats = [_mean_err(sizes[n]) for n in ns]
-        label = f"{solver}, from {start:g}"
-        line = ax_c.errorbar(
-            ns, [m for m, _ in stats], [e for _, e in stats], marker="o", capsize=3, label=label
-        )
-        for n in ns:
-            ax_c.plot([n] * len(sizes[n]), sizes[n], ".", color=line[0].get_color(), alpha=0.4)
-    ax_c.set(
-        xscale="log",
-        xlabel="N",
-        ylabel="sigma_c (descent from above)",
-        title="sigma_c: seeds (dots), mean +- s.e.",
-    )
-    locked, rates = _pooled(_sweeps(a), a.tail)
-    locked = {key: sorted((n, *v) for n, v in by_n.items() if v[1]) for key, by_n in locked.items()}
-    locked = {key: pts for key, pts in locked.items() if pts}  # the sizes with a held point
-    rates = {
-        key: sorted((n, *_mean_err(v)) for n, v in by_n.items() if len(v) > 1)
-        for key, by_n in rates.items()
-    }
-    for i, ((solver, start, d), pts) in enumerate(sorted(locked.items())):
-        pts.sort()
-        frac, lo, hi = np.array([_binomial(lk, held) for _, lk, held in pts]).T
-        x = [p[0] * 1.1 ** (i - (len(locked) - 1) / 2) for p in pts]  # apart, not on top
-        label = f"{solver} from {start:g}, Delta {d:g}"
-        ax_l.errorbar(x, frac, (frac - lo, hi - frac), marker="o", capsize=3, label=label)
-        for xi, (_, lk, held), f in zip(x, pts, frac, strict=True):
-            if lk == held:  # at 1, side by side: the counts are in the report's table
-                continue
-            ax_l.annotate(
-                f"{lk}/{held}", (xi, f), textcoords="offset points", xytext=(3, -10), fontsize=6
-            )
-    ax_l.set(
-        xscale="log",
-        xlabel="N",
-        ylabel="locked / held (every k; Wilson 68 % interval)",
-        ylim=(-0.05, 1.05),
-        title="periodic locking of the held points",
-    )
-    for (solver, start, ratio, d), pts in sorted(rates.items()):
-        if not pts:  # no size with two held seeds
-            continue
-        ax_r.errorbar(
-            [p[0] for p in pts],
-            [p[1] for p in pts],
-            [p[2] for p in pts],
-            marker="o",
-            capsize=3,
-            label=f"{solver} from {start:g}, {ratio:g} sigma_c, Delta {d:g}",
-        )
-    ax_r.set(
-        xscale="log",
-        yscale="log",  # the rates at 0.9 sigma_c, Delta 0.15 are ten times the others
-        xlabel="N",
-        ylabel="delta eps per cycle (mean +- s.e. over seeds)",
-        title="creep rate at fixed sigma / sigma_c",
-    )
+    by, locked, rates = _figure_data(a)
+    keys = set(by) | {k[:2] for k in locked} | {k[:2] for k in rates}
+    colour = {key: f"C{i}" for i, key in enumerate(sorted(keys))}
+    fig, (ax_c, ax_l, ax_r) = plt.subplots(1, 3, figsize=(15, 5))
+    _draw_critical(ax_c, by, colour)
+    _draw_locking(ax_l, locked, colour)
+    _draw_rates(ax_r, rates, colour)
     sizes = sorted({n for solver in by.values() for n in solver})
     for ax in (ax_c, ax_l, ax_r):  # the legends under the panels, off the points
-        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2))
+        ax.set_xscale("log")
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16))
         ax.set_xticks(sizes, [str(n) for n in sizes])
+        ax.set_xlim(sizes[0] / 1.6, sizes[-1] * 1.6)  # room for the series side by side
         ax.minorticks_off()
     fig.tight_layout()
     fig.savefig(a.png, dpi=120, bbox_inches="tight")
@@ -688,7 +948,7 @@ def survival(a) -> None:
 
 def _pooled_tables(sweeps, tail: int) -> None:
     """The locked fraction and delta eps against N, pooled over the files of a size."""
-    locked, rates = _pooled(sweeps, tail)
+    locked, rates = _pooled(_block(attrs, rows, tail) for _, attrs, rows in sweeps)
     if locked:
         print("\n## Pooled per size: locked of held\n")
         print("| solver | descent from | Delta | N | locked |\n|---|---|---|---|---|")
@@ -707,7 +967,29 @@ def _pooled_tables(sweeps, tail: int) -> None:
                 print(f"| {solver} | {start:g} | {ratio:g} | {d:g} | {n} | {text} |")
 
 
+def _figure_parser(sub) -> None:
+    """The ``figure`` command's options: the sweep files and the critical CSV, or the text
+    files of ``--reports`` instead."""
+    f = sub.add_parser("figure")
+    f.add_argument("files", nargs="*", help="locking and creep sweeps (h5)")
+    f.add_argument("--critical", help="the critical CSV (with the sweep files)")
+    f.add_argument(
+        "--reports",
+        nargs="+",
+        help="instead of the sweep files and the CSV: text files of report's outputs and of "
+        "sigma_c rows (the critical command's printed lines or the CSV's), read together; "
+        "their locks and rates as report made them (--tail, --zero and --critical-solver "
+        "are the sweep files')",
+    )
+    f.add_argument("--critical-solver", help="whose sigma_c (default: each file's descent)")
+    f.add_argument("--tail", type=int, default=10)
+    f.add_argument("--zero", type=float, default=1e-9)
+    f.add_argument("--png", required=True)
+    f.set_defaults(func=figure)
+
+
 def main():
+    """The command line: one subcommand per measurement, report or figure."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="cmd", required=True)
     c = sub.add_parser("critical")
@@ -778,14 +1060,7 @@ def main():
     st = sub.add_parser("starts")
     st.add_argument("--critical", required=True, help="the critical CSV")
     st.set_defaults(func=starts)
-    f = sub.add_parser("figure")
-    f.add_argument("files", nargs="*", help="locking and creep sweeps")
-    f.add_argument("--critical", required=True, help="the critical CSV")
-    f.add_argument("--critical-solver", help="whose sigma_c (default: each file's descent)")
-    f.add_argument("--tail", type=int, default=10)
-    f.add_argument("--zero", type=float, default=1e-9)
-    f.add_argument("--png", required=True)
-    f.set_defaults(func=figure)
+    _figure_parser(sub)
     a = p.parse_args()
     if getattr(a, "window", 1) < 1:
         p.error(f"--window: a window of at least 1 cycle, not {a.window}")
