@@ -258,10 +258,12 @@ def test_gradient_checks_its_step_and_counts_its_cost(tmp_path):
     np.testing.assert_array_equal(default.info["per_seed"], corners.info["per_seed"])
 
 
-def test_gradient_of_the_slope_is_its_surface_advance(tmp_path, layered_kwargs):
+def test_gradient_of_the_slope_is_its_surface_advance(tmp_path, layered_kwargs, capsys):
     """The layered scene through the same call: d(surface advance)/d g_x by central
-    differences is the difference of single runs' top_du over 2 h."""
+    differences is the difference of single runs' top_du over 2 h; `jaxcreep
+    slope-sensitivity` prints the same estimate, and refuses a name it cannot differentiate."""
     import jaxcreep
+    from jaxcreep.cli import main
 
     lk = dict(layered_kwargs)
     scene, setup = lk.pop("scene"), lk.pop("setup")
@@ -282,6 +284,19 @@ def test_gradient_of_the_slope_is_its_surface_advance(tmp_path, layered_kwargs):
     ]  # fmt: skip
     assert abs(g.info["per_seed"][0, 0] - (side[0] - side[1]) / (2 * h)) < 1e-6
     assert "check" not in g.info and g.info["cost"]["runs"] == 4
+    cli = ["slope-sensitivity", "--n", "120", "--increments", "6", "--lx", "14", "--yb", "10",
+           "--gy", str(scene.DEFAULTS["gy"]),
+           "--bin-width", "10", "--gx", str(at["gx"]), "--delta0", str(at["delta0"]), "--y0",
+           str(at["y0"]), "--wrt", "gx", "--h-gx", str(h), "--estimator", "central", "--seeds",
+           "2", "--cycles", "2", "--transient", "1", "--no-check", "--quiet", "--out",
+           str(tmp_path / "cli")]  # fmt: skip
+    assert main(cli) == 0
+    same = sensitivity.central(scene, tmp_path / "cli", at, {"gx": h}, seeds=2, cycles=2,
+                               transient=1, setup=setup, **FD_RUN)  # fmt: skip
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last.endswith(f"d/dgx = {same.value[0]:.6g} +- {same.se[0]:.2g}")
+    assert main([*cli[:-2], "--wrt", "gy", "--out", str(tmp_path / "cli")]) == 2
+    assert "--wrt must be one of" in capsys.readouterr().err
 
 
 def test_factorial_is_the_contrast_of_its_corners(tmp_path):

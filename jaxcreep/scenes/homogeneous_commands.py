@@ -146,10 +146,7 @@ def _sensitivity(a: argparse.Namespace) -> None:
     t0 = time.perf_counter()
     if a.estimator in sensitivity.ESTIMATORS:
         at = dict(sigma=a.sigma, delta=a.delta)
-        given = {"sigma": a.h_sigma, "delta": a.h_delta}
-        steps = sensitivity.default_steps(scene, at, [k for k, h in given.items() if h is None])
-        steps.update({k: h for k, h in given.items() if h is not None})
-        steps = {k: steps[k] for k in given}  # sigma first, as the estimators print them
+        steps = sensitivity.steps_of(scene, at, {"sigma": a.h_sigma, "delta": a.h_delta})
         if a.h_packing_fraction is not None:
             steps["packing_fraction"] = a.h_packing_fraction
         extra: dict = dict(cycles=a.cycles, transient=a.transient)
@@ -159,17 +156,7 @@ def _sensitivity(a: argparse.Namespace) -> None:
             scene, a.out, at, steps, a.estimator, a.seeds, check=not a.no_check,
             base=tol, progress=not a.quiet, **extra,
         )  # fmt: skip
-        cost = g.info["cost"]
-        print(f"mean delta eps = {g.info['mean']:.5g} +- {g.info['mean_se']:.2g}")
-        print(f"{cost['runs']} runs, {cost['cycles_run']} cycles, {cost['seconds']:.1f} s")
-        if "check" in g.info:
-            c = g.info["check"]
-            for k, name in enumerate(g.names):
-                print(
-                    f"check d/d{name} at h = {c['steps'][name]:.3g}: {c['value'][k]:.5g} +- "
-                    f"{c['se'][k]:.2g}; minus the full step's: {-c['difference'][k]:+.3g} +- "
-                    f"{c['difference_se'][k]:.2g}"
-                )
+        print("\n".join(sensitivity.report(g)[:-1]))
     else:
         params = scene.make_params(sigma=a.sigma, delta=a.delta, **tol)
         prep = scene.prepare(a.seed, params)

@@ -1,6 +1,7 @@
 """The layered scene's measurement commands (``Layered.commands``): ``jaxcreep rest-angle``,
 the largest stable g_x/g_y of a deposited slope
-(:func:`jaxcreep.scenes.layered_measurements.rest_angle`).
+(:func:`jaxcreep.scenes.layered_measurements.rest_angle`), and ``jaxcreep slope-sensitivity``,
+the derivatives of the surface advance per cycle (:func:`jaxcreep.sensitivity.gradient`).
 
 The command line adds the scene's options (structure, Params, Setup) to each command's
 parser; :data:`COMMANDS` gives the rest.
@@ -69,6 +70,53 @@ def _rest_angle(a: argparse.Namespace) -> None:
         print(f"gx_over_gy >= {res.gx_over_gy:.6g} (the slope never flowed up to that ratio)")
 
 
+def _sensitivity_options(p: argparse.ArgumentParser) -> None:
+    from .layered import Layered
+    from .layered_views import CLI_DEFAULTS
+
+    run = CLI_DEFAULTS["run"]
+    p.set_defaults(**{k: run[k] for k in Layered.grid_names if k in run})  # the run's point
+    p.add_argument("--wrt", default=",".join(Layered.grid_names),
+                   help="the parameters to differentiate, comma-separated")  # fmt: skip
+    for name in Layered.grid_names:
+        p.add_argument(f"--h-{name}", type=float,
+                       help=f"half step in {name} (default: 10 %% of its value)")  # fmt: skip
+    p.add_argument(
+        "--estimator",
+        choices=("factorial", "central"),
+        default="factorial",
+        help="factorial: every derivative from the runs at the 2^P corners on common "
+        "deposits; central: a pair of runs per parameter (docs/sensitivity.md)",
+    )
+    p.add_argument("--seeds", type=int, default=8, help="seeds 0 .. K-1")
+    p.add_argument("--cycles", type=int, default=4, help="counted cycles of each run")
+    p.add_argument("--transient", type=int, default=2, help="cycles left out of each run")
+    p.add_argument("--no-check", action="store_true", help="skip the halved steps")
+    p.add_argument("--out", default="slope-sensitivity", help="folder of the sweep files, "
+                   "created if missing (a rerun reads them back)")  # fmt: skip
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _sensitivity(a: argparse.Namespace) -> None:
+    """The gradient of the surface advance per cycle, printed with its check and cost."""
+    from .. import _checks, sensitivity
+    from .layered import Layered
+
+    names = [k.strip() for k in a.wrt.split(",") if k.strip()]
+    for name in names:
+        _checks.choice("--wrt", name, Layered.grid_names)
+    scene = cli_options.scene_of(Layered, a)
+    at = {k: getattr(a, k) for k in Layered.grid_names}
+    steps = sensitivity.steps_of(scene, at, {k: getattr(a, f"h_{k}") for k in names})
+    base = {k: getattr(a, k) for k in Layered.DEFAULTS if k not in Layered.grid_names}
+    g = sensitivity.gradient(
+        scene, a.out, at, steps, a.estimator, a.seeds, check=not a.no_check, base=base,
+        setup=cli_options.setup_of(Layered, a), progress=not a.quiet, cycles=a.cycles,
+        transient=a.transient,
+    )  # fmt: skip
+    print("\n".join(sensitivity.report(g)))
+
+
 #: ``{command: Command}``.
 COMMANDS = {
     "rest-angle": cli_options.Command(
@@ -78,5 +126,11 @@ COMMANDS = {
         _rest_angle,
         # The tilt sets gx itself, without breathing and without a creep profile.
         unused=("gx", "delta0", "y0", "increments", "bin_width"),
+    ),
+    "slope-sensitivity": cli_options.Command(
+        "d(surface advance per cycle)/d(g_x, Delta_0, y_0) with standard errors and a check "
+        "of the step, at the layered run's point by default",
+        _sensitivity_options,
+        _sensitivity,
     ),
 }

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 from .design import Design, find_delta
 from .differences import central, factorial, restarts
-from .estimate import ESTIMATORS, default_steps, gradient
+from .estimate import ESTIMATORS, default_steps, gradient, report, steps_of
 from .implicit import implicit
 from .pathwise import pathwise
 from .preparation import preparation
@@ -51,5 +51,7 @@ __all__ = [
     "implicit",
     "pathwise",
     "preparation",
+    "report",
     "restarts",
+    "steps_of",
 ]

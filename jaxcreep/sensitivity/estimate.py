@@ -155,6 +155,32 @@ def default_steps(
     return {k: 0.1 * abs(v) for k, v in point.items()}
 
 
+def steps_of(scene: Scene, at: Mapping[str, float], given: Mapping[str, float | None]) -> dict:
+    """The half steps of the names in ``given``, in its order: a value given as is, None at
+    :func:`default_steps` (10 % of the value at ``at``)."""
+    steps = default_steps(scene, at, [k for k, h in given.items() if h is None])
+    steps.update({k: h for k, h in given.items() if h is not None})
+    return {k: steps[k] for k in given}
+
+
+def report(g: Gradient) -> list[str]:
+    """What a command prints of a finite-difference :func:`gradient`: the mean rate, the
+    cost, the check of every name (with its step), and the estimate."""
+    cost = g.info["cost"]
+    lines = [
+        f"mean rate = {g.info['mean']:.5g} +- {g.info['mean_se']:.2g}",
+        f"{cost['runs']} runs, {cost['cycles_run']} cycles, {cost['seconds']:.1f} s",
+    ]
+    c = g.info.get("check", {})
+    for k, name in enumerate(g.names if c else ()):
+        lines.append(
+            f"check d/d{name} at h = {c['steps'][name]:.3g}: {c['value'][k]:.5g} +- "
+            f"{c['se'][k]:.2g}; minus the full step's: {-c['difference'][k]:+.3g} +- "
+            f"{c['difference_se'][k]:.2g}"
+        )
+    return [*lines, str(g)]
+
+
 def _seconds(g: Gradient) -> float:
     """The wall seconds an estimate's sweeps took (the restart's base and pairs together)."""
     s = g.info["seconds"]
