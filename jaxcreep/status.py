@@ -28,7 +28,7 @@ class Status(enum.IntFlag):
 
 _ADVICE = {
     Status.NOT_CONVERGED: (
-        "the quasistatic solver hit max_steps before reaching its tolerances "
+        "a relaxation hit max_steps before reaching its tolerances "
         "(max|F| < force_tol, and |sigma_m - sigma| < stress_tol where a stress is held); "
         "raise max_steps or loosen the tolerances"
     ),

@@ -125,6 +125,26 @@ def test_wall_and_buffer_balance_the_weight(slope):
     np.testing.assert_allclose(total, 0.0, atol=(~frozen).sum() * float(params.force_tol))
 
 
+def test_deposition_continues_past_one_budget_and_refuses_beyond_its_rounds():
+    """The 120-disk deposition needs between 6000 and 12000 FIRE steps: with max_steps 6000
+    it settles in a second budget to max|F| < force_tol (numpy forces under (0, -g_y));
+    with 1000 the SETTLE_ROUNDS budgets run out and it raises, naming the deposition."""
+    from jaxcreep.scenes import layered as scene_module
+    from jaxcreep.scenes.layered import Setup
+    from jaxcreep.status import SimulationError
+
+    setup = Setup(lx=14.0, yb=10.0)
+    prep = Layered(n=120, increments=6, max_steps=6000).prepare(1, setup=setup)
+    params = Layered(n=120).make_params()
+    r = np.asarray(lay.unwrapped(prep.state, prep.packing))
+    radii = np.asarray(prep.packing.radii)
+    f, _, _ = reference.slope_forces(r, radii, np.zeros(len(r), bool), 14.0, 0.0, float(params.gy))
+    assert 0 < np.abs(f).max() < float(params.force_tol)
+    assert scene_module.SETTLE_ROUNDS * 1000 < 6000
+    with pytest.raises(SimulationError, match="deposition"):
+        Layered(n=120, increments=6, max_steps=1000).prepare(1, setup=setup)
+
+
 def test_frozen_never_move_and_nothing_below_the_wall(slope):
     packing, start, end, rec = _cycle(slope, gx=0.0005, delta0=0.12, y0=30.0)
     frozen = np.asarray(packing.frozen)

@@ -19,8 +19,13 @@ import numpy as np
 from .. import _checks, disks, protocol, schedules
 from ..physics.layered import Packing, Setup, Slope, SlopeState, layer_height, unwrapped
 from ..scene import Prepared
-from ..status import SimulationError
+from ..status import SimulationError, Status
 from .layered_measurements import creep_profile, pressure_profile, top_advance, top_advances
+
+#: Relaxation budgets (``max_steps`` each) the deposition may take: the fall from a loose
+#: strip is slower than a quasistatic increment (N = 2000, l_x = 125, g_y = 0.003: seed 3
+#: needs between 1 and 2 budgets of 1e5 steps); FIRE continues from where it stopped.
+SETTLE_ROUNDS = 4
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,10 +44,11 @@ class Layered(Slope):
         """Deposit: drop disks at random and settle them under (0, -g_y); then freeze y < yb.
 
         Disks are placed uniformly (overlaps allowed) in a strip of twice the
-        settled height and relaxed with FIRE under vertical gravity only.
+        settled height and relaxed with FIRE under vertical gravity only, continued from
+        where it stopped for up to :data:`SETTLE_ROUNDS` budgets of ``max_steps``.
 
         Raises:
-          SimulationError: if the settling does not converge.
+          SimulationError: if the settling does not converge within those budgets.
         """
         _checks.integer("seed", seed, lo=0)
         setup = setup or Setup()
@@ -64,11 +70,17 @@ class Layered(Slope):
             delta0=jnp.zeros_like(params.delta0),
             flow_distance=jnp.asarray(10 * ly, dtype),
         )
-        state, nb, info, steps, status = protocol.relax_state(
-            self, state, packing, settle, where="deposition"
-        )
+        nb = None
+        for _ in range(SETTLE_ROUNDS):
+            state, nb, info, steps, status = protocol.relax_state(
+                self, state, packing, settle, nb, where="deposition"
+            )
+            if status != Status.NOT_CONVERGED:
+                break
         if status:
-            raise SimulationError(status, "deposition (settling under gravity)")
+            raise SimulationError(
+                status, f"deposition (settling under gravity, {SETTLE_ROUNDS} x max_steps)"
+            )
         y = unwrapped(state, packing)[:, 1]
         return Prepared(packing._replace(frozen=y < setup.yb), state, nb, {})
 
