@@ -26,6 +26,7 @@ cycle's advance at theta (1: two independent runs).
 
 import argparse
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -275,6 +276,73 @@ def check(a):
         append_block(a.out, "gradients.py", sys.argv[1:], lines, ", " + a.machine)
 
 
+def _value_se(text):
+    """``(value, se)`` from ``"v +- s"`` (the first such pair in ``text``)."""
+    m = re.search(r"(-?[\d.]+(?:e-?\d+)?) \+- ([\d.]+(?:e-?\d+)?)", text)
+    return float(m.group(1)), float(m.group(2))
+
+
+def _checked(path, n, sigma, delta, name):
+    """From a ``check`` file's block at (n, sigma, delta): the derivative in ``name`` by the
+    factorial and by the central reference, and the rate at each one's runs, ``[(value, se),
+    ...]`` in that order (derivatives first)."""
+    for block in Path(path).read_text().split("\n# python"):
+        lines = block.splitlines()
+        head = [x for x in lines if x.startswith(f"N={n} ")]
+        if not head or f" sigma={sigma} Delta={delta} " not in head[0] + " ":
+            continue
+        row = next(x for x in lines if x.startswith(f"| {name} |")).split("|")
+        est = next(x for x in lines if x.startswith("estimator:"))
+        ref = next(x for x in lines if x.startswith("reference:"))
+        return [_value_se(row[2]), _value_se(row[5]),
+                _value_se(est.split("rate at the corners")[1]),
+                _value_se(ref.split("rate at the grid sides")[1])]  # fmt: skip
+    raise SystemExit(f"{path}: no check block at N={n} sigma={sigma} Delta={delta}")
+
+
+def _pooled(pairs):
+    """The inverse-variance mean of ``[(value, se), ...]`` and its s.e."""
+    v, se = np.array(pairs).T
+    w = 1 / se**2
+    return (w @ v) / w.sum(), 1 / np.sqrt(w.sum())
+
+
+def extend(a):
+    """More seeds for one derivative of ``check``: central differences in ``--name`` on seeds
+    the check did not use, pooled with the check file's factorial and central estimates."""
+    ct, cc = _ints(a.central, 2)
+    scene = Homogeneous(n=a.n, increments=a.increments)
+    seeds = list(range(a.seed_from, a.seed_from + a.seeds))
+    kw = dict(progress=False, solver=a.solver, preparations=a.preparations)
+    for sigma in a.sigmas:
+        at = dict(sigma=sigma, delta=a.delta)
+        g = gradient(scene, a.dir, at, {a.name: a.h}, "central", seeds, check=False,
+                     cycles=cc, transient=ct, **kw)  # fmt: skip
+        fac, cen, f_rate, c_rate = _checked(a.pool, a.n, sigma, a.delta, a.name)
+        new, new_rate = (g.value[0], g.se[0]), (g.info["mean"], g.info["mean_se"])
+        old, old_se = _pooled([fac, cen])
+        d, d_se = _pooled([fac, cen, new])
+        rate, rate_se = _pooled([f_rate, c_rate, new_rate])
+        theta = getattr(scene.Setup(), a.name) if a.name in scene.materials else at[a.name]
+        e, e_se = _elasticity(theta, d, d_se, rate, rate_se)
+        lines = [
+            f"N={a.n} increments={a.increments} solver={a.solver} sigma={sigma} "
+            f"Delta={a.delta} h_{a.name}={a.h} {a.name}={theta}",
+            f"new: central differences in {a.name} on seeds {seeds[0]}-{seeds[-1]}, {ct} "
+            f"transient + {cc} counted cycles, {g.info['runs']} runs, "
+            f"{g.info['cycles_run']} cycles, {g.info['seconds']:.0f} s",
+            f"d/d{a.name}: new {new[0]:.3f} +- {new[1]:.3f}; {a.pool}: factorial "
+            f"{fac[0]:.3f} +- {fac[1]:.3f}, central {cen[0]:.3f} +- {cen[1]:.3f} (pooled "
+            f"{old:.3f} +- {old_se:.3f}); new - pooled {new[0] - old:+.3f} "
+            f"({np.hypot(new[1], old_se):.3f})",
+            f"rate: new {new_rate[0]:.4f} +- {new_rate[1]:.4f}; all pooled {rate:.4f} +- "
+            f"{rate_se:.4f}",
+            f"all pooled: d/d{a.name} {d:.3f} +- {d_se:.3f}; elasticity d ln rate / d ln "
+            f"{a.name} {e:.3f} +- {e_se:.3f} ({100 * e_se / abs(e):.0f} %)",
+        ]
+        append_block(a.out, "gradients.py", sys.argv[1:], lines, ", " + a.machine)
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -312,8 +380,24 @@ def main():
     k.add_argument("--preparations")
     k.add_argument("--out", type=Path, required=True)
     k.add_argument("--machine", default="2-core x86-64 VM, CPU only")
+    e = sub.add_parser("extend")
+    e.add_argument("--n", type=int, default=2000)
+    e.add_argument("--increments", type=int, default=20)
+    e.add_argument("--solver", default="quasistatic")
+    e.add_argument("--sigmas", type=float, nargs="+", default=[0.006, 0.002])
+    e.add_argument("--delta", type=float, default=0.098)
+    e.add_argument("--name", default="packing_fraction")
+    e.add_argument("--h", type=float, default=0.01, help="half step in --name")
+    e.add_argument("--seed-from", type=int, default=16)
+    e.add_argument("--seeds", type=int, default=20)
+    e.add_argument("--central", default="2:6", help="T:C, transient and counted cycles")
+    e.add_argument("--pool", default="benchmarks/results/gradients_check_n2000.txt")
+    e.add_argument("--dir", required=True)
+    e.add_argument("--preparations")
+    e.add_argument("--out", type=Path, required=True)
+    e.add_argument("--machine", default="2-core x86-64 VM, CPU only")
     a = p.parse_args()
-    {"compare": compare, "check": check}[a.cmd](a)
+    {"compare": compare, "check": check, "extend": extend}[a.cmd](a)
 
 
 if __name__ == "__main__":
