@@ -47,6 +47,18 @@ def setup_of(cls, a):
     return cls.Setup(**{f.name: getattr(a, f.name) for f in fields if hasattr(a, f.name)})
 
 
+def seed_range(a) -> list[int]:
+    """The seeds ``--seed S --seeds K`` name, S .. S+K-1.
+
+    Raises:
+      ValueError: naming ``--seed`` if S < 0.
+    """
+    from . import _checks
+
+    _checks.integer("--seed", a.seed, lo=0)
+    return list(range(a.seed, a.seed + a.seeds))
+
+
 def solver_options(p, cls, names=None, default=None, only=None, solver_help=None) -> tuple:
     """``--solver`` (one of ``names``, default the solvers scene class ``cls`` offers) and
     each option of those solvers that acts in the scene (``only``: just these), once, with

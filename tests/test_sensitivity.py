@@ -162,7 +162,7 @@ def test_central_is_the_difference_of_single_runs(tmp_path):
         FD_SCENE, tmp_path, FD_AT, {"sigma": h}, seeds=[0, 1], cycles=2, transient=1, **FD_RUN
     )
     per_seed = []
-    for seed in (0, 1):
+    for seed in (1, 2):
         side = [
             jaxcreep.run(
                 FD_SCENE, tmp_path / f"s{seed}_{sign}.h5", seed=seed, cycles=3, transient=1,
@@ -287,16 +287,41 @@ def test_gradient_of_the_slope_is_its_surface_advance(tmp_path, layered_kwargs, 
     cli = ["slope-sensitivity", "--n", "120", "--increments", "6", "--lx", "14", "--yb", "10",
            "--gy", str(scene.DEFAULTS["gy"]),
            "--bin-width", "10", "--gx", str(at["gx"]), "--delta0", str(at["delta0"]), "--y0",
-           str(at["y0"]), "--wrt", "gx", "--h-gx", str(h), "--estimator", "central", "--seeds",
-           "2", "--cycles", "2", "--transient", "1", "--no-check", "--quiet", "--out",
-           str(tmp_path / "cli")]  # fmt: skip
-    assert main(cli) == 0
-    same = sensitivity.central(scene, tmp_path / "cli", at, {"gx": h}, seeds=2, cycles=2,
-                               transient=1, setup=setup, **FD_RUN)  # fmt: skip
+           str(at["y0"]), "--wrt", "gx", "--h-gx", str(h), "--estimator", "central", "--seed",
+           str(seed), "--seeds", "2", "--cycles", "2", "--transient", "1", "--no-check",
+           "--quiet", "--out", str(tmp_path / "cli")]  # fmt: skip
+    assert main(cli) == 0  # its own runs of the seeds seed, seed + 1
     last = capsys.readouterr().out.strip().splitlines()[-1]
-    assert last.endswith(f"d/dgx = {same.value[0]:.6g} +- {same.se[0]:.2g}")
+    assert last.endswith(f"d/dgx = {g.value[0]:.6g} +- {g.se[0]:.2g}")
     assert main([*cli[:-2], "--wrt", "gy", "--out", str(tmp_path / "cli")]) == 2
     assert "--wrt must be one of" in capsys.readouterr().err
+    assert main([*cli[:-2], "--seed", "-1", "--out", str(tmp_path / "cli")]) == 2
+    assert "--seed" in capsys.readouterr().err
+
+
+def test_pooled_parts_are_one_call_on_all_their_seeds(tmp_path):
+    """sensitivity.pooled of calls on seeds [0, 1] and [2, 3] gives what one call on seeds
+    0-3 gives (its own runs of the four seeds): the derivatives, their s.e., the rate and its
+    s.e. to round-off, the cost summed; parts of other names are refused."""
+    kw = dict(cycles=2, transient=1, check=False, **FD_RUN)
+    steps = {"sigma": 0.0005}
+    whole = sensitivity.gradient(FD_SCENE, tmp_path / "all", FD_AT, steps, seeds=4, **kw)
+    parts = [
+        sensitivity.gradient(FD_SCENE, tmp_path, FD_AT, steps, seeds=s, **kw)
+        for s in ([0, 1], [2, 3])
+    ]
+    p = sensitivity.pooled(*parts)
+    assert np.ptp(whole.info["per_seed"]) > 0
+    np.testing.assert_allclose(p.value, whole.value, rtol=1e-12)
+    np.testing.assert_allclose(p.se, whole.se, rtol=1e-10)
+    np.testing.assert_allclose([p.info["mean"], p.info["mean_se"]],
+                               [whole.info["mean"], whole.info["mean_se"]], rtol=1e-10)  # fmt: skip
+    assert p.info["cost"]["runs"] == whole.info["cost"]["runs"] == 8
+    other = sensitivity.gradient(FD_SCENE, tmp_path, FD_AT, {"delta": 0.01}, seeds=2, **kw)
+    with pytest.raises(ValueError, match="same estimator and names"):
+        sensitivity.pooled(parts[0], other)
+    with pytest.raises(ValueError, match="two or more"):
+        sensitivity.pooled(parts[0])
 
 
 def test_factorial_is_the_contrast_of_its_corners(tmp_path):
@@ -346,10 +371,10 @@ def test_preparation_is_the_difference_of_single_runs_at_two_packing_fractions(t
     from jaxcreep.cli import main
 
     h, phi = 0.01, FD_SCENE.Setup().packing_fraction
-    kw = dict(seeds=[0, 1], cycles=2, transient=1, **FD_RUN)
+    kw = dict(seeds=[1, 2], cycles=2, transient=1, **FD_RUN)
     g = sensitivity.preparation(FD_SCENE, tmp_path, FD_AT, {"packing_fraction": h}, **kw)
     per_seed = []
-    for seed in (0, 1):
+    for seed in (1, 2):
         side = [
             jaxcreep.run(
                 FD_SCENE, tmp_path / f"s{seed}_{sign}.h5", seed=seed, cycles=3, transient=1,
@@ -373,8 +398,9 @@ def test_preparation_is_the_difference_of_single_runs_at_two_packing_fractions(t
     np.testing.assert_allclose(both.info["check"]["value"][1], halved.value[0], rtol=1e-12)
     assert both.info["cost"]["runs"] == 2 * (4 + 4)
     cli = ["sensitivity", "--n", "64", "--increments", "6", "--sigma", "0.004", "--delta",
-           "0.12", "--h-sigma", "0.0005", "--h-packing-fraction", str(h), "--seeds", "2",
-           "--cycles", "2", "--transient", "1", "--out", str(tmp_path), "--quiet"]  # fmt: skip
+           "0.12", "--h-sigma", "0.0005", "--h-packing-fraction", str(h), "--seed", "1",
+           "--seeds", "2", "--cycles", "2", "--transient", "1", "--out", str(tmp_path),
+           "--quiet"]  # fmt: skip
     assert main(cli) == 0
     printed = capsys.readouterr().out.strip().splitlines()
     assert printed[-1].endswith(f"d/dpacking_fraction = {g.value[0]:.6g} +- {g.se[0]:.2g}")

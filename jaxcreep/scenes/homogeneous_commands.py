@@ -95,8 +95,11 @@ def _sensitivity_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--h-packing-fraction", type=float, help="factorial, central: also the "
                    "derivative in the packing fraction (a property of the material) at this "
                    "half step, two more runs per seed (default: not taken)")  # fmt: skip
-    p.add_argument("--seeds", type=int, default=8, help="seeds 0 .. K-1 (not implicit, pathwise)")
-    p.add_argument("--seed", type=int, default=0, help="implicit, pathwise: the packing")
+    p.add_argument("--seeds", type=int, default=8, help="K: seeds S .. S+K-1 (not implicit, "
+                   "pathwise)")  # fmt: skip
+    p.add_argument("--seed", type=int, default=0, help="S: the first seed (more seeds "
+                   "for an earlier call: S past its last); implicit, pathwise: the "
+                   "packing")  # fmt: skip
     p.add_argument(
         "--cycles",
         type=int,
@@ -153,8 +156,8 @@ def _sensitivity(a: argparse.Namespace) -> None:
         if a.estimator == "restarts":
             extra = dict(cycles=a.cycles, states=(a.transient, a.samples, a.spacing))
         g = sensitivity.gradient(
-            scene, a.out, at, steps, a.estimator, a.seeds, check=not a.no_check,
-            base=tol, progress=not a.quiet, **extra,
+            scene, a.out, at, steps, a.estimator, cli_options.seed_range(a),
+            check=not a.no_check, base=tol, progress=not a.quiet, **extra,
         )  # fmt: skip
         print("\n".join(sensitivity.report(g)[:-1]))
     else:

@@ -88,7 +88,9 @@ def _sensitivity_options(p: argparse.ArgumentParser) -> None:
         help="factorial: every derivative from the runs at the 2^P corners on common "
         "deposits; central: a pair of runs per parameter (docs/sensitivity.md)",
     )
-    p.add_argument("--seeds", type=int, default=8, help="seeds 0 .. K-1")
+    p.add_argument("--seeds", type=int, default=8, help="K: seeds S .. S+K-1")
+    p.add_argument("--seed", type=int, default=0, help="S: the first seed (more seeds for an "
+                   "earlier call: S past its last)")  # fmt: skip
     p.add_argument("--cycles", type=int, default=4, help="counted cycles of each run")
     p.add_argument("--transient", type=int, default=2, help="cycles left out of each run")
     p.add_argument("--no-check", action="store_true", help="skip the halved steps")
@@ -97,8 +99,9 @@ def _sensitivity_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def _sensitivity(a: argparse.Namespace) -> None:
-    """The gradient of the surface advance per cycle, printed with its check and cost."""
+def gradient_of(a: argparse.Namespace):
+    """The :func:`jaxcreep.sensitivity.gradient` of a ``slope-sensitivity`` command line
+    (``a``, its parsed options): at its point and steps, on its seeds, with its check."""
     from .. import _checks, sensitivity
     from .layered import Layered
 
@@ -109,12 +112,18 @@ def _sensitivity(a: argparse.Namespace) -> None:
     at = {k: getattr(a, k) for k in Layered.grid_names}
     steps = sensitivity.steps_of(scene, at, {k: getattr(a, f"h_{k}") for k in names})
     base = {k: getattr(a, k) for k in Layered.DEFAULTS if k not in Layered.grid_names}
-    g = sensitivity.gradient(
-        scene, a.out, at, steps, a.estimator, a.seeds, check=not a.no_check, base=base,
-        setup=cli_options.setup_of(Layered, a), progress=not a.quiet, cycles=a.cycles,
-        transient=a.transient,
+    return sensitivity.gradient(
+        scene, a.out, at, steps, a.estimator, cli_options.seed_range(a), check=not a.no_check,
+        base=base, setup=cli_options.setup_of(Layered, a), progress=not a.quiet,
+        cycles=a.cycles, transient=a.transient,
     )  # fmt: skip
-    print("\n".join(sensitivity.report(g)))
+
+
+def _sensitivity(a: argparse.Namespace) -> None:
+    """The gradient of the surface advance per cycle, printed with its check and cost."""
+    from .. import sensitivity
+
+    print("\n".join(sensitivity.report(gradient_of(a))))
 
 
 #: ``{command: Command}``.

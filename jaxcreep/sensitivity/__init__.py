@@ -24,7 +24,8 @@ Two estimators answer another question, the elastic response, exactly:
   quasistatic increment: the derivative of one trajectory, which also sees only the elastic
   branches between its plastic events.
 
-All return a :class:`Gradient`. ``benchmarks/gradients.py`` measures the finite
+:func:`pooled` makes one estimate of calls on disjoint seeds (more seeds for an earlier
+call). All return a :class:`Gradient`. ``benchmarks/gradients.py`` measures the finite
 differences' variance against their cost. :func:`find_delta` runs an optax optimiser on
 :func:`gradient` for inverse design.
 """
@@ -33,7 +34,7 @@ from __future__ import annotations
 
 from .design import Design, find_delta
 from .differences import central, factorial, restarts
-from .estimate import ESTIMATORS, default_steps, gradient, report, steps_of
+from .estimate import ESTIMATORS, default_steps, gradient, pooled, report, steps_of
 from .implicit import implicit
 from .pathwise import pathwise
 from .preparation import preparation
@@ -50,6 +51,7 @@ __all__ = [
     "gradient",
     "implicit",
     "pathwise",
+    "pooled",
     "preparation",
     "report",
     "restarts",

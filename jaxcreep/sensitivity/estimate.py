@@ -181,6 +181,52 @@ def report(g: Gradient) -> list[str]:
     return [*lines, str(g)]
 
 
+def pooled(*parts: Gradient) -> Gradient:
+    """One finite-difference estimate from calls on disjoint seeds (the same estimator,
+    point, steps and names; more seeds for an earlier call), as one call on all their seeds
+    gives it.
+
+    Args:
+      *parts: two or more :func:`gradient` (or :func:`factorial`, :func:`central`,
+        :func:`preparation`) results.
+
+    Returns:
+      a :class:`Gradient`: ``value`` and ``se`` the mean and standard error of every part's
+      ``per_seed`` rows together; ``info``: ``per_seed`` (S, P), ``mean``/``mean_se`` (the
+      rate over all the seeds, from each part's mean, standard error and seed count),
+      ``runs``, ``cycles_run``, ``seconds`` (summed over the parts, their checks included)
+      and ``parts`` (each part's info, its check there).
+
+    Raises:
+      ValueError: fewer than two parts, or parts of different estimators or names.
+    """
+    if len(parts) < 2:
+        raise ValueError(f"parts: two or more gradients to pool; got {len(parts)}")
+    first = parts[0]
+    for g in parts[1:]:
+        if (g.estimator, g.names) != (first.estimator, first.names):
+            raise ValueError(
+                f"parts: every part of the same estimator and names; got {first.estimator} "
+                f"{first.names} and {g.estimator} {g.names}"
+            )
+    per_seed = np.vstack([g.info["per_seed"] for g in parts])
+    value, se = _over_seeds(per_seed)
+    n = np.array([g.info["per_seed"].shape[0] for g in parts])
+    means = np.array([g.info["mean"] for g in parts])
+    var = np.array([g.info["mean_se"] for g in parts]) ** 2 * n  # each part's seed variance
+    mean = float(n @ means / n.sum())
+    spread = ((n - 1) @ var + n @ (means - mean) ** 2) / (n.sum() - 1)
+    costs = [g.info.get("cost", dict(runs=g.info["runs"], cycles_run=g.info["cycles_run"],
+                                     seconds=_seconds(g))) for g in parts]  # fmt: skip
+    info = dict(
+        per_seed=per_seed, mean=mean, mean_se=float(np.sqrt(spread / n.sum())),
+        **{k: sum(c[k] for c in costs) for k in ("runs", "cycles_run", "seconds")},
+        parts=[g.info for g in parts],
+    )  # fmt: skip
+    info["cost"] = {k: info[k] for k in ("runs", "cycles_run", "seconds")}
+    return Gradient(first.estimator, first.observable, first.names, value, se, info)
+
+
 def _seconds(g: Gradient) -> float:
     """The wall seconds an estimate's sweeps took (the restart's base and pairs together)."""
     s = g.info["seconds"]
