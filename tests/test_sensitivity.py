@@ -317,6 +317,11 @@ def test_pooled_parts_are_one_call_on_all_their_seeds(tmp_path):
     np.testing.assert_allclose([p.info["mean"], p.info["mean_se"]],
                                [whole.info["mean"], whole.info["mean_se"]], rtol=1e-10)  # fmt: skip
     assert p.info["cost"]["runs"] == whole.info["cost"]["runs"] == 8
+    # A progress bar and a preparations folder change no number: the same file, read back.
+    shown = dict(kw, progress=True, preparations=tmp_path / "prep")
+    again = sensitivity.gradient(FD_SCENE, tmp_path, FD_AT, steps, seeds=[0, 1], **shown)
+    assert again.info["path"] == parts[0].info["path"]
+    np.testing.assert_array_equal(again.value, parts[0].value)
     other = sensitivity.gradient(FD_SCENE, tmp_path, FD_AT, {"delta": 0.01}, seeds=2, **kw)
     with pytest.raises(ValueError, match="same estimator and names"):
         sensitivity.pooled(parts[0], other)

@@ -81,14 +81,19 @@ def _stencil(scene, at, steps, seeds, copies=1):
     return cols, np.array([r[1] for r in rows], np.int64)
 
 
+#: Run options that change no number of the runs, left out of a file's name.
+_UNNAMED = ("progress", "preparations")
+
+
 def _named(directory, stem, grid, options: dict, starts=None, extend=False) -> Path:
     """The sweep file of ``grid`` in ``directory``: named after a digest of the points, the
-    run's ``options`` (``extend``: but ``cycles``, so that a call with more cycles extends the
-    file) and the starting states."""
+    run's ``options`` (but :data:`_UNNAMED`; ``extend``: but ``cycles`` too, so that a call
+    with more cycles extends the file) and the starting states."""
     h = hashlib.sha1()
     for a in (*grid.params.values(), grid.seed):
         h.update(np.ascontiguousarray(a).tobytes())
-    named = {k: v for k, v in options.items() if not (extend and k == "cycles")}
+    unnamed = (*_UNNAMED, "cycles") if extend else _UNNAMED
+    named = {k: v for k, v in options.items() if k not in unnamed}
     h.update(repr(sorted((k, repr(v)) for k, v in named.items())).encode())
     if starts is not None:
         h.update(runner.starts_key(starts).encode())
