@@ -323,7 +323,7 @@ def test_pooled_parts_are_one_call_on_all_their_seeds(tmp_path):
     assert again.info["path"] == parts[0].info["path"]
     np.testing.assert_array_equal(again.value, parts[0].value)
     other = sensitivity.gradient(FD_SCENE, tmp_path, FD_AT, {"delta": 0.01}, seeds=2, **kw)
-    with pytest.raises(ValueError, match="same estimator and names"):
+    with pytest.raises(ValueError, match="same estimator, names, steps and cycles"):
         sensitivity.pooled(parts[0], other)
     with pytest.raises(ValueError, match="two or more"):
         sensitivity.pooled(parts[0])

@@ -182,9 +182,8 @@ def report(g: Gradient) -> list[str]:
 
 
 def pooled(*parts: Gradient) -> Gradient:
-    """One finite-difference estimate from calls on disjoint seeds (the same estimator,
-    point, steps and names; more seeds for an earlier call), as one call on all their seeds
-    gives it.
+    """One finite-difference estimate from calls on disjoint seeds (more seeds for an earlier
+    call), as one call on all their seeds gives it when the calls differ in their seeds only.
 
     Args:
       *parts: two or more :func:`gradient` (or :func:`factorial`, :func:`central`,
@@ -198,16 +197,19 @@ def pooled(*parts: Gradient) -> Gradient:
       and ``parts`` (each part's info, its check there).
 
     Raises:
-      ValueError: fewer than two parts, or parts of different estimators or names.
+      ValueError: fewer than two parts, or parts of different estimators, names or
+        observables (the observable names the steps and the counted cycles; the point is
+        the caller's to keep).
     """
     if len(parts) < 2:
         raise ValueError(f"parts: two or more gradients to pool; got {len(parts)}")
     first = parts[0]
     for g in parts[1:]:
-        if (g.estimator, g.names) != (first.estimator, first.names):
+        if (g.estimator, g.names, g.observable) != (first.estimator, first.names, first.observable):
             raise ValueError(
-                f"parts: every part of the same estimator and names; got {first.estimator} "
-                f"{first.names} and {g.estimator} {g.names}"
+                "parts: every part of the same estimator, names, steps and cycles; got "
+                f"{first.estimator} {first.names} ({first.observable}) and {g.estimator} "
+                f"{g.names} ({g.observable})"
             )
     per_seed = np.vstack([g.info["per_seed"] for g in parts])
     value, se = _over_seeds(per_seed)
