@@ -162,7 +162,7 @@ def test_central_is_the_difference_of_single_runs(tmp_path):
         FD_SCENE, tmp_path, FD_AT, {"sigma": h}, seeds=[0, 1], cycles=2, transient=1, **FD_RUN
     )
     per_seed = []
-    for seed in (1, 2):
+    for seed in (0, 1):
         side = [
             jaxcreep.run(
                 FD_SCENE, tmp_path / f"s{seed}_{sign}.h5", seed=seed, cycles=3, transient=1,
