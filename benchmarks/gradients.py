@@ -221,8 +221,7 @@ def _check_point(a, scene, at, steps, tables, kw):
         "(factorial) | elasticity (both pooled) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    w_rate = np.array([1 / f_se**2, 1 / r.info["mean_se"] ** 2])  # the pooled rate
-    rate, rate_se = (w_rate @ [f, r.info["mean"]]) / w_rate.sum(), 1 / np.sqrt(w_rate.sum())
+    rate, rate_se = _pooled([(f, f_se), (r.info["mean"], r.info["mean_se"])])
     for k, name in enumerate(g.names):
         diff = g.value[k] - r.value[k]
         diff_se = np.hypot(g.se[k], r.se[k])
@@ -231,8 +230,7 @@ def _check_point(a, scene, at, steps, tables, kw):
             t = _table_slope(rows, at, name)
             if t is not None:
                 slope = f"{t[0]:.3f} +- {t[1]:.3f} [{t[2][0]:g}, {t[2][1]:g}; {t[3]}] ({label})"
-        w = np.array([1 / g.se[k] ** 2, 1 / r.se[k] ** 2])
-        pooled, pooled_se = (w @ [g.value[k], r.value[k]]) / w.sum(), 1 / np.sqrt(w.sum())
+        pooled, pooled_se = _pooled([(g.value[k], g.se[k]), (r.value[k], r.se[k])])
         e, e_se = _elasticity(value[name], g.value[k], g.se[k], f, f_se)
         ep, ep_se = _elasticity(value[name], pooled, pooled_se, rate, rate_se)
         lines.append(
